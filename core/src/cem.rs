@@ -1,0 +1,609 @@
+//! The cross-entropy-method planner of NWM and CompACT, in fixed memory.
+//!
+//! A plan searches action sequences of `horizon` steps: it samples `population` candidates from
+//! a diagonal Gaussian, rolls each out `rollouts` times through the world model with MaskGIT
+//! (sliding the history window by the predicted frame after every step), scores the final frame
+//! of each rollout against the goal with the latent cost, averages the costs per candidate, keeps
+//! the `elites` cheapest, refits the Gaussian to them and repeats for `iterations`. It returns
+//! the cheapest candidate of the last iteration (Algorithm 1 of the paper's supplement), the
+//! elites' statistics and the number of world-model calls.
+//!
+//! Two parametrisations:
+//! - [`Parametrisation::StraightLine`] (the paper's protocol): a candidate is `(u_x, u_y, φ)`;
+//!   its actions are `(u_x/H, u_y/H, 0)` for the first `H − 1` steps and `(u_x/H, u_y/H, φ)` at
+//!   the last, in the robot frame at the start of the plan.
+//! - [`Parametrisation::PerStep`]: an `H × 3` Gaussian, one action per step, optionally warm
+//!   started from the previous plan's elite mean shifted by one step (closed-loop MPC).
+//!
+//! Capacities are const generics (`POP` candidates, `H` steps); rollout buffers are a
+//! [`RolloutScratch`] the caller owns, processed `B` rollouts at a time. Each rollout draws from
+//! its own PRNG stream derived from the plan seed and its index, so the plan does not depend on
+//! `B`. Nothing allocates.
+
+use crate::action::{Action, ActionBounds};
+use crate::cost::{GoalCodes, LatentCost};
+use crate::frame::{HistoryWindow, TokenFrame};
+use crate::fsq::{Fsq, FsqError};
+use crate::maskgit::{MaskGitConfig, MaskGitSampler, RolloutScratch, SampleError};
+use crate::rng::{Rng, splitmix64};
+use crate::world_model::WorldModel;
+
+/// How a candidate is turned into an action sequence.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Parametrisation {
+    /// `(u_x, u_y, φ)`: straight translation spread evenly, rotation at the last step.
+    StraightLine,
+    /// One action per step.
+    PerStep {
+        /// Start the next plan's mean from this plan's elite mean shifted by one step.
+        warm_start: bool,
+    },
+}
+
+/// Parameters of a plan.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CemConfig {
+    /// Candidates per iteration (80).
+    pub population: usize,
+    /// Candidates kept to refit the Gaussian (5).
+    pub elites: usize,
+    /// CEM iterations (1).
+    pub iterations: usize,
+    /// Stochastic rollouts per candidate whose costs are averaged (3).
+    pub rollouts: usize,
+    /// Steps per plan, 0.25 s each (8).
+    pub horizon: usize,
+    /// Candidate parametrisation.
+    pub parametrisation: Parametrisation,
+    /// Initial mean: of `(u_x, u_y, φ)` for a straight line (metres over the whole plan,
+    /// radians), of every step's action for per-step plans.
+    pub init_mean: Action,
+    /// Initial standard deviation, same units as `init_mean`.
+    pub init_std: Action,
+    /// Floor under the refitted standard deviation.
+    pub min_std: Action,
+    /// Limits of one step's action; candidates are clamped so that every step obeys them.
+    pub bounds: ActionBounds,
+    /// Latent cost between the final predicted frame and the goal.
+    pub cost: LatentCost,
+    /// MaskGIT sampler of every world-model step.
+    pub maskgit: MaskGitConfig,
+}
+
+impl CemConfig {
+    /// The NWM/CompACT protocol for frames of `tokens` tokens: population 80, top-5, one
+    /// iteration, 3 rollouts per candidate, horizon 8, straight line, latent L1, and the
+    /// paper's MaskGIT steps. The initial Gaussian covers the robot's reach over 2 s:
+    /// mean (1 m, 0, 0), std (1.5 m, 1 m, 0.3 rad).
+    pub const fn nwm(tokens: usize) -> Self {
+        Self {
+            population: 80,
+            elites: 5,
+            iterations: 1,
+            rollouts: 3,
+            horizon: 8,
+            parametrisation: Parametrisation::StraightLine,
+            init_mean: Action::new(1.0, 0.0, 0.0),
+            init_std: Action::new(1.5, 1.0, 0.3),
+            min_std: Action::new(0.01, 0.01, 0.01),
+            bounds: ActionBounds::ROBOT,
+            cost: LatentCost::L1,
+            maskgit: MaskGitConfig::paper(tokens),
+        }
+    }
+
+    /// World-model calls one plan makes: `iterations × population × rollouts × horizon × S`
+    /// sample-calls, issued in batches.
+    pub fn sample_calls(&self) -> usize {
+        self.iterations
+            * self.population
+            * self.rollouts
+            * self.horizon
+            * usize::from(self.maskgit.steps)
+    }
+
+    /// Number of Gaussian parameter vectors: 1 for a straight line, `horizon` per step.
+    fn params_len(&self) -> usize {
+        match self.parametrisation {
+            Parametrisation::StraightLine => 1,
+            Parametrisation::PerStep { .. } => self.horizon,
+        }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum CemConfigError {
+    /// `population` was 0 or above the planner's capacity `POP`.
+    Population {
+        /// Requested population.
+        found: usize,
+        /// Capacity.
+        capacity: usize,
+    },
+    /// `elites` was 0 or above the population.
+    Elites {
+        /// Requested elites.
+        found: usize,
+        /// Population.
+        population: usize,
+    },
+    /// `horizon` was 0 or above the planner's capacity `H`.
+    Horizon {
+        /// Requested horizon.
+        found: usize,
+        /// Capacity.
+        capacity: usize,
+    },
+    /// `iterations`, `rollouts` or MaskGIT `steps` was 0.
+    ZeroCount,
+    /// A mean, deviation or bound was not finite, a deviation was negative, or a bound's
+    /// minimum exceeded its maximum.
+    BadDistribution,
+    /// More than 65,535 rollouts per iteration.
+    TooManyRollouts,
+}
+
+/// Why a plan failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PlanError<E> {
+    /// The world model failed.
+    Model(E),
+    /// The world model's tokens, history length or head do not fit the planner's buffers.
+    ShapeMismatch {
+        /// What the planner's types need.
+        expected: usize,
+        /// What the model offers.
+        found: usize,
+    },
+    /// The history window is not full yet.
+    HistoryNotFull {
+        /// Frames held.
+        have: usize,
+        /// Frames needed.
+        need: usize,
+    },
+    /// A history or goal token is outside the codebook.
+    Token(FsqError),
+}
+
+impl<E> From<SampleError<E>> for PlanError<E> {
+    fn from(e: SampleError<E>) -> Self {
+        match e {
+            SampleError::Model(e) => PlanError::Model(e),
+            SampleError::ShapeMismatch { expected, found } => {
+                PlanError::ShapeMismatch { expected, found }
+            }
+        }
+    }
+}
+
+/// Mean, spread and costs of the elites of the last iteration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct EliteStats<const H: usize> {
+    /// Refitted mean; entries `..params` are meaningful (1 for a straight line: `(u_x, u_y, φ)`).
+    pub mean: [Action; H],
+    /// Refitted standard deviation (after the `min_std` floor), same layout.
+    pub std: [Action; H],
+    /// Parameter vectors in `mean`/`std`.
+    pub params: usize,
+    /// Lowest elite cost (the returned plan's).
+    pub cost_min: f32,
+    /// Mean elite cost.
+    pub cost_mean: f32,
+    /// Highest elite cost.
+    pub cost_max: f32,
+}
+
+/// The result of one trajectory optimisation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Plan<const H: usize> {
+    /// The planned actions; the first `steps` are meaningful.
+    pub actions: [Action; H],
+    /// Steps planned (the configured horizon).
+    pub steps: usize,
+    /// Average latent cost of the chosen candidate's rollouts.
+    pub cost: f32,
+    /// Statistics of the elites.
+    pub elites: EliteStats<H>,
+    /// World-model `predict` calls made (each on a batch of rollouts).
+    pub model_calls: u32,
+}
+
+impl<const H: usize> Plan<H> {
+    /// The meaningful actions.
+    pub fn actions(&self) -> &[Action] {
+        &self.actions[..self.steps]
+    }
+
+    /// A 64-bit FNV-1a hash of the plan's actions, cost and elite statistics (their f32 bits):
+    /// equal on two targets exactly when the plans are bit-identical.
+    pub fn fingerprint(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |x: f32| {
+            for b in x.to_bits().to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        for a in self.actions() {
+            a.to_array().into_iter().for_each(&mut eat);
+        }
+        eat(self.cost);
+        for k in 0..self.elites.params {
+            self.elites.mean[k]
+                .to_array()
+                .into_iter()
+                .for_each(&mut eat);
+            self.elites.std[k].to_array().into_iter().for_each(&mut eat);
+        }
+        eat(self.elites.cost_mean);
+        eat(self.elites.cost_max);
+        h
+    }
+}
+
+/// A CEM planner with room for `POP` candidates of `H` steps.
+pub struct CemPlanner<const POP: usize, const H: usize> {
+    config: CemConfig,
+    fsq: Fsq,
+    sampler: MaskGitSampler,
+    params: [[Action; H]; POP],
+    costs: [f32; POP],
+    order: [u16; POP],
+    warm_mean: Option<[Action; H]>,
+}
+
+impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
+    /// A planner for tokens of `fsq`; refuses configurations that do not fit `POP` and `H`.
+    pub fn new(config: CemConfig, fsq: Fsq) -> Result<Self, CemConfigError> {
+        validate(&config, POP, H)?;
+        Ok(Self {
+            config,
+            fsq,
+            sampler: MaskGitSampler::new(config.maskgit, fsq),
+            params: [[Action::STOP; H]; POP],
+            costs: [0.0; POP],
+            order: [0; POP],
+            warm_mean: None,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &CemConfig {
+        &self.config
+    }
+
+    /// Forgets the warm start (e.g. after a new goal).
+    pub fn reset(&mut self) {
+        self.warm_mean = None;
+    }
+
+    /// Bytes of planner state (candidates, costs, order), excluding rollout buffers.
+    pub const fn footprint_bytes() -> usize {
+        core::mem::size_of::<Self>()
+    }
+
+    /// The action of step `t` of candidate parameters `p`.
+    fn action_at(&self, p: &[Action; H], t: usize) -> Action {
+        match self.config.parametrisation {
+            Parametrisation::StraightLine => {
+                let h = self.config.horizon as f32;
+                let yaw = if t + 1 == self.config.horizon {
+                    p[0].dyaw_rad
+                } else {
+                    0.0
+                };
+                Action::new(p[0].dx_m / h, p[0].dy_m / h, yaw)
+            }
+            Parametrisation::PerStep { .. } => p[t],
+        }
+    }
+
+    /// Bounds of one parameter vector: per step, or the whole plan's for a straight line.
+    fn param_bounds(&self) -> ActionBounds {
+        let b = self.config.bounds;
+        match self.config.parametrisation {
+            Parametrisation::StraightLine => {
+                let h = self.config.horizon as f32;
+                ActionBounds {
+                    min: Action::new(b.min.dx_m * h, b.min.dy_m * h, b.min.dyaw_rad),
+                    max: Action::new(b.max.dx_m * h, b.max.dy_m * h, b.max.dyaw_rad),
+                }
+            }
+            Parametrisation::PerStep { .. } => b,
+        }
+    }
+
+    /// Plans from `history` (must be full) towards `goal`, using `scratch` for rollouts in
+    /// batches of `B`. The same inputs and `seed` give the same plan on every target.
+    pub fn plan<M, const N: usize, const TAU: usize, const B: usize, const W: usize>(
+        &mut self,
+        model: &mut M,
+        history: &HistoryWindow<N, TAU>,
+        goal: &TokenFrame<N>,
+        scratch: &mut RolloutScratch<N, TAU, B, W>,
+        seed: u64,
+    ) -> Result<Plan<H>, PlanError<M::Error>>
+    where
+        M: WorldModel,
+    {
+        if B == 0 {
+            return Err(PlanError::ShapeMismatch {
+                expected: 1,
+                found: 0,
+            });
+        }
+        self.sampler.check_model::<M, N, TAU, W>(model)?;
+        if !history.is_full() {
+            return Err(PlanError::HistoryNotFull {
+                have: history.len(),
+                need: TAU,
+            });
+        }
+        for f in history.frames() {
+            TokenFrame::new(*f)
+                .validate(&self.fsq)
+                .map_err(PlanError::Token)?;
+        }
+        let goal_codes =
+            GoalCodes::new(&self.fsq, self.config.cost, &goal.tokens).map_err(PlanError::Token)?;
+        let cfg = self.config;
+        let plen = cfg.params_len();
+        let bounds = self.param_bounds();
+        let mut mean = [cfg.init_mean; H];
+        if let (Parametrisation::PerStep { warm_start: true }, Some(w)) =
+            (cfg.parametrisation, self.warm_mean)
+        {
+            mean = w;
+        }
+        let mut std = [cfg.init_std; H];
+        let mut rng = Rng::new(seed);
+        let mut calls: u32 = 0;
+        let pop = cfg.population;
+        let rollouts_total = pop * cfg.rollouts;
+
+        for it in 0..cfg.iterations {
+            for j in 0..pop {
+                for k in 0..plen {
+                    let m = mean[k].to_array();
+                    let s = std[k].to_array();
+                    let mut a = [0.0f32; 3];
+                    for c in 0..3 {
+                        a[c] = m[c] + s[c] * rng.gaussian();
+                    }
+                    self.params[j][k] = bounds.clamp(Action::from_array(a));
+                }
+                self.costs[j] = 0.0;
+            }
+            let mut start = 0;
+            while start < rollouts_total {
+                let b = B.min(rollouts_total - start);
+                for i in 0..b {
+                    let g = start + i;
+                    for (slot, f) in scratch.history[i].iter_mut().zip(history.frames()) {
+                        *slot = *f;
+                    }
+                    scratch.rngs[i] = Rng::new(stream_seed(seed, it, g));
+                }
+                for t in 0..cfg.horizon {
+                    for i in 0..b {
+                        let j = (start + i) / cfg.rollouts;
+                        scratch.actions[i] = self.action_at(&self.params[j], t);
+                    }
+                    calls += self.sampler.sample(model, scratch, b)?;
+                    for i in 0..b {
+                        let h = &mut scratch.history[i];
+                        h.copy_within(1.., 0);
+                        h[TAU - 1] = scratch.targets[i];
+                    }
+                }
+                for i in 0..b {
+                    let j = (start + i) / cfg.rollouts;
+                    let c = goal_codes
+                        .frame_cost(&scratch.targets[i])
+                        .map_err(PlanError::Token)?;
+                    self.costs[j] += c / cfg.rollouts as f32;
+                }
+                start += b;
+            }
+            // Rank by (cost, index): a total order, identical on every target and toolchain.
+            for (j, o) in self.order[..pop].iter_mut().enumerate() {
+                *o = j as u16;
+            }
+            let costs = &self.costs;
+            self.order[..pop].sort_unstable_by(|&a, &b| {
+                costs[usize::from(a)]
+                    .total_cmp(&costs[usize::from(b)])
+                    .then(a.cmp(&b))
+            });
+            // Refit the Gaussian to the elites.
+            let k_el = cfg.elites as f32;
+            for k in 0..plen {
+                let mut mu = [0.0f32; 3];
+                for &e in &self.order[..cfg.elites] {
+                    let p = self.params[usize::from(e)][k].to_array();
+                    for c in 0..3 {
+                        mu[c] += p[c] / k_el;
+                    }
+                }
+                let mut var = [0.0f32; 3];
+                for &e in &self.order[..cfg.elites] {
+                    let p = self.params[usize::from(e)][k].to_array();
+                    for c in 0..3 {
+                        var[c] += (p[c] - mu[c]) * (p[c] - mu[c]) / k_el;
+                    }
+                }
+                let floor = cfg.min_std.to_array();
+                let mut sd = [0.0f32; 3];
+                for c in 0..3 {
+                    sd[c] = libm::sqrtf(var[c]).max(floor[c]);
+                }
+                mean[k] = Action::from_array(mu);
+                std[k] = Action::from_array(sd);
+            }
+        }
+
+        let best = usize::from(self.order[0]);
+        let mut actions = [Action::STOP; H];
+        for (t, a) in actions.iter_mut().enumerate().take(cfg.horizon) {
+            *a = self.action_at(&self.params[best], t);
+        }
+        let elite_costs = self.order[..cfg.elites]
+            .iter()
+            .map(|&e| self.costs[usize::from(e)]);
+        let (mut cmin, mut cmax, mut csum) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f32);
+        for c in elite_costs {
+            cmin = cmin.min(c);
+            cmax = cmax.max(c);
+            csum += c;
+        }
+        if let Parametrisation::PerStep { warm_start: true } = cfg.parametrisation {
+            let mut w = mean;
+            w.copy_within(1..cfg.horizon, 0);
+            w[cfg.horizon - 1] = mean[cfg.horizon - 1];
+            self.warm_mean = Some(w);
+        }
+        Ok(Plan {
+            actions,
+            steps: cfg.horizon,
+            cost: self.costs[best],
+            elites: EliteStats {
+                mean,
+                std,
+                params: plen,
+                cost_min: cmin,
+                cost_mean: csum / cfg.elites as f32,
+                cost_max: cmax,
+            },
+            model_calls: calls,
+        })
+    }
+}
+
+/// Seed of rollout `g` of iteration `it` of a plan seeded with `seed`.
+fn stream_seed(seed: u64, it: usize, g: usize) -> u64 {
+    let mut x = seed ^ ((it as u64) << 48) ^ (g as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+    splitmix64(&mut x)
+}
+
+fn validate(c: &CemConfig, pop_cap: usize, h_cap: usize) -> Result<(), CemConfigError> {
+    if c.population == 0 || c.population > pop_cap {
+        return Err(CemConfigError::Population {
+            found: c.population,
+            capacity: pop_cap,
+        });
+    }
+    if c.elites == 0 || c.elites > c.population {
+        return Err(CemConfigError::Elites {
+            found: c.elites,
+            population: c.population,
+        });
+    }
+    if c.horizon == 0 || c.horizon > h_cap {
+        return Err(CemConfigError::Horizon {
+            found: c.horizon,
+            capacity: h_cap,
+        });
+    }
+    if c.iterations == 0 || c.rollouts == 0 || c.maskgit.steps == 0 {
+        return Err(CemConfigError::ZeroCount);
+    }
+    if c.population * c.rollouts > usize::from(u16::MAX) {
+        return Err(CemConfigError::TooManyRollouts);
+    }
+    let finite = |a: Action| a.is_finite();
+    let nonneg = |a: Action| a.dx_m >= 0.0 && a.dy_m >= 0.0 && a.dyaw_rad >= 0.0;
+    let ordered = |b: ActionBounds| {
+        b.min.dx_m <= b.max.dx_m && b.min.dy_m <= b.max.dy_m && b.min.dyaw_rad <= b.max.dyaw_rad
+    };
+    let ok = finite(c.init_mean)
+        && finite(c.init_std)
+        && finite(c.min_std)
+        && nonneg(c.init_std)
+        && nonneg(c.min_std)
+        && finite(c.bounds.min)
+        && finite(c.bounds.max)
+        && ordered(c.bounds)
+        && c.maskgit.temperature.is_finite()
+        && c.maskgit.gumbel_scale.is_finite()
+        && (0.0..=1.0).contains(&c.maskgit.history_mask_ratio);
+    if ok {
+        Ok(())
+    } else {
+        Err(CemConfigError::BadDistribution)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nwm_defaults_are_the_papers() {
+        let c = CemConfig::nwm(8);
+        assert_eq!(
+            (c.population, c.elites, c.iterations, c.rollouts, c.horizon),
+            (80, 5, 1, 3, 8)
+        );
+        assert_eq!(c.maskgit.steps, 4);
+        assert_eq!(CemConfig::nwm(16).maskgit.steps, 8);
+        assert_eq!(c.sample_calls(), 7_680);
+    }
+
+    #[test]
+    fn configurations_that_do_not_fit_are_refused() {
+        let f = Fsq::default_levels();
+        let c = CemConfig::nwm(8);
+        assert!(matches!(
+            CemPlanner::<40, 8>::new(c, f),
+            Err(CemConfigError::Population {
+                found: 80,
+                capacity: 40
+            })
+        ));
+        assert!(matches!(
+            CemPlanner::<80, 4>::new(c, f),
+            Err(CemConfigError::Horizon {
+                found: 8,
+                capacity: 4
+            })
+        ));
+        let bad = CemConfig { elites: 0, ..c };
+        assert!(matches!(
+            CemPlanner::<80, 8>::new(bad, f),
+            Err(CemConfigError::Elites { .. })
+        ));
+        let bad = CemConfig {
+            init_std: Action::new(-1.0, 0.0, 0.0),
+            ..c
+        };
+        assert!(matches!(
+            CemPlanner::<80, 8>::new(bad, f),
+            Err(CemConfigError::BadDistribution)
+        ));
+        let bad = CemConfig { rollouts: 0, ..c };
+        assert!(matches!(
+            CemPlanner::<80, 8>::new(bad, f),
+            Err(CemConfigError::ZeroCount)
+        ));
+    }
+
+    #[test]
+    fn straight_line_spreads_translation_and_turns_at_the_last_step() {
+        let f = Fsq::default_levels();
+        let p = CemPlanner::<80, 8>::new(CemConfig::nwm(8), f).unwrap();
+        let mut params = [Action::STOP; 8];
+        params[0] = Action::new(2.0, -0.8, 0.4);
+        for t in 0..7 {
+            assert_eq!(p.action_at(&params, t), Action::new(0.25, -0.1, 0.0));
+        }
+        assert_eq!(p.action_at(&params, 7), Action::new(0.25, -0.1, 0.4));
+    }
+}

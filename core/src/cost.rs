@@ -1,0 +1,185 @@
+//! The latent cost: how far a predicted token frame is from the goal's, without decoding pixels.
+//!
+//! CompACT's planning distance is `d(z_i, z_j) = ‖FSQ⁻¹(z_i) − FSQ⁻¹(z_j)‖`, taken on the
+//! *normalised* codes (each dimension in `[−1, 1]`), so that an 8-level and a 5-level dimension
+//! weigh the same per unit of code. Per frame the token distances are averaged. L1 is the
+//! paper's choice and plan8's default; L2 (Euclidean over the code dimensions, then the mean over
+//! tokens) is what the reference code uses.
+
+use crate::fsq::{Fsq, FsqError, MAX_DIMS};
+
+/// Which norm the latent cost uses on normalised codes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum LatentCost {
+    /// Sum of absolute code differences per token (the paper's latent L1).
+    #[default]
+    L1,
+    /// Euclidean distance between the code vectors of two tokens (the reference code).
+    L2,
+}
+
+impl LatentCost {
+    /// Distance between two decoded code vectors of equal length.
+    pub fn code_distance(self, a: &[f32], b: &[f32]) -> f32 {
+        match self {
+            LatentCost::L1 => a.iter().zip(b).map(|(x, y)| libm::fabsf(x - y)).sum(),
+            LatentCost::L2 => {
+                let s: f32 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+                libm::sqrtf(s)
+            }
+        }
+    }
+
+    /// Distance between two tokens.
+    pub fn token_distance(self, fsq: &Fsq, a: u16, b: u16) -> Result<f32, FsqError> {
+        let (mut ca, mut cb) = ([0.0f32; MAX_DIMS], [0.0f32; MAX_DIMS]);
+        let d = fsq.dims();
+        fsq.code(a, &mut ca[..d])?;
+        fsq.code(b, &mut cb[..d])?;
+        Ok(self.code_distance(&ca[..d], &cb[..d]))
+    }
+
+    /// Mean token distance between two frames of equal length (at least one token).
+    pub fn frame_distance(self, fsq: &Fsq, a: &[u16], b: &[u16]) -> Result<f32, FsqError> {
+        if a.len() != b.len() || a.is_empty() {
+            return Err(FsqError::LengthMismatch {
+                expected: a.len().max(1),
+                found: b.len(),
+            });
+        }
+        let mut sum = 0.0f32;
+        for (&x, &y) in a.iter().zip(b) {
+            sum += self.token_distance(fsq, x, y)?;
+        }
+        Ok(sum / a.len() as f32)
+    }
+}
+
+/// A goal frame decoded once, so that many predicted frames can be scored against it cheaply.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalCodes<const N: usize> {
+    codes: [[f32; MAX_DIMS]; N],
+    fsq: Fsq,
+    cost: LatentCost,
+}
+
+impl<const N: usize> GoalCodes<N> {
+    /// Decodes `goal` with `fsq`; an out-of-range goal token is an error.
+    pub fn new(fsq: &Fsq, cost: LatentCost, goal: &[u16; N]) -> Result<Self, FsqError> {
+        let mut codes = [[0.0f32; MAX_DIMS]; N];
+        let d = fsq.dims();
+        for (c, &t) in codes.iter_mut().zip(goal) {
+            fsq.code(t, &mut c[..d])?;
+        }
+        Ok(Self {
+            codes,
+            fsq: *fsq,
+            cost,
+        })
+    }
+
+    /// The cost of a predicted frame: the mean over its tokens of the distance to the goal's.
+    pub fn frame_cost(&self, frame: &[u16; N]) -> Result<f32, FsqError> {
+        let d = self.fsq.dims();
+        let mut sum = 0.0f32;
+        let mut c = [0.0f32; MAX_DIMS];
+        for (g, &t) in self.codes.iter().zip(frame) {
+            self.fsq.code(t, &mut c[..d])?;
+            sum += self.cost.code_distance(&g[..d], &c[..d]);
+        }
+        Ok(sum / N as f32)
+    }
+
+    /// Scores a batch of frames into `out` (same length as `frames`).
+    pub fn frame_costs(&self, frames: &[[u16; N]], out: &mut [f32]) -> Result<(), FsqError> {
+        if frames.len() != out.len() {
+            return Err(FsqError::LengthMismatch {
+                expected: frames.len(),
+                found: out.len(),
+            });
+        }
+        for (f, o) in frames.iter().zip(out.iter_mut()) {
+            *o = self.frame_cost(f)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn token() -> impl Strategy<Value = u16> {
+        0u16..64_000
+    }
+
+    #[test]
+    fn l1_of_extreme_codes_is_the_sum_of_ranges() {
+        let f = Fsq::default_levels();
+        // 0 = all digits 0 (codes −1), 63999 = all top digits (0.75 ×3, 1.0 ×3).
+        let d = LatentCost::L1.token_distance(&f, 0, 63_999).unwrap();
+        assert_eq!(d, 3.0 * 1.75 + 3.0 * 2.0);
+        let e = LatentCost::L2.token_distance(&f, 0, 63_999).unwrap();
+        assert!((e - libm::sqrtf(3.0 * 1.75 * 1.75 + 3.0 * 4.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn l1_weighs_normalised_codes_not_raw_digits() {
+        let f = Fsq::default_levels();
+        // One step in dimension 0 (8 levels) is 0.25 of code; one step in dimension 3
+        // (5 levels, basis 512) is 0.5.
+        assert_eq!(LatentCost::L1.token_distance(&f, 0, 1).unwrap(), 0.25);
+        assert_eq!(LatentCost::L1.token_distance(&f, 0, 512).unwrap(), 0.5);
+    }
+
+    #[test]
+    fn out_of_range_tokens_are_errors() {
+        let f = Fsq::default_levels();
+        assert!(LatentCost::L1.token_distance(&f, 64_000, 0).is_err());
+        assert!(GoalCodes::<2>::new(&f, LatentCost::L1, &[1, 64_000]).is_err());
+        let g = GoalCodes::<2>::new(&f, LatentCost::L1, &[1, 2]).unwrap();
+        assert!(g.frame_cost(&[u16::MAX, 0]).is_err());
+        assert!(LatentCost::L1.frame_distance(&f, &[1], &[1, 2]).is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn token_distance_is_a_metric(a in token(), b in token(), c in token()) {
+            let f = Fsq::default_levels();
+            for cost in [LatentCost::L1, LatentCost::L2] {
+                let ab = cost.token_distance(&f, a, b).unwrap();
+                let ba = cost.token_distance(&f, b, a).unwrap();
+                let ac = cost.token_distance(&f, a, c).unwrap();
+                let cb = cost.token_distance(&f, c, b).unwrap();
+                prop_assert!(ab >= 0.0);
+                prop_assert_eq!(ab, ba);
+                prop_assert_eq!(cost.token_distance(&f, a, a).unwrap(), 0.0);
+                prop_assert_eq!(ab == 0.0, a == b);
+                prop_assert!(ab <= ac + cb + 1e-5, "triangle inequality: {} > {} + {}", ab, ac, cb);
+            }
+        }
+
+        #[test]
+        fn goal_codes_agree_with_frame_distance(g in proptest::array::uniform8(token()), p in proptest::array::uniform8(token())) {
+            let f = Fsq::default_levels();
+            for cost in [LatentCost::L1, LatentCost::L2] {
+                let goal = GoalCodes::new(&f, cost, &g).unwrap();
+                let fast = goal.frame_cost(&p).unwrap();
+                let slow = cost.frame_distance(&f, &g, &p).unwrap();
+                prop_assert!((fast - slow).abs() <= 1e-6 * slow.max(1.0));
+                let mut out = [0.0f32; 2];
+                goal.frame_costs(&[p, g], &mut out).unwrap();
+                prop_assert_eq!(out[0], fast);
+                prop_assert_eq!(out[1], 0.0);
+            }
+        }
+
+        #[test]
+        fn l2_never_exceeds_l1(a in token(), b in token()) {
+            let f = Fsq::default_levels();
+            prop_assert!(LatentCost::L2.token_distance(&f, a, b).unwrap() <= LatentCost::L1.token_distance(&f, a, b).unwrap() + 1e-6);
+        }
+    }
+}

@@ -1,0 +1,42 @@
+//! # plan8-core
+//!
+//! The part of plan8 that runs on every board, from a Cortex-M4 to an aarch64 Linux computer.
+//! `#![no_std]` and free of `alloc`: every capacity is a const generic or a buffer the caller
+//! owns, so a whole plan runs in memory whose size is known at compile time, and the same seed
+//! gives the same plan, bit for bit, on every target.
+//!
+//! What is here: finite scalar quantization ([`fsq`]), the latent cost between token frames
+//! ([`cost`]), token frames and the serial wire protocol ([`frame`], [`wire`]), a small seedable
+//! PRNG ([`rng`]), the MaskGIT sampler ([`maskgit`]), the world-model interface ([`world_model`])
+//! and the cross-entropy-method planner ([`cem`]).
+//!
+//! What is not here: running neural networks (that is `plan8-onnx`, on tract), serial ports and
+//! processes (`plan8-firmware-host`, `plan8-sim-host`), and anything that reads a clock: callers
+//! pass time in, as smoltcp does.
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![deny(missing_docs)]
+
+#[macro_use]
+mod fmt;
+
+pub mod action;
+
+pub use action::{Action, ActionBounds};
+pub mod analytic;
+pub mod cem;
+pub mod cost;
+pub mod frame;
+pub mod fsq;
+pub mod maskgit;
+pub mod rng;
+pub mod selftest;
+pub mod wire;
+pub mod world_model;
+
+pub use cem::{CemConfig, CemPlanner, Parametrisation, Plan, PlanError};
+pub use cost::{GoalCodes, LatentCost};
+pub use frame::{HistoryWindow, TokenFrame, TokenFrame8, TokenFrame16};
+pub use fsq::{Fsq, FsqError};
+pub use maskgit::{MaskGitConfig, MaskGitSampler, MaskSchedule, RolloutScratch};
+pub use rng::Rng;
+pub use world_model::{HeadKind, WorldModel};

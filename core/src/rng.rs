@@ -1,0 +1,175 @@
+//! A small seedable PRNG whose output is bit-identical on every target.
+//!
+//! xoshiro128++ (32-bit state words, so it is as fast on a Cortex-M4 as on x86), seeded through
+//! SplitMix64. Floats are made from the top 24 bits; the Gaussian uses Box–Muller with `libm`,
+//! whose software `logf`/`sinf`/`cosf`/`sqrtf` give the same bits everywhere. We keep our own
+//! generator instead of `rand`: a plan must reproduce from its seed across crate upgrades, and
+//! `rand_distr`'s samplers do not promise stable output between versions.
+
+/// xoshiro128++ state.
+///
+/// `Copy` so that fixed arrays of per-rollout streams can be built in `const` context; copying a
+/// stream duplicates its future output, so pass it by `&mut`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rng {
+    s: [u32; 4],
+}
+
+/// One SplitMix64 step (used for seeding and for deriving stream seeds).
+pub fn splitmix64(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Rng {
+    /// A fixed, valid state for initialising buffers before they are seeded.
+    pub const ZERO_SEED: Rng = Rng { s: [1, 0, 0, 0] };
+
+    /// A generator seeded from `seed` (any value, 0 included).
+    pub fn new(seed: u64) -> Self {
+        let mut sm = seed;
+        let a = splitmix64(&mut sm);
+        let b = splitmix64(&mut sm);
+        let mut s = [a as u32, (a >> 32) as u32, b as u32, (b >> 32) as u32];
+        if s == [0; 4] {
+            s[0] = 1; // the all-zero state is a fixed point
+        }
+        Self { s }
+    }
+
+    /// A generator with the raw xoshiro128++ state `s` (not all zero).
+    pub fn from_state(s: [u32; 4]) -> Self {
+        if s == [0; 4] {
+            Self::ZERO_SEED
+        } else {
+            Self { s }
+        }
+    }
+
+    /// Next 32 random bits.
+    pub fn next_u32(&mut self) -> u32 {
+        let s = &mut self.s;
+        let result = s[0].wrapping_add(s[3]).rotate_left(7).wrapping_add(s[0]);
+        let t = s[1] << 9;
+        s[2] ^= s[0];
+        s[3] ^= s[1];
+        s[1] ^= s[2];
+        s[0] ^= s[3];
+        s[2] ^= t;
+        s[3] = s[3].rotate_left(11);
+        result
+    }
+
+    /// Uniform in `[0, 1)`, with 24 bits of resolution.
+    pub fn uniform(&mut self) -> f32 {
+        (self.next_u32() >> 8) as f32 * (1.0 / 16_777_216.0)
+    }
+
+    /// Uniform in `(0, 1)`: never 0, so its logarithm is finite.
+    pub fn uniform_open(&mut self) -> f32 {
+        ((self.next_u32() >> 8) as f32 + 0.5) * (1.0 / 16_777_216.0)
+    }
+
+    /// Uniform integer in `[0, n)` (Lemire's multiply-shift; `n` = 0 gives 0).
+    pub fn below(&mut self, n: u32) -> u32 {
+        ((u64::from(self.next_u32()) * u64::from(n)) >> 32) as u32
+    }
+
+    /// A standard normal sample (Box–Muller, one of the pair).
+    pub fn gaussian(&mut self) -> f32 {
+        let u1 = self.uniform_open();
+        let u2 = self.uniform();
+        libm::sqrtf(-2.0 * libm::logf(u1)) * libm::cosf(core::f32::consts::TAU * u2)
+    }
+
+    /// A standard Gumbel sample, `−ln(−ln u)`.
+    pub fn gumbel(&mut self) -> f32 {
+        -libm::logf(-libm::logf(self.uniform_open()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_stream_and_reference_values() {
+        let mut a = Rng::new(42);
+        let mut b = Rng::new(42);
+        for _ in 0..100 {
+            assert_eq!(a.next_u32(), b.next_u32());
+        }
+        // Pinned values: a change here changes every plan of every seed.
+        let mut r = Rng::new(0);
+        let first: [u32; 3] = [r.next_u32(), r.next_u32(), r.next_u32()];
+        assert_eq!(first, REFERENCE_SEED0);
+    }
+
+    const REFERENCE_SEED0: [u32; 3] = [1_179_900_579, 1_938_959_192, 3_089_844_957];
+
+    #[test]
+    fn xoshiro128plusplus_matches_the_published_reference_stream() {
+        // Reference outputs for state [1, 2, 3, 4] (the authors' C code, also rand_xoshiro's test).
+        let mut r = Rng::from_state([1, 2, 3, 4]);
+        let got: [u32; 5] = core::array::from_fn(|_| r.next_u32());
+        assert_eq!(
+            got,
+            [641, 1_573_767, 3_222_811_527, 3_517_856_514, 836_907_274]
+        );
+    }
+
+    #[test]
+    fn uniform_stays_in_range_and_has_the_right_mean() {
+        let mut r = Rng::new(7);
+        let n = 100_000;
+        let mut sum = 0.0f64;
+        for _ in 0..n {
+            let u = r.uniform();
+            let o = r.uniform_open();
+            assert!((0.0..1.0).contains(&u));
+            assert!(o > 0.0 && o < 1.0);
+            sum += f64::from(u);
+        }
+        assert!((sum / f64::from(n) - 0.5).abs() < 0.005);
+    }
+
+    #[test]
+    fn gaussian_has_unit_moments() {
+        let mut r = Rng::new(11);
+        let n = 200_000;
+        let (mut s1, mut s2) = (0.0f64, 0.0f64);
+        for _ in 0..n {
+            let g = f64::from(r.gaussian());
+            s1 += g;
+            s2 += g * g;
+        }
+        let mean = s1 / f64::from(n);
+        let var = s2 / f64::from(n) - mean * mean;
+        assert!(mean.abs() < 0.01, "mean {mean}");
+        assert!((var - 1.0).abs() < 0.02, "var {var}");
+    }
+
+    #[test]
+    fn gumbel_has_euler_mascheroni_mean() {
+        let mut r = Rng::new(3);
+        let n = 200_000;
+        let mean: f64 = (0..n).map(|_| f64::from(r.gumbel())).sum::<f64>() / f64::from(n);
+        assert!((mean - 0.577_215_66).abs() < 0.01, "mean {mean}");
+    }
+
+    #[test]
+    fn below_is_in_range() {
+        let mut r = Rng::new(5);
+        let mut seen = [false; 7];
+        for _ in 0..1000 {
+            let v = r.below(7);
+            assert!(v < 7);
+            seen[v as usize] = true;
+        }
+        assert!(seen.iter().all(|&s| s));
+        assert_eq!(r.below(0), 0);
+    }
+}

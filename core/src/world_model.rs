@@ -1,0 +1,82 @@
+//! The world-model interface that the MaskGIT sampler and the CEM planner drive.
+//!
+//! A world model predicts the tokens of the next frame from a history window of `τ` frames and
+//! one action, for a batch of `B` independent rollouts at once. It is called in two phases, so
+//! that an implementation can encode the history once and reuse it for every MaskGIT step:
+//! [`WorldModel::set_context`] (history and actions of the batch), then
+//! [`WorldModel::predict`] one or more times (partially masked targets → logits).
+//!
+//! Layouts (all row-major, batch first):
+//! - history: `B × τ × N` token ids, oldest frame first; a masked history token is the mask id;
+//! - actions: `B` actions, each the step from the newest history frame to the predicted one;
+//! - targets: `B × N` token ids, the mask id where the token is still unknown;
+//! - logits: `B × N × W`, where `W` is [`HeadKind::width`]: for a factorized head the
+//!   logits of dimension 0's `L_0` digits, then dimension 1's, …; for a joint head one logit
+//!   per codebook entry.
+//!
+//! The mask id is the codebook size (64,000 for the default FSQ levels).
+
+use crate::action::Action;
+use crate::fsq::Fsq;
+
+/// The shape of a world model's classifier head.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum HeadKind {
+    /// One softmax per FSQ dimension (`Σ L_i` logits per token, 39 for the default levels).
+    Factorized,
+    /// One softmax over the whole codebook (64,000 logits per token), as in the paper.
+    Joint,
+}
+
+impl HeadKind {
+    /// Logits per token for this head with the quantizer `fsq`.
+    pub fn width(self, fsq: &Fsq) -> usize {
+        match self {
+            HeadKind::Factorized => fsq.factorized_width(),
+            HeadKind::Joint => usize::from(fsq.codebook_size()),
+        }
+    }
+}
+
+/// An action-conditioned, masked-generative predictor of the next token frame.
+pub trait WorldModel {
+    /// What can go wrong inside the model (an inference engine's error, a bad shape).
+    type Error;
+
+    /// Tokens per frame `N` the model was trained for.
+    fn tokens(&self) -> usize;
+
+    /// History frames `τ` the model conditions on.
+    fn history_len(&self) -> usize;
+
+    /// The classifier head.
+    fn head(&self) -> HeadKind;
+
+    /// Sets the conditioning for the following [`WorldModel::predict`] calls: `history` is
+    /// `B × τ × N` tokens and `actions` has `B` entries, which fixes the batch size `B`.
+    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error>;
+
+    /// Writes the logits for `targets` (`B × N`, the mask id where unknown) into `logits`
+    /// (`B × N × W`), for the context last set.
+    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error>;
+}
+
+impl<T: WorldModel + ?Sized> WorldModel for &mut T {
+    type Error = T::Error;
+    fn tokens(&self) -> usize {
+        (**self).tokens()
+    }
+    fn history_len(&self) -> usize {
+        (**self).history_len()
+    }
+    fn head(&self) -> HeadKind {
+        (**self).head()
+    }
+    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error> {
+        (**self).set_context(history, actions)
+    }
+    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
+        (**self).predict(targets, logits)
+    }
+}
