@@ -136,6 +136,19 @@ impl<const N: usize, const TAU: usize, const B: usize, const W: usize>
     pub const fn footprint_bytes() -> usize {
         core::mem::size_of::<Self>()
     }
+
+    /// Zeroed buffers on the heap, built in place (a joint-head scratch is megabytes, more than
+    /// a thread's stack can hold while `new()` builds it).
+    #[cfg(feature = "std")]
+    pub fn boxed() -> std::boxed::Box<Self> {
+        let zeroed = std::boxed::Box::<Self>::new_zeroed();
+        // SAFETY: every field is an array of integers, floats or `Rng` (four `u32`s), for all
+        // of which the all-zero bit pattern is a valid value.
+        #[allow(unsafe_code)]
+        let mut b = unsafe { zeroed.assume_init() };
+        b.rngs = [Rng::ZERO_SEED; B];
+        b
+    }
 }
 
 impl<const N: usize, const TAU: usize, const B: usize, const W: usize> Default

@@ -58,3 +58,6 @@ pub fn planner() -> Result<CemPlanner<80, 8>, crate::cem::CemConfigError> {
 pub fn model<const B: usize>() -> AnalyticWorldModel<TOKENS, HISTORY, B> {
     AnalyticWorldModel::new(Fsq::default_levels(), HeadKind::Factorized, 4.0)
 }
+
+/// The fingerprint of the self-test plan on every target (pinned by the host test).
+pub const EXPECTED_FINGERPRINT: u64 = 0x0ae8_de36_d757_f1a7;
