@@ -1,1 +1,109 @@
-fn main() {}
+//! Core benchmarks: FSQ decode + latent L1 cost throughput, wire frame encode/decode, and the
+//! CEM planner's own overhead per plan (NWM configuration) with a world model that does no work.
+//!
+//! Run: `cargo bench -p plan8-core --bench core` (add `-- --quick` for a short run).
+#![allow(missing_docs, clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::hint::black_box;
+
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use plan8_core::maskgit::RolloutScratch;
+use plan8_core::wire::{self, FrameDecoder, MAX_FRAME_LEN, Message, Observation, Tokens};
+use plan8_core::{
+    Action, CemConfig, CemPlanner, Fsq, GoalCodes, HeadKind, HistoryWindow, LatentCost, Rng,
+    TokenFrame, WorldModel,
+};
+
+fn fsq_and_cost(c: &mut Criterion) {
+    let fsq = Fsq::default_levels();
+    let mut rng = Rng::new(1);
+    let frames: Vec<[u16; 8]> = (0..1024)
+        .map(|_| core::array::from_fn(|_| rng.below(64_000) as u16))
+        .collect();
+    let goal = GoalCodes::new(&fsq, LatentCost::L1, &frames[0]).unwrap();
+    let mut out = vec![0.0f32; frames.len()];
+    let mut g = c.benchmark_group("latent_cost");
+    g.throughput(Throughput::Elements(frames.len() as u64));
+    g.bench_function("l1_8_token_frames_x1024", |b| {
+        b.iter(|| goal.frame_costs(black_box(&frames), &mut out).unwrap())
+    });
+    let latents: Vec<f32> = (0..1024 * 6).map(|_| rng.gaussian()).collect();
+    let mut idx = vec![0u16; 1024];
+    g.bench_function("fsq_quantize_tokens_x1024", |b| {
+        b.iter(|| fsq.quantize_batch(black_box(&latents), &mut idx).unwrap())
+    });
+    g.finish();
+}
+
+fn wire_frames(c: &mut Criterion) {
+    let msg = Message::Observation(Observation {
+        seq: 4242,
+        timestamp_ms: 1_234_567,
+        tokens: Tokens::T8(TokenFrame::new([63_999, 1, 2, 3, 40_000, 5, 6, 7])),
+    });
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let frame = wire::encode(&msg, &mut buf).unwrap().to_vec();
+    let mut g = c.benchmark_group("wire");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("encode_observation8", |b| {
+        let mut out = [0u8; MAX_FRAME_LEN];
+        b.iter(|| wire::encode(black_box(&msg), &mut out).unwrap().len())
+    });
+    g.bench_function("decode_observation8_streaming", |b| {
+        let mut dec = FrameDecoder::<MAX_FRAME_LEN>::new();
+        b.iter(|| dec.feed_slice(black_box(&frame)).1.unwrap().unwrap())
+    });
+    g.finish();
+}
+
+/// A world model that does nothing: the logits stay as they are (zeros), so the sampler sees a
+/// uniform distribution. What remains is the planner's and the sampler's own work.
+struct Idle;
+
+impl WorldModel for Idle {
+    type Error = ();
+    fn tokens(&self) -> usize {
+        8
+    }
+    fn history_len(&self) -> usize {
+        4
+    }
+    fn head(&self) -> HeadKind {
+        HeadKind::Factorized
+    }
+    fn set_context(&mut self, _: &[u16], _: &[Action]) -> Result<(), ()> {
+        Ok(())
+    }
+    fn predict(&mut self, _: &[u16], _: &mut [f32]) -> Result<(), ()> {
+        Ok(())
+    }
+}
+
+fn cem_overhead(c: &mut Criterion) {
+    let fsq = Fsq::default_levels();
+    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let history = HistoryWindow::filled_with([1000; 8]);
+    let goal = TokenFrame::new([2000; 8]);
+    let mut g = c.benchmark_group("cem");
+    g.sample_size(20);
+    g.bench_function("plan_overhead_nwm_8tok_excluding_world_model", |b| {
+        let mut seed = 0;
+        b.iter_batched(
+            || {
+                seed += 1;
+                seed
+            },
+            |s| {
+                planner
+                    .plan(&mut Idle, &history, &goal, &mut scratch, s)
+                    .unwrap()
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    g.finish();
+}
+
+criterion_group!(benches, fsq_and_cost, wire_frames, cem_overhead);
+criterion_main!(benches);

@@ -120,12 +120,13 @@ pub struct RolloutScratch<const N: usize, const TAU: usize, const B: usize, cons
 impl<const N: usize, const TAU: usize, const B: usize, const W: usize>
     RolloutScratch<N, TAU, B, W>
 {
-    /// Zeroed buffers.
+    /// Zeroed buffers (all bits zero, so a `static` of them lands in `.bss`); the PRNG streams
+    /// are [`Rng::UNSEEDED`] until the planner seeds them.
     pub const fn new() -> Self {
         Self {
             history: [[[0; N]; TAU]; B],
             actions: [Action::STOP; B],
-            rngs: [Rng::ZERO_SEED; B],
+            rngs: [Rng::UNSEEDED; B],
             targets: [[0; N]; B],
             masked_history: [[[0; N]; TAU]; B],
             logits: [[[0.0; W]; N]; B],
@@ -143,11 +144,11 @@ impl<const N: usize, const TAU: usize, const B: usize, const W: usize>
     pub fn boxed() -> std::boxed::Box<Self> {
         let zeroed = std::boxed::Box::<Self>::new_zeroed();
         // SAFETY: every field is an array of integers, floats or `Rng` (four `u32`s), for all
-        // of which the all-zero bit pattern is a valid value.
+        // of which the all-zero bit pattern is a valid value; all zero is exactly `new()`.
         #[allow(unsafe_code)]
-        let mut b = unsafe { zeroed.assume_init() };
-        b.rngs = [Rng::ZERO_SEED; B];
-        b
+        unsafe {
+            zeroed.assume_init()
+        }
     }
 }
 

@@ -25,8 +25,10 @@ pub fn splitmix64(state: &mut u64) -> u64 {
 }
 
 impl Rng {
-    /// A fixed, valid state for initialising buffers before they are seeded.
-    pub const ZERO_SEED: Rng = Rng { s: [1, 0, 0, 0] };
+    /// The all-zero state, for buffers that are seeded before use: it yields only zeros (it is
+    /// xoshiro's fixed point), and being all zero it lets such buffers live in `.bss` rather
+    /// than take flash for an initialiser.
+    pub const UNSEEDED: Rng = Rng { s: [0; 4] };
 
     /// A generator seeded from `seed` (any value, 0 included).
     pub fn new(seed: u64) -> Self {
@@ -40,10 +42,10 @@ impl Rng {
         Self { s }
     }
 
-    /// A generator with the raw xoshiro128++ state `s` (not all zero).
+    /// A generator with the raw xoshiro128++ state `s` (an all-zero `s` becomes `[1, 0, 0, 0]`).
     pub fn from_state(s: [u32; 4]) -> Self {
         if s == [0; 4] {
-            Self::ZERO_SEED
+            Self { s: [1, 0, 0, 0] }
         } else {
             Self { s }
         }

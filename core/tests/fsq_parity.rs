@@ -16,20 +16,30 @@ struct Vectors {
 }
 
 fn load() -> Vectors {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fsq_vectors.json"))
-        .expect("committed parity vectors");
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/fsq_vectors.json"
+    ))
+    .expect("committed parity vectors");
     serde_json::from_str(&text).expect("valid parity vector JSON")
 }
 
 #[test]
 fn indices_and_codes_match_the_python_reference_bit_for_bit() {
     let v = load();
-    assert!(v.count >= 10_000, "need at least 10,000 vectors, found {}", v.count);
+    assert!(
+        v.count >= 10_000,
+        "need at least 10,000 vectors, found {}",
+        v.count
+    );
     assert_eq!(v.latent_bits.len(), v.count);
     let fsq = Fsq::new(&v.levels).unwrap();
     let mut mismatches = Vec::new();
     for i in 0..v.count {
-        let z: Vec<f32> = v.latent_bits[i].iter().map(|&b| f32::from_bits(b)).collect();
+        let z: Vec<f32> = v.latent_bits[i]
+            .iter()
+            .map(|&b| f32::from_bits(b))
+            .collect();
         let index = fsq.quantize(&z).unwrap();
         let mut code = [0.0f32; 6];
         fsq.code(index, &mut code).unwrap();
@@ -56,7 +66,12 @@ fn indices_and_codes_match_the_python_reference_bit_for_bit() {
 fn batch_quantize_agrees_with_single_quantize_on_the_reference_vectors() {
     let v = load();
     let fsq = Fsq::new(&v.levels).unwrap();
-    let flat: Vec<f32> = v.latent_bits.iter().flatten().map(|&b| f32::from_bits(b)).collect();
+    let flat: Vec<f32> = v
+        .latent_bits
+        .iter()
+        .flatten()
+        .map(|&b| f32::from_bits(b))
+        .collect();
     let mut out = vec![0u16; v.count];
     fsq.quantize_batch(&flat, &mut out).unwrap();
     assert_eq!(out, v.indices);

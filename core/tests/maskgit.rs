@@ -1,7 +1,9 @@
 //! The MaskGIT sampler against a spy world model that records what it is shown.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use plan8_core::maskgit::{HistoryMaskRedraw, MaskGitConfig, MaskGitSampler, MaskSchedule, RolloutScratch};
+use plan8_core::maskgit::{
+    HistoryMaskRedraw, MaskGitConfig, MaskGitSampler, MaskSchedule, RolloutScratch,
+};
 use plan8_core::{Action, Fsq, HeadKind, Rng, WorldModel};
 
 const MASK: u16 = 64_000;
@@ -30,13 +32,15 @@ impl WorldModel for Spy {
         assert_eq!(history.len(), actions.len() * 4 * 8);
         self.contexts += 1;
         for frame in history.chunks(8) {
-            self.masked_history_per_frame.push(frame.iter().filter(|&&t| t == MASK).count());
+            self.masked_history_per_frame
+                .push(frame.iter().filter(|&&t| t == MASK).count());
         }
         Ok(())
     }
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), ()> {
         self.predicts += 1;
-        self.masked_targets_seen.push(targets.iter().filter(|&&t| t == MASK).count());
+        self.masked_targets_seen
+            .push(targets.iter().filter(|&&t| t == MASK).count());
         let levels = [8usize, 8, 8, 5, 5, 5];
         for (tok, l) in logits.chunks_mut(39).enumerate() {
             let mut o = 0;
@@ -73,7 +77,10 @@ fn cosine_schedule_shows_the_model_8_7_5_3_masked_tokens_and_ends_fully_unmasked
 
 #[test]
 fn linear_schedule_shows_the_model_8_6_4_2_masked_tokens() {
-    let cfg = MaskGitConfig { schedule: MaskSchedule::Linear, ..MaskGitConfig::paper(8) };
+    let cfg = MaskGitConfig {
+        schedule: MaskSchedule::Linear,
+        ..MaskGitConfig::paper(8)
+    };
     let sampler = MaskGitSampler::new(cfg, Fsq::default_levels());
     let mut spy = Spy::default();
     let mut s = scratch(2);
@@ -87,11 +94,20 @@ fn history_masking_hides_floor_of_20_percent_per_frame_and_is_redrawn_per_call()
     let mut spy = Spy::default();
     let mut s = scratch(3);
     sampler.sample(&mut spy, &mut s, 3).unwrap();
-    assert_eq!(spy.contexts, 4, "per-call redraw sets the context before every predict");
+    assert_eq!(
+        spy.contexts, 4,
+        "per-call redraw sets the context before every predict"
+    );
     assert!(spy.masked_history_per_frame.iter().all(|&m| m == 1));
-    assert_eq!(s.history[0], [[7; 8]; 4], "the caller's history is never modified");
+    assert_eq!(
+        s.history[0], [[7; 8]; 4],
+        "the caller's history is never modified"
+    );
 
-    let per_step = MaskGitConfig { history_mask_redraw: HistoryMaskRedraw::PerStep, ..MaskGitConfig::paper(8) };
+    let per_step = MaskGitConfig {
+        history_mask_redraw: HistoryMaskRedraw::PerStep,
+        ..MaskGitConfig::paper(8)
+    };
     let sampler = MaskGitSampler::new(per_step, Fsq::default_levels());
     let mut spy = Spy::default();
     sampler.sample(&mut spy, &mut s, 3).unwrap();
@@ -140,9 +156,15 @@ fn model_errors_and_oversized_batches_are_reported() {
     }
     let sampler = MaskGitSampler::new(MaskGitConfig::paper(8), Fsq::default_levels());
     let mut s = scratch(1);
-    assert_eq!(sampler.sample(&mut Failing, &mut s, 1), Err(plan8_core::maskgit::SampleError::Model("engine failed")));
+    assert_eq!(
+        sampler.sample(&mut Failing, &mut s, 1),
+        Err(plan8_core::maskgit::SampleError::Model("engine failed"))
+    );
     assert!(matches!(
         sampler.sample(&mut Failing, &mut s, 5),
-        Err(plan8_core::maskgit::SampleError::ShapeMismatch { expected: 4, found: 5 })
+        Err(plan8_core::maskgit::SampleError::ShapeMismatch {
+            expected: 4,
+            found: 5
+        })
     ));
 }

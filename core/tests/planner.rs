@@ -32,19 +32,41 @@ fn straight_line_plan_finds_a_goal_reached_by_a_straight_line() {
     let goal = line_goal(&model, 2.0, 0.6, 0.2);
     let history = HistoryWindow::filled_with(start());
     let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
-    let cfg = CemConfig { iterations: 4, ..CemConfig::nwm(8) };
+    let cfg = CemConfig {
+        iterations: 4,
+        ..CemConfig::nwm(8)
+    };
     let mut planner = CemPlanner::<80, 8>::new(cfg, fsq).unwrap();
-    let plan = planner.plan(&mut model, &history, &goal, &mut scratch, 7).unwrap();
+    let plan = planner
+        .plan(&mut model, &history, &goal, &mut scratch, 7)
+        .unwrap();
 
     // The cost of standing still, for comparison.
-    let still = plan8_core::LatentCost::L1.frame_distance(&fsq, &start(), &goal.tokens).unwrap();
-    assert!(plan.cost < 0.1 * still, "plan cost {} vs standing still {}", plan.cost, still);
+    let still = plan8_core::LatentCost::L1
+        .frame_distance(&fsq, &start(), &goal.tokens)
+        .unwrap();
+    assert!(
+        plan.cost < 0.1 * still,
+        "plan cost {} vs standing still {}",
+        plan.cost,
+        still
+    );
     let total: f32 = plan.actions().iter().map(|a| a.dx_m).sum();
-    assert!((total - 2.0).abs() < 0.6, "planned forward {total} m, goal 2.0 m");
+    assert!(
+        (total - 2.0).abs() < 0.6,
+        "planned forward {total} m, goal 2.0 m"
+    );
     // Sideways motion is not checked: in the analytic model 0.075 m per step moves no digit by
     // half a level, so the greedy goal does not depend on it and any sideways value is optimal.
-    assert_eq!(plan.model_calls, 4 * 8 * 4, "one batched predict call per MaskGIT step and iteration");
-    assert!(plan.elites.cost_min <= plan.elites.cost_mean && plan.elites.cost_mean <= plan.elites.cost_max);
+    assert_eq!(
+        plan.model_calls,
+        4 * 8 * 4,
+        "one batched predict call per MaskGIT step and iteration"
+    );
+    assert!(
+        plan.elites.cost_min <= plan.elites.cost_mean
+            && plan.elites.cost_mean <= plan.elites.cost_max
+    );
     assert_eq!(plan.elites.cost_min, plan.cost);
     for a in plan.actions() {
         assert!(CemConfig::nwm(8).bounds.contains(*a), "{a:?} out of bounds");
@@ -63,7 +85,9 @@ fn plan_does_not_depend_on_the_rollout_batch_size() {
     let mut p1 = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
     let mut p2 = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
     let a = p1.plan(&mut big, &history, &goal, &mut s_big, 99).unwrap();
-    let b = p2.plan(&mut small, &history, &goal, &mut s_small, 99).unwrap();
+    let b = p2
+        .plan(&mut small, &history, &goal, &mut s_small, 99)
+        .unwrap();
     assert_eq!(a.actions, b.actions);
     assert_eq!(a.fingerprint(), b.fingerprint());
     assert_eq!(b.model_calls, 240usize.div_ceil(7) as u32 * 8 * 4);
@@ -77,9 +101,15 @@ fn same_seed_gives_the_same_plan_and_another_seed_another() {
     let history = HistoryWindow::filled_with(start());
     let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
     let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
-    let a = planner.plan(&mut model, &history, &goal, &mut scratch, 1).unwrap();
-    let b = planner.plan(&mut model, &history, &goal, &mut scratch, 1).unwrap();
-    let c = planner.plan(&mut model, &history, &goal, &mut scratch, 2).unwrap();
+    let a = planner
+        .plan(&mut model, &history, &goal, &mut scratch, 1)
+        .unwrap();
+    let b = planner
+        .plan(&mut model, &history, &goal, &mut scratch, 1)
+        .unwrap();
+    let c = planner
+        .plan(&mut model, &history, &goal, &mut scratch, 2)
+        .unwrap();
     assert_eq!(a, b);
     assert_ne!(a.fingerprint(), c.fingerprint());
 }
@@ -99,14 +129,28 @@ fn per_step_plan_with_warm_start_improves_on_a_cold_start_over_replans() {
     let history = HistoryWindow::filled_with(start());
     let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
     let mut planner = CemPlanner::<80, 8>::new(cfg, fsq).unwrap();
-    let first = planner.plan(&mut model, &history, &goal, &mut scratch, 5).unwrap();
+    let first = planner
+        .plan(&mut model, &history, &goal, &mut scratch, 5)
+        .unwrap();
     assert_eq!(first.elites.params, 8);
     // Warm start: the next plan starts from the refitted mean shifted by one step.
-    let warm = planner.plan(&mut model, &history, &goal, &mut scratch, 6).unwrap();
+    let warm = planner
+        .plan(&mut model, &history, &goal, &mut scratch, 6)
+        .unwrap();
     planner.reset();
-    let cold = planner.plan(&mut model, &history, &goal, &mut scratch, 6).unwrap();
-    assert_ne!(warm.actions, cold.actions, "the warm start must change the search");
-    assert!(warm.cost <= first.cost + 0.05, "warm {} first {}", warm.cost, first.cost);
+    let cold = planner
+        .plan(&mut model, &history, &goal, &mut scratch, 6)
+        .unwrap();
+    assert_ne!(
+        warm.actions, cold.actions,
+        "the warm start must change the search"
+    );
+    assert!(
+        warm.cost <= first.cost + 0.05,
+        "warm {} first {}",
+        warm.cost,
+        first.cost
+    );
     for a in first.actions() {
         assert!(cfg.bounds.contains(*a));
     }
@@ -120,7 +164,12 @@ fn joint_head_greedy_rollout_matches_the_factorized_head() {
         elites: 2,
         rollouts: 1,
         horizon: 2,
-        maskgit: MaskGitConfig { temperature: 0.0, gumbel_scale: 0.0, history_mask_ratio: 0.0, ..MaskGitConfig::paper(8) },
+        maskgit: MaskGitConfig {
+            temperature: 0.0,
+            gumbel_scale: 0.0,
+            history_mask_ratio: 0.0,
+            ..MaskGitConfig::paper(8)
+        },
         ..CemConfig::nwm(8)
     };
     let history = HistoryWindow::filled_with(start());
@@ -148,26 +197,45 @@ fn bad_inputs_are_errors_not_panics() {
     let mut partial = HistoryWindow::<8, 4>::new();
     partial.push(start());
     assert_eq!(
-        planner.plan(&mut model, &partial, &goal, &mut scratch, 0).unwrap_err(),
+        planner
+            .plan(&mut model, &partial, &goal, &mut scratch, 0)
+            .unwrap_err(),
         PlanError::HistoryNotFull { have: 1, need: 4 }
     );
     let full = HistoryWindow::filled_with(start());
     let bad_goal = TokenFrame::new([64_000; 8]);
-    assert!(matches!(planner.plan(&mut model, &full, &bad_goal, &mut scratch, 0), Err(PlanError::Token(_))));
+    assert!(matches!(
+        planner.plan(&mut model, &full, &bad_goal, &mut scratch, 0),
+        Err(PlanError::Token(_))
+    ));
     let bad_hist = HistoryWindow::filled_with([65_535; 8]);
-    assert!(matches!(planner.plan(&mut model, &bad_hist, &goal, &mut scratch, 0), Err(PlanError::Token(_))));
+    assert!(matches!(
+        planner.plan(&mut model, &bad_hist, &goal, &mut scratch, 0),
+        Err(PlanError::Token(_))
+    ));
 
     // A model with another history length than the planner's buffers.
-    let mut other: AnalyticWorldModel<8, 3, 8> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
+    let mut other: AnalyticWorldModel<8, 3, 8> =
+        AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
     assert_eq!(
-        planner.plan(&mut other, &full, &goal, &mut scratch, 0).unwrap_err(),
-        PlanError::ShapeMismatch { expected: 4, found: 3 }
+        planner
+            .plan(&mut other, &full, &goal, &mut scratch, 0)
+            .unwrap_err(),
+        PlanError::ShapeMismatch {
+            expected: 4,
+            found: 3
+        }
     );
     // A joint-head model with factorized-sized logits.
     let mut joint: Model<8> = AnalyticWorldModel::new(fsq, HeadKind::Joint, 4.0);
     assert_eq!(
-        planner.plan(&mut joint, &full, &goal, &mut scratch, 0).unwrap_err(),
-        PlanError::ShapeMismatch { expected: 39, found: 64_000 }
+        planner
+            .plan(&mut joint, &full, &goal, &mut scratch, 0)
+            .unwrap_err(),
+        PlanError::ShapeMismatch {
+            expected: 39,
+            found: 64_000
+        }
     );
 }
 
@@ -179,7 +247,16 @@ fn selftest_plan_fingerprint() {
     let mut model = selftest::model::<240>();
     let mut scratch = RolloutScratch::boxed();
     let plan = selftest::reference_plan(&mut planner, &mut model, &mut scratch).unwrap();
-    println!("plan8-selftest fingerprint {:016x} cost {:08x}", plan.fingerprint(), plan.cost.to_bits());
+    println!(
+        "plan8-selftest fingerprint {:016x} cost {:08x}",
+        plan.fingerprint(),
+        plan.cost.to_bits()
+    );
     // Pinned: a change here means plans changed on every target; update it deliberately.
-    assert_eq!(plan.fingerprint(), selftest::EXPECTED_FINGERPRINT, "got {:016x}", plan.fingerprint());
+    assert_eq!(
+        plan.fingerprint(),
+        selftest::EXPECTED_FINGERPRINT,
+        "got {:016x}",
+        plan.fingerprint()
+    );
 }

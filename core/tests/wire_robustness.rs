@@ -12,7 +12,11 @@ fn observation(i: u16) -> Message {
     for (k, v) in t.iter_mut().enumerate() {
         *v = i.wrapping_mul(31).wrapping_add(k as u16 * 7919) % 64_000;
     }
-    Message::Observation(Observation { seq: i, timestamp_ms: u32::from(i) * 250, tokens: Tokens::T8(TokenFrame::new(t)) })
+    Message::Observation(Observation {
+        seq: i,
+        timestamp_ms: u32::from(i) * 250,
+        tokens: Tokens::T8(TokenFrame::new(t)),
+    })
 }
 
 /// Encodes `count` observations; returns the stream and each frame's byte range.
@@ -56,10 +60,16 @@ fn check_contract(sent: u16, survivors: &[bool], received: &[Message]) {
         assert!(s < sent, "accepted a message that was never sent: {m:?}");
         assert_eq!(*m, observation(s), "accepted a corrupt frame");
     }
-    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "out of order or duplicated: {seqs:?}");
+    assert!(
+        seqs.windows(2).all(|w| w[0] < w[1]),
+        "out of order or duplicated: {seqs:?}"
+    );
     for (i, &alive) in survivors.iter().enumerate() {
         if alive {
-            assert!(seqs.contains(&(i as u16)), "intact frame {i} was not recovered");
+            assert!(
+                seqs.contains(&(i as u16)),
+                "intact frame {i} was not recovered"
+            );
         }
     }
 }
@@ -70,7 +80,10 @@ fn a_megabyte_of_random_bytes_yields_no_message() {
     let bytes: Vec<u8> = (0..1 << 20).map(|_| rng.next_u32() as u8).collect();
     let (ok, errors) = decode_all(&bytes);
     assert!(ok.is_empty(), "random bytes decoded as {ok:?}");
-    assert!(errors > 1000, "every delimited chunk is reported ({errors})");
+    assert!(
+        errors > 1000,
+        "every delimited chunk is reported ({errors})"
+    );
 }
 
 #[test]
@@ -90,7 +103,11 @@ fn bit_flips_never_yield_a_corrupt_frame_and_untouched_frames_survive() {
         .collect();
     let (ok, _) = decode_all(&bytes);
     check_contract(5000, &survivors, &ok);
-    assert!(ok.len() > 2000, "most frames survive 3000 flips in 5000 frames ({})", ok.len());
+    assert!(
+        ok.len() > 2000,
+        "most frames survive 3000 flips in 5000 frames ({})",
+        ok.len()
+    );
 }
 
 #[test]
@@ -156,7 +173,15 @@ fn duplicated_frames_decode_twice_and_identically() {
     out.extend_from_slice(&bytes[ranges[1].clone()]);
     let (ok, errors) = decode_all(&out);
     assert_eq!(errors, 0);
-    assert_eq!(ok, vec![observation(0), observation(1), observation(2), observation(1)]);
+    assert_eq!(
+        ok,
+        vec![
+            observation(0),
+            observation(1),
+            observation(2),
+            observation(1)
+        ]
+    );
 }
 
 proptest! {

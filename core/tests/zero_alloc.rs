@@ -48,7 +48,10 @@ fn a_whole_plan_allocates_nothing() {
     let v = std::hint::black_box(vec![1u8; 64]);
     COUNTING.store(false, Ordering::SeqCst);
     drop(v);
-    assert!(ALLOCS.swap(0, Ordering::SeqCst) > 0, "the counting allocator must see a Vec");
+    assert!(
+        ALLOCS.swap(0, Ordering::SeqCst) > 0,
+        "the counting allocator must see a Vec"
+    );
 
     // Everything the plan needs is created up front, as a board would at start-up.
     let mut planner = selftest::planner().unwrap();

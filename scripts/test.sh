@@ -1,0 +1,87 @@
+#!/usr/bin/env bash
+# plan8's test command (the README's second command; CI runs it through .ci/run).
+#
+# Installs what it needs on a fresh Debian machine (the ARM cross toolchain and QEMU), then:
+#   1. cargo fmt --check, clippy -D warnings (workspace and the Cortex-M4 firmware)
+#   2. the host tests of the whole workspace
+#   3. plan8-core for Cortex-M4F (thumbv7em-none-eabihf, no_std, no alloc) and the self-test
+#      firmware under qemu-system-arm (mps2-an386)
+#   4. plan8-core's tests for aarch64 Linux under qemu-user
+#   5. the self-test plan's fingerprint must be equal on x86_64, aarch64 and Cortex-M4
+#
+# Cargo's build outputs live outside the clone, in $PLAN8_CACHE (default ~/.cache/plan8), so
+# that reruns on the same machine reuse them. Set PLAN8_SKIP_CROSS=1 to run only steps 1-2.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+CACHE=${PLAN8_CACHE:-$HOME/.cache/plan8}
+mkdir -p "$CACHE"
+step() { printf '\n==> %s\n' "$*"; }
+
+# --- installs --------------------------------------------------------------------------------
+APT_PACKAGES=(rustc-web rust-web-src cargo-web rust-web-clippy gcc-arm-none-eabi binutils-arm-none-eabi
+              gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user qemu-system-arm)
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ] && [ "${PLAN8_SKIP_CROSS:-0}" != 1 ]; then
+  step "installing ${missing[*]}"
+  SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+rustup component list --installed 2>/dev/null | grep -q '^clippy' || rustup component add clippy rustfmt
+
+# --- host ------------------------------------------------------------------------------------
+export CARGO_TARGET_DIR="$CACHE/target-host"
+step "cargo fmt --check"
+cargo fmt --all --check
+(cd core/m4-selftest && cargo fmt --check)
+step "cargo clippy -D warnings"
+cargo clippy --workspace --all-targets --locked -- -D warnings
+step "host tests"
+cargo test --workspace --locked
+host_fp=$(cargo test -p plan8-core --locked --test planner selftest_plan_fingerprint -- --nocapture 2>/dev/null \
+          | grep -o 'plan8-selftest fingerprint [0-9a-f]* cost [0-9a-f]*' || true)
+[ -n "$host_fp" ] || { echo "host self-test printed no fingerprint" >&2; exit 1; }
+
+if [ "${PLAN8_SKIP_CROSS:-0}" = 1 ]; then
+  echo "PLAN8_SKIP_CROSS=1: skipping the Cortex-M4 and aarch64 steps"
+  exit 0
+fi
+
+# --- cross (Debian's rustc-web, whose std sources allow -Zbuild-std) --------------------------
+export RUSTC=/usr/bin/rustc RUSTDOC=/usr/bin/rustdoc RUSTC_BOOTSTRAP=1
+DEB_CARGO=/usr/bin/cargo
+step "plan8-core for thumbv7em-none-eabihf (no_std, no alloc)"
+CARGO_TARGET_DIR="$CACHE/target-thumb" $DEB_CARGO build -p plan8-core --locked -Zbuild-std=core \
+  --target thumbv7em-none-eabihf
+step "Cortex-M4 self-test firmware under qemu-system-arm (mps2-an386)"
+(cd core/m4-selftest && CARGO_TARGET_DIR="$CACHE/target-m4" $DEB_CARGO clippy --locked --release -- -D warnings)
+m4_out=$(cd core/m4-selftest && CARGO_TARGET_DIR="$CACHE/target-m4" timeout 600 $DEB_CARGO run --locked --release 2>&1) || {
+  echo "$m4_out"; echo "Cortex-M4 self-test failed" >&2; exit 1; }
+echo "$m4_out" | grep '^plan8-'
+arm-none-eabi-size "$CACHE/target-m4/thumbv7em-none-eabihf/release/plan8-m4-selftest"
+m4_fp=$(echo "$m4_out" | grep -o 'plan8-selftest fingerprint [0-9a-f]* cost [0-9a-f]*' || true)
+
+step "plan8-core tests for aarch64-unknown-linux-gnu under qemu-user"
+export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
+export CC_aarch64_unknown_linux_gnu=aarch64-linux-gnu-gcc
+export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu"
+if ! CARGO_TARGET_DIR="$CACHE/target-aarch64" $DEB_CARGO test --locked -Zbuild-std -p plan8-core \
+     --target aarch64-unknown-linux-gnu -- --nocapture >"$CACHE/aarch64-test.log" 2>&1; then
+  tail -n 60 "$CACHE/aarch64-test.log"
+  echo "aarch64 tests failed (whole log: $CACHE/aarch64-test.log)" >&2
+  exit 1
+fi
+grep -E '^test result|plan8-selftest' "$CACHE/aarch64-test.log" || true
+a64_fp=$(grep -o 'plan8-selftest fingerprint [0-9a-f]* cost [0-9a-f]*' "$CACHE/aarch64-test.log" | head -n1 || true)
+
+step "self-test plan fingerprints"
+printf '  x86_64     %s\n  aarch64    %s\n  cortex-m4  %s\n' "$host_fp" "$a64_fp" "$m4_fp"
+if [ -z "$a64_fp" ] || [ -z "$m4_fp" ] || [ "$host_fp" != "$a64_fp" ] || [ "$host_fp" != "$m4_fp" ]; then
+  echo "fingerprints differ: the same seed must give the same plan on every target" >&2
+  exit 1
+fi
+echo "all targets agree"
