@@ -90,13 +90,20 @@ fn main() -> ! {
         }
         Err(_) => fail("self-test plan failed"),
     }
-    loop {}
+    halt()
 }
 
 fn fail(why: &str) -> ! {
     hprintln!("plan8-m4 error: {}", why);
     debug::exit(debug::EXIT_FAILURE);
-    loop {}
+    halt()
+}
+
+/// Parks the core if the debugger did not end the run.
+fn halt() -> ! {
+    loop {
+        cortex_m::asm::wfi();
+    }
 }
 
 #[panic_handler]

@@ -1,0 +1,136 @@
+//! A dataset written to disk reads back identically, its `.npy` headers are what numpy
+//! expects, and its manifest describes it.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+
+use plan8_sim_host::dataset::{
+    DatasetConfig, FORMAT_NAME, FORMAT_VERSION, read_manifest, read_trajectory, record_trajectory,
+    write_dataset,
+};
+use plan8_sim_host::eval_split::{EvalSplit, EvalSplitConfig, split_from_dataset};
+use plan8_sim_host::{CameraConfig, Renderer, World};
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("plan8-sim-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Parses a `.npy` v1/v2 header by hand: (descr, fortran_order, shape, data offset).
+fn npy_header(bytes: &[u8]) -> (String, bool, Vec<u64>, usize) {
+    assert_eq!(&bytes[..6], b"\x93NUMPY", "magic");
+    let major = bytes[6];
+    let (len, start) = match major {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => panic!("unexpected npy version {v}"),
+    };
+    let header = std::str::from_utf8(&bytes[start..start + len]).unwrap();
+    assert!(header.ends_with('\n'));
+    assert_eq!((start + len) % 64, 0, "data must be 64-byte aligned");
+    let field = |key: &str| {
+        let i = header.find(key).unwrap() + key.len();
+        header[i..].trim_start_matches([':', ' ']).to_string()
+    };
+    let descr = field("'descr'");
+    let descr = descr.split('\'').nth(1).unwrap().to_string();
+    let fortran = field("'fortran_order'").starts_with("True");
+    let shape_text = field("'shape'");
+    let inner = &shape_text[1..shape_text.find(')').unwrap()];
+    let shape = inner
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    (descr, fortran, shape, start + len)
+}
+
+#[test]
+fn written_dataset_reads_back_identically_and_has_numpy_headers() {
+    let dir = scratch_dir("roundtrip");
+    let config = DatasetConfig {
+        seeds: 7..9,
+        trajectories_per_world: 2,
+        frames_per_trajectory: 20,
+        camera: CameraConfig::with_resolution(32, 24),
+        threads: 2,
+    };
+    let mut calls = std::sync::atomic::AtomicU64::new(0);
+    let manifest = write_dataset(&config, &dir, &|n| {
+        calls.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+    })
+    .unwrap();
+    assert_eq!(*calls.get_mut(), 80);
+    assert_eq!(manifest, read_manifest(&dir).unwrap());
+    assert_eq!(manifest.format, FORMAT_NAME);
+    assert_eq!(manifest.format_version, FORMAT_VERSION);
+    assert_eq!(manifest.total_frames, 80);
+    assert_eq!(manifest.dt_s, 0.25);
+    assert_eq!(manifest.conventions.action_units, ["m", "m", "rad"]);
+    let ids: Vec<&str> = manifest
+        .trajectories
+        .iter()
+        .map(|t| t.id.as_str())
+        .collect();
+    assert_eq!(
+        ids,
+        [
+            "w0000007_t000",
+            "w0000007_t001",
+            "w0000008_t000",
+            "w0000008_t001"
+        ]
+    );
+
+    let mut renderer = Renderer::new(config.camera).unwrap();
+    for entry in &manifest.trajectories {
+        let expected = record_trajectory(
+            &World::generate(entry.world_seed),
+            &mut renderer,
+            entry.index,
+            20,
+        )
+        .unwrap();
+        let back = read_trajectory(&dir, &manifest, entry).unwrap();
+        assert_eq!(back, expected);
+
+        let folder = dir.join(&entry.path);
+        let frames = std::fs::read(folder.join("frames.npy")).unwrap();
+        let (descr, fortran, shape, offset) = npy_header(&frames);
+        assert_eq!((descr.as_str(), fortran), ("|u1", false));
+        assert_eq!(shape, [20, 24, 32, 3]);
+        assert_eq!(&frames[offset..], &expected.frames[..]);
+
+        let poses = std::fs::read(folder.join("poses.npy")).unwrap();
+        let (descr, _, shape, offset) = npy_header(&poses);
+        assert_eq!((descr.as_str(), shape), ("<f4", vec![20, 3]));
+        let first_x = f32::from_le_bytes(poses[offset..offset + 4].try_into().unwrap());
+        assert_eq!(first_x, expected.poses[0].x_m);
+
+        let actions = std::fs::read(folder.join("actions.npy")).unwrap();
+        let (descr, _, shape, _) = npy_header(&actions);
+        assert_eq!((descr.as_str(), shape), ("<f4", vec![19, 3]));
+    }
+
+    // The evaluation split can be drawn from the files and survives a JSON round trip.
+    let split = split_from_dataset(&dir, &EvalSplitConfig::default()).unwrap();
+    assert_eq!(split.samples.len(), 4 * 4);
+    let path = dir.join("split.json");
+    split.write_json(&path).unwrap();
+    assert_eq!(EvalSplit::read_json(&path).unwrap(), split);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn reading_a_folder_without_a_manifest_names_the_missing_file() {
+    let dir = scratch_dir("missing");
+    std::fs::create_dir_all(&dir).unwrap();
+    let err = read_manifest(&dir).unwrap_err().to_string();
+    assert!(err.contains("manifest.json"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
