@@ -31,7 +31,9 @@ if [ ${#missing[@]} -gt 0 ] && [ "${PLAN8_SKIP_CROSS:-0}" != 1 ]; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
-rustup component list --installed 2>/dev/null | grep -q '^clippy' || rustup component add clippy rustfmt
+for c in clippy rustfmt; do
+  rustup component list --installed 2>/dev/null | grep -q "^$c" || { echo "rustup component $c is missing from this machine's toolchain" >&2; exit 1; }
+done
 
 # --- host ------------------------------------------------------------------------------------
 export CARGO_TARGET_DIR="$CACHE/target-host"
@@ -58,7 +60,7 @@ step "plan8-core for thumbv7em-none-eabihf (no_std, no alloc)"
 CARGO_TARGET_DIR="$CACHE/target-thumb" $DEB_CARGO build -p plan8-core --locked -Zbuild-std=core \
   --target thumbv7em-none-eabihf
 step "Cortex-M4 self-test firmware under qemu-system-arm (mps2-an386)"
-(cd core/m4-selftest && CARGO_TARGET_DIR="$CACHE/target-m4" $DEB_CARGO clippy --locked --release -- -D warnings)
+(cd core/m4-selftest && PATH=/usr/bin:$PATH CARGO_TARGET_DIR="$CACHE/target-m4" $DEB_CARGO clippy --locked --release -- -D warnings)
 m4_out=$(cd core/m4-selftest && CARGO_TARGET_DIR="$CACHE/target-m4" timeout 600 $DEB_CARGO run --locked --release 2>&1) || {
   echo "$m4_out"; echo "Cortex-M4 self-test failed" >&2; exit 1; }
 echo "$m4_out" | grep '^plan8-'

@@ -162,6 +162,20 @@ mod tests {
         assert!((mean - 0.577_215_66).abs() < 0.01, "mean {mean}");
     }
 
+    proptest::proptest! {
+        #[test]
+        fn any_seed_gives_in_range_draws(seed in proptest::num::u64::ANY, n in 1u32..=u32::MAX) {
+            let mut r = Rng::new(seed);
+            for _ in 0..64 {
+                proptest::prop_assert!(r.below(n) < n);
+                let u = r.uniform();
+                proptest::prop_assert!((0.0..1.0).contains(&u));
+                proptest::prop_assert!(r.gaussian().is_finite());
+                proptest::prop_assert!(r.gumbel().is_finite());
+            }
+        }
+    }
+
     #[test]
     fn below_is_in_range() {
         let mut r = Rng::new(5);

@@ -168,3 +168,63 @@ fn model_errors_and_oversized_batches_are_reported() {
         })
     ));
 }
+
+/// A model whose logits are whatever the test says, NaN and infinities included.
+struct Arbitrary(Vec<f32>);
+
+impl WorldModel for Arbitrary {
+    type Error = ();
+    fn tokens(&self) -> usize {
+        8
+    }
+    fn history_len(&self) -> usize {
+        4
+    }
+    fn head(&self) -> HeadKind {
+        HeadKind::Factorized
+    }
+    fn set_context(&mut self, _: &[u16], _: &[Action]) -> Result<(), ()> {
+        Ok(())
+    }
+    fn predict(&mut self, _: &[u16], logits: &mut [f32]) -> Result<(), ()> {
+        for (o, v) in logits.iter_mut().zip(self.0.iter().cycle()) {
+            *o = *v;
+        }
+        Ok(())
+    }
+}
+
+fn logit() -> impl proptest::strategy::Strategy<Value = f32> {
+    use proptest::prelude::*;
+    prop_oneof![
+        8 => -50.0f32..50.0,
+        1 => Just(f32::NAN),
+        1 => Just(f32::INFINITY),
+        1 => Just(f32::NEG_INFINITY),
+        1 => Just(f32::MAX),
+    ]
+}
+
+proptest::proptest! {
+    #[test]
+    fn any_logits_and_schedule_give_valid_tokens_and_s_calls(
+        logits in proptest::collection::vec(logit(), 1..200),
+        steps in 1u8..12,
+        linear in proptest::bool::ANY,
+        temperature in 0.0f32..3.0,
+        seed in proptest::num::u64::ANY,
+    ) {
+        let schedule = if linear { MaskSchedule::Linear } else { MaskSchedule::Cosine };
+        let cfg = MaskGitConfig { steps, schedule, temperature, ..MaskGitConfig::paper(8) };
+        let sampler = MaskGitSampler::new(cfg, Fsq::default_levels());
+        let mut s = scratch(4);
+        for i in 0..4 {
+            s.rngs[i] = Rng::new(seed ^ i as u64);
+        }
+        let calls = sampler.sample(&mut Arbitrary(logits), &mut s, 4).unwrap();
+        proptest::prop_assert_eq!(calls, u32::from(steps));
+        for t in &s.targets {
+            proptest::prop_assert!(t.iter().all(|&x| x < MASK), "{:?}", t);
+        }
+    }
+}

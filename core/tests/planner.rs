@@ -260,3 +260,38 @@ fn selftest_plan_fingerprint() {
         plan.fingerprint()
     );
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 24, ..Default::default() })]
+
+    #[test]
+    fn any_seed_and_initial_gaussian_give_a_bounded_finite_plan(
+        seed in proptest::num::u64::ANY,
+        mx in -10.0f32..10.0, my in -10.0f32..10.0, myaw in -3.0f32..3.0,
+        sx in 0.0f32..5.0, sy in 0.0f32..5.0, syaw in 0.0f32..2.0,
+        per_step in proptest::bool::ANY,
+    ) {
+        let fsq = Fsq::default_levels();
+        let cfg = CemConfig {
+            population: 16,
+            rollouts: 2,
+            parametrisation: if per_step { Parametrisation::PerStep { warm_start: true } } else { Parametrisation::StraightLine },
+            init_mean: Action::new(mx, my, myaw),
+            init_std: Action::new(sx, sy, syaw),
+            ..CemConfig::nwm(8)
+        };
+        let mut model: Model<32> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
+        let goal = line_goal(&model, 1.0, 0.2, 0.1);
+        let history = HistoryWindow::filled_with(start());
+        let mut scratch = RolloutScratch::<8, 4, 32, 39>::boxed();
+        let mut planner = CemPlanner::<16, 8>::new(cfg, fsq).unwrap();
+        for k in 0..2 {
+            let plan = planner.plan(&mut model, &history, &goal, &mut scratch, seed.wrapping_add(k)).unwrap();
+            proptest::prop_assert!(plan.cost.is_finite() && plan.cost >= 0.0);
+            proptest::prop_assert!(plan.elites.cost_min <= plan.elites.cost_max);
+            for a in plan.actions() {
+                proptest::prop_assert!(cfg.bounds.contains(*a), "{:?}", a);
+            }
+        }
+    }
+}

@@ -6,6 +6,14 @@ use std::path::PathBuf;
 /// what was found.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// A `--link-faults` or link specification that cannot be parsed.
+    #[error("invalid link spec `{spec}`: {reason}")]
+    InvalidLinkSpec {
+        /// The text given.
+        spec: String,
+        /// What is wrong and what is expected.
+        reason: String,
+    },
     /// A camera resolution outside the supported range.
     #[error("camera resolution must be between 8x8 and 1024x1024 pixels, got {width}x{height}")]
     InvalidResolution {

@@ -42,6 +42,7 @@ pub mod eval_split;
 pub mod explore;
 mod font;
 pub mod frame;
+pub mod link;
 pub mod metrics;
 pub mod render;
 pub mod rng;

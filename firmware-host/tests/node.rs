@@ -1,0 +1,318 @@
+//! The planner node's state machine, driven by a scripted camera over an in-memory link, with
+//! the analytic world model and a clock the test moves by hand.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::cell::Cell;
+use std::rc::Rc;
+
+use plan8_core::analytic::AnalyticWorldModel;
+use plan8_core::maskgit::RolloutScratch;
+use plan8_core::wire::{
+    self, FaultCode, FrameDecoder, Goal, Hello, MAX_FRAME_LEN, Message, Observation,
+    PROTOCOL_VERSION, PlanStatus, Role, Tokens,
+};
+use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame, selftest};
+use plan8_firmware_host::{Clock, LinkState, NodeConfig, PlannerNode};
+
+const TOKENIZER: u64 = 0x1234_5678_9abc_def0;
+
+#[derive(Clone)]
+struct TestClock(Rc<Cell<u64>>);
+
+impl Clock for TestClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.get()
+    }
+}
+
+type Node = PlannerNode<
+    AnalyticWorldModel<8, 4, 48>,
+    Box<RolloutScratch<8, 4, 48, 39>>,
+    TestClock,
+    8,
+    4,
+    48,
+    39,
+    16,
+    8,
+>;
+
+fn node() -> (Node, Rc<Cell<u64>>) {
+    let fsq = Fsq::default_levels();
+    let time = Rc::new(Cell::new(1_000_000));
+    let cem = CemConfig {
+        population: 16,
+        ..CemConfig::nwm(8)
+    };
+    let model = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
+    let n = Node::new(
+        NodeConfig::new(fsq, TOKENIZER),
+        cem,
+        model,
+        RolloutScratch::boxed(),
+        TestClock(time.clone()),
+    )
+    .unwrap();
+    (n, time)
+}
+
+fn frame(m: &Message) -> Vec<u8> {
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    wire::encode(m, &mut buf).unwrap().to_vec()
+}
+
+fn decode(bytes: &[u8]) -> Vec<Message> {
+    let mut d = FrameDecoder::<MAX_FRAME_LEN>::new();
+    bytes
+        .iter()
+        .filter_map(|&b| d.feed(b))
+        .map(|r| r.unwrap())
+        .collect()
+}
+
+fn camera_hello(tokens: u8, id: u64) -> Message {
+    let mut levels = heapless::Vec::new();
+    levels.extend_from_slice(&[8, 8, 8, 5, 5, 5]).unwrap();
+    Message::Hello(Hello {
+        protocol_version: PROTOCOL_VERSION,
+        role: Role::Camera,
+        token_count: tokens,
+        levels,
+        tokenizer_id: id,
+    })
+}
+
+fn obs(seq: u16, tokens: [u16; 8]) -> Message {
+    Message::Observation(Observation {
+        seq,
+        timestamp_ms: u32::from(seq) * 250,
+        tokens: Tokens::T8(TokenFrame::new(tokens)),
+    })
+}
+
+/// Sends `m` to the node and returns what it answered.
+fn exchange(n: &mut Node, m: &Message) -> Vec<Message> {
+    let mut out = Vec::new();
+    n.on_bytes(&frame(m), &mut out).unwrap();
+    decode(&out)
+}
+
+fn ready_node() -> (Node, Rc<Cell<u64>>) {
+    let (mut n, t) = node();
+    let mut out = Vec::new();
+    n.start(&mut out).unwrap();
+    let replies = exchange(&mut n, &camera_hello(8, TOKENIZER));
+    assert!(
+        matches!(&replies[..], [Message::Hello(h)] if h.role == Role::Planner && h.tokenizer_id == TOKENIZER)
+    );
+    assert_eq!(n.state(), LinkState::Ready);
+    (n, t)
+}
+
+fn action(m: &[Message]) -> (u16, PlanStatus, usize) {
+    match m {
+        [Message::Action(a)] => (a.answers_seq, a.status, a.actions.len()),
+        other => panic!("expected one Action, got {other:?}"),
+    }
+}
+
+#[test]
+fn handshake_then_history_fills_then_every_observation_is_planned() {
+    let (mut n, t) = ready_node();
+    let start = selftest::start_frame(&Fsq::default_levels());
+    assert_eq!(
+        action(&exchange(&mut n, &obs(1, start))),
+        (1, PlanStatus::NoGoal, 0)
+    );
+    let goal = Message::Goal(Goal {
+        goal_id: 9,
+        tokens: Tokens::T8(TokenFrame::new(start)),
+    });
+    assert!(exchange(&mut n, &goal).is_empty());
+    // The first observation counted too: three more fill the window of four.
+    assert_eq!(
+        action(&exchange(&mut n, &obs(2, start))),
+        (2, PlanStatus::HistoryFilling, 0)
+    );
+    assert_eq!(
+        action(&exchange(&mut n, &obs(3, start))),
+        (3, PlanStatus::HistoryFilling, 0)
+    );
+    t.set(t.get() + 250_000);
+    let (seq, status, steps) = action(&exchange(&mut n, &obs(4, start)));
+    assert_eq!((seq, status, steps), (4, PlanStatus::Planned, 8));
+    assert_eq!(n.stats().plans, 1);
+    assert_eq!(n.history_len(), 4);
+}
+
+#[test]
+fn mismatched_handshakes_are_refused_with_the_fault_that_names_them() {
+    let (mut n, _) = node();
+    let wrong_id = exchange(&mut n, &camera_hello(8, TOKENIZER ^ 1));
+    assert!(matches!(&wrong_id[..], [Message::Fault(f)] if f.code == FaultCode::TokenizerId));
+    let wrong_n = exchange(&mut n, &camera_hello(16, TOKENIZER));
+    assert!(
+        matches!(&wrong_n[..], [Message::Fault(f)] if f.code == FaultCode::TokenCount && f.detail == 16)
+    );
+    let mut other_levels = camera_hello(8, TOKENIZER);
+    if let Message::Hello(h) = &mut other_levels {
+        h.levels.pop();
+    }
+    assert!(
+        matches!(&exchange(&mut n, &other_levels)[..], [Message::Fault(f)] if f.code == FaultCode::Levels)
+    );
+    let mut old = camera_hello(8, TOKENIZER);
+    if let Message::Hello(h) = &mut old {
+        h.protocol_version = 0;
+    }
+    assert!(
+        matches!(&exchange(&mut n, &old)[..], [Message::Fault(f)] if f.code == FaultCode::ProtocolVersion)
+    );
+    assert_eq!(n.state(), LinkState::AwaitingHello);
+    // Before a valid handshake, observations are refused.
+    let refused = exchange(&mut n, &obs(1, [0; 8]));
+    assert!(matches!(&refused[..], [Message::Fault(f)] if f.code == FaultCode::Unexpected));
+    assert_eq!(n.history_len(), 0);
+}
+
+#[test]
+fn out_of_range_and_wrong_count_tokens_are_refused_and_not_kept() {
+    let (mut n, _) = ready_node();
+    let bad = exchange(&mut n, &obs(1, [64_000, 0, 0, 0, 0, 0, 0, 0]));
+    assert!(
+        matches!(&bad[..], [Message::Fault(f)] if f.code == FaultCode::TokenOutOfRange && f.detail == 64_000)
+    );
+    let sixteen = Message::Observation(Observation {
+        seq: 2,
+        timestamp_ms: 0,
+        tokens: Tokens::T16(TokenFrame::new([0; 16])),
+    });
+    assert!(
+        matches!(&exchange(&mut n, &sixteen)[..], [Message::Fault(f)] if f.code == FaultCode::TokenCount)
+    );
+    assert_eq!(n.history_len(), 0);
+    assert_eq!(n.stats().observations, 0);
+}
+
+#[test]
+fn stale_observations_give_one_safe_stop_and_fresh_ones_recover() {
+    let (mut n, t) = ready_node();
+    let start = selftest::start_frame(&Fsq::default_levels());
+    exchange(
+        &mut n,
+        &Message::Goal(Goal {
+            goal_id: 1,
+            tokens: Tokens::T8(TokenFrame::new(start)),
+        }),
+    );
+    for s in 1..=4 {
+        exchange(&mut n, &obs(s, start));
+    }
+    assert_eq!(n.stats().plans, 1);
+    // The camera goes quiet for 1.2 s but keeps the link alive with heartbeats.
+    t.set(t.get() + 1_200_000);
+    let mut out = Vec::new();
+    n.on_bytes(
+        &frame(&Message::Heartbeat(wire::Heartbeat { uptime_ms: 5 })),
+        &mut out,
+    )
+    .unwrap();
+    n.poll(&mut out).unwrap();
+    n.poll(&mut out).unwrap();
+    let stops: Vec<_> = decode(&out)
+        .into_iter()
+        .filter_map(|m| {
+            if let Message::Action(a) = m {
+                Some((a.answers_seq, a.status))
+            } else {
+                None
+            }
+        })
+        .collect();
+    assert_eq!(
+        stops,
+        vec![(4, PlanStatus::StaleObservation)],
+        "exactly one safe stop"
+    );
+    assert_eq!(n.history_len(), 0, "stale history is dropped");
+    // Fresh observations: the window refills, then planning resumes.
+    for s in 5..=7 {
+        assert_eq!(
+            action(&exchange(&mut n, &obs(s, start))).1,
+            PlanStatus::HistoryFilling
+        );
+    }
+    assert_eq!(
+        action(&exchange(&mut n, &obs(8, start))).1,
+        PlanStatus::Planned
+    );
+}
+
+#[test]
+fn silence_past_the_link_timeout_drops_the_handshake_and_the_node_greets_again() {
+    let (mut n, t) = ready_node();
+    exchange(&mut n, &obs(1, [5; 8]));
+    t.set(t.get() + 3_100_000);
+    let mut out = Vec::new();
+    n.poll(&mut out).unwrap();
+    assert_eq!(n.state(), LinkState::AwaitingHello);
+    assert_eq!(n.stats().link_downs, 1);
+    assert_eq!(n.history_len(), 0);
+    assert!(
+        decode(&out).iter().any(|m| matches!(m, Message::Hello(_))),
+        "greets again"
+    );
+    // The camera comes back.
+    let back = exchange(&mut n, &camera_hello(8, TOKENIZER));
+    assert!(matches!(&back[..], [Message::Hello(_)]));
+    assert_eq!(n.state(), LinkState::Ready);
+}
+
+#[test]
+fn corrupt_bytes_are_counted_and_the_next_good_frame_is_handled() {
+    let (mut n, _) = ready_node();
+    let mut out = Vec::new();
+    let mut bytes = vec![0x13, 0x37, 0xff, 0x00, 0x42, 0x00];
+    let mut good = frame(&obs(1, [5; 8]));
+    let mut flipped = good.clone();
+    flipped[3] ^= 0x10;
+    bytes.append(&mut flipped);
+    bytes.append(&mut good);
+    n.on_bytes(&bytes, &mut out).unwrap();
+    assert_eq!(n.stats().frames_rejected, 3);
+    assert_eq!(n.stats().observations, 1);
+    assert_eq!(action(&decode(&out)).0, 1);
+}
+
+#[test]
+fn heartbeats_are_sent_on_their_period_once_ready() {
+    let (mut n, t) = ready_node();
+    let mut out = Vec::new();
+    n.poll(&mut out).unwrap();
+    assert!(decode(&out).is_empty());
+    t.set(t.get() + 600_000);
+    n.poll(&mut out).unwrap();
+    assert!(matches!(&decode(&out)[..], [Message::Heartbeat(_)]));
+}
+
+#[test]
+fn a_model_that_does_not_fit_the_node_is_refused_at_construction() {
+    let fsq = Fsq::default_levels();
+    let t = TestClock(Rc::new(Cell::new(0)));
+    let joint = AnalyticWorldModel::<8, 4, 48>::new(fsq, HeadKind::Joint, 4.0);
+    let r = Node::new(
+        NodeConfig::new(fsq, 1),
+        CemConfig {
+            population: 16,
+            ..CemConfig::nwm(8)
+        },
+        joint,
+        RolloutScratch::boxed(),
+        t,
+    );
+    let err = r.err().unwrap();
+    assert_eq!(
+        err.to_string(),
+        "world model logits per token: the node needs 39, the model has 64000"
+    );
+}
