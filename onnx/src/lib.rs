@@ -1,11 +1,68 @@
 //! # plan8-onnx
 //!
-//! Runs plan8's encoder and world-model exports with tract-onnx, checks their metadata contract
-//! at load time and implements `plan8_core::world_model::WorldModel` on top of them.
+//! Runs plan8's exported models with tract-onnx: the encoder (camera bytes → tokens, with FSQ
+//! from `plan8-core`) and the world model, which implements
+//! [`plan8_core::world_model::WorldModel`] so that the CEM planner can drive it. Every model is
+//! checked against the contract of `onnx/CONTRACT.md` when it is loaded — metadata, tensor
+//! names, types and shapes, and the tokenizer id shared by encoder and world model — and the
+//! errors name the file, the tensor or key, what was expected and what was found. Loading
+//! follows tract's stages once, at start-up (decode → check → set input facts → optimise →
+//! plan); the hot path only runs.
 //!
-//! Not yet built: this crate only reserves its place in the workspace. The runtime arrives with
-//! the "Runtime and links" issue; the models it runs with the "Models" issue.
+//! Not here: training and export (Python, `onnx/python/`), the planner node and links.
 #![deny(missing_docs)]
 
-/// Tokens per frame that plan8's shipped models produce (8 or 16).
-pub const SUPPORTED_TOKEN_COUNTS: [usize; 2] = [8, 16];
+pub mod contract;
+pub mod encoder;
+pub mod error;
+pub mod world_model;
+
+pub use contract::{ModelInfo, ModelKind};
+pub use encoder::Encoder;
+pub use error::{ModelError, Result};
+pub use world_model::OnnxWorldModel;
+
+use std::path::Path;
+
+/// Loads an encoder and a world model and checks that they belong together (same tokenizer
+/// id, tokens per frame and FSQ levels).
+pub fn load_pair(encoder: &Path, world_model: &Path) -> Result<(Encoder, OnnxWorldModel)> {
+    let enc = Encoder::load(encoder)?;
+    let wm = OnnxWorldModel::load(world_model)?;
+    check_pair(enc.info(), wm.info())?;
+    Ok((enc, wm))
+}
+
+/// Checks that a world model consumes the tokens an encoder makes.
+pub fn check_pair(enc: &ModelInfo, wm: &ModelInfo) -> Result<()> {
+    let incompatible = |what, expected: String, found: String| ModelError::Incompatible {
+        encoder: enc.path.clone(),
+        world_model: wm.path.clone(),
+        what,
+        expected,
+        found,
+    };
+    if enc.tokens != wm.tokens {
+        return Err(incompatible(
+            "plan8.tokens",
+            enc.tokens.to_string(),
+            wm.tokens.to_string(),
+        ));
+    }
+    if enc.levels != wm.levels {
+        return Err(incompatible(
+            "plan8.levels",
+            format!("{:?}", enc.levels),
+            format!("{:?}", wm.levels),
+        ));
+    }
+    if enc.tokenizer_id != wm.tokenizer_id {
+        return Err(ModelError::TokenizerMismatch {
+            encoder: enc.path.clone(),
+            encoder_id: enc.tokenizer_id,
+            world_model: wm.path.clone(),
+            world_model_id: wm.tokenizer_id,
+        });
+    }
+    Ok(())
+}

@@ -1,0 +1,354 @@
+//! The model contract (`onnx/CONTRACT.md`): metadata keys and tensor signatures, checked on
+//! the ONNX protobuf before tract sees the graph.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use plan8_core::{Fsq, HeadKind};
+use tract_onnx::pb;
+
+use crate::error::{ModelError, Result};
+
+/// Version of the contract this crate implements.
+pub const CONTRACT_VERSION: &str = "1";
+
+/// Which graph a file holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModelKind {
+    /// Camera bytes → pre-quantisation latents.
+    Encoder,
+    /// History, action, targets → logits.
+    WorldModel,
+}
+
+impl ModelKind {
+    fn as_str(self) -> &'static str {
+        match self {
+            ModelKind::Encoder => "encoder",
+            ModelKind::WorldModel => "world_model",
+        }
+    }
+}
+
+/// The metadata of a model, parsed and checked.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelInfo {
+    /// The file.
+    pub path: PathBuf,
+    /// Which graph.
+    pub kind: ModelKind,
+    /// FSQ levels.
+    pub levels: Vec<u8>,
+    /// The FSQ built from them.
+    pub fsq: Fsq,
+    /// Tokens per frame.
+    pub tokens: usize,
+    /// Camera image `(height, width)` (encoders).
+    pub image: Option<(usize, usize)>,
+    /// History frames (world models).
+    pub history: Option<usize>,
+    /// Classifier head (world models).
+    pub head: Option<HeadKind>,
+    /// Tokenizer id.
+    pub tokenizer_id: u64,
+    /// `f32` or `int8`.
+    pub precision: String,
+}
+
+/// One dimension of an expected tensor shape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dim {
+    /// The symbolic batch dimension (any symbol or size).
+    Batch,
+    /// A fixed size.
+    Fixed(usize),
+}
+
+fn meta_err(
+    path: &Path,
+    key: &'static str,
+    expected: impl Into<String>,
+    found: impl Into<String>,
+) -> ModelError {
+    ModelError::Metadata {
+        path: path.to_path_buf(),
+        key,
+        expected: expected.into(),
+        found: found.into(),
+    }
+}
+
+fn get<'a>(
+    m: &'a HashMap<String, String>,
+    path: &Path,
+    key: &'static str,
+    expected: &str,
+) -> Result<&'a str> {
+    m.get(key)
+        .map(String::as_str)
+        .ok_or_else(|| meta_err(path, key, expected, "missing"))
+}
+
+fn parse_num<T: std::str::FromStr>(
+    m: &HashMap<String, String>,
+    path: &Path,
+    key: &'static str,
+    expected: &str,
+) -> Result<T> {
+    let v = get(m, path, key, expected)?;
+    v.trim()
+        .parse()
+        .map_err(|_| meta_err(path, key, expected, format!("`{v}`")))
+}
+
+impl ModelInfo {
+    /// Parses and checks the `plan8.*` metadata of `proto` for a model of `kind`.
+    pub fn from_proto(path: &Path, proto: &pb::ModelProto, kind: ModelKind) -> Result<Self> {
+        let m: HashMap<String, String> = proto
+            .metadata_props
+            .iter()
+            .map(|p| (p.key.clone(), p.value.clone()))
+            .collect();
+        let contract = get(&m, path, "plan8.contract", CONTRACT_VERSION)?;
+        if contract != CONTRACT_VERSION {
+            return Err(meta_err(
+                path,
+                "plan8.contract",
+                CONTRACT_VERSION,
+                format!("`{contract}`"),
+            ));
+        }
+        let k = get(&m, path, "plan8.kind", kind.as_str())?;
+        if k != kind.as_str() {
+            return Err(meta_err(
+                path,
+                "plan8.kind",
+                format!("`{}`", kind.as_str()),
+                format!("`{k}`"),
+            ));
+        }
+        let levels_s = get(
+            &m,
+            path,
+            "plan8.levels",
+            "comma-separated FSQ levels such as 8,8,8,5,5,5",
+        )?;
+        let levels: Vec<u8> = levels_s
+            .split(',')
+            .map(|x| x.trim().parse::<u8>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| {
+                meta_err(
+                    path,
+                    "plan8.levels",
+                    "comma-separated FSQ levels such as 8,8,8,5,5,5",
+                    format!("`{levels_s}`"),
+                )
+            })?;
+        let fsq = Fsq::new(&levels).map_err(|e| {
+            meta_err(
+                path,
+                "plan8.levels",
+                "a valid FSQ level list",
+                format!("`{levels_s}` ({e})"),
+            )
+        })?;
+        let tokens: usize = parse_num(&m, path, "plan8.tokens", "8 or 16")?;
+        if !(1..=64).contains(&tokens) {
+            return Err(meta_err(
+                path,
+                "plan8.tokens",
+                "1 to 64 tokens per frame",
+                tokens.to_string(),
+            ));
+        }
+        let id_s = get(&m, path, "plan8.tokenizer_id", "16 hex digits")?;
+        let tokenizer_id = u64::from_str_radix(id_s.trim(), 16)
+            .ok()
+            .filter(|_| id_s.trim().len() == 16)
+            .ok_or_else(|| {
+                meta_err(
+                    path,
+                    "plan8.tokenizer_id",
+                    "16 hex digits",
+                    format!("`{id_s}`"),
+                )
+            })?;
+        let precision = m
+            .get("plan8.precision")
+            .cloned()
+            .unwrap_or_else(|| "f32".into());
+        let mut info = ModelInfo {
+            path: path.to_path_buf(),
+            kind,
+            levels,
+            fsq,
+            tokens,
+            image: None,
+            history: None,
+            head: None,
+            tokenizer_id,
+            precision,
+        };
+        match kind {
+            ModelKind::Encoder => {
+                let s = get(&m, path, "plan8.image", "HxW such as 64x64")?;
+                let parsed = s
+                    .split_once('x')
+                    .and_then(|(h, w)| Some((h.trim().parse().ok()?, w.trim().parse().ok()?)));
+                match parsed {
+                    Some((h, w)) if h > 0 && w > 0 => info.image = Some((h, w)),
+                    _ => {
+                        return Err(meta_err(
+                            path,
+                            "plan8.image",
+                            "HxW such as 64x64",
+                            format!("`{s}`"),
+                        ));
+                    }
+                }
+            }
+            ModelKind::WorldModel => {
+                let h: usize = parse_num(
+                    &m,
+                    path,
+                    "plan8.history",
+                    "the number of history frames, e.g. 4",
+                )?;
+                if h == 0 {
+                    return Err(meta_err(path, "plan8.history", "at least 1", "0"));
+                }
+                info.history = Some(h);
+                info.head = Some(
+                    match get(&m, path, "plan8.head", "`factorized` or `joint`")? {
+                        "factorized" => HeadKind::Factorized,
+                        "joint" => HeadKind::Joint,
+                        other => {
+                            return Err(meta_err(
+                                path,
+                                "plan8.head",
+                                "`factorized` or `joint`",
+                                format!("`{other}`"),
+                            ));
+                        }
+                    },
+                );
+            }
+        }
+        Ok(info)
+    }
+}
+
+fn type_name(t: i32) -> String {
+    pb::tensor_proto::DataType::try_from(t)
+        .map(|d| d.as_str_name().to_lowercase())
+        .unwrap_or_else(|_| format!("type {t}"))
+}
+
+fn describe(dims: &[Dim]) -> String {
+    let v: Vec<String> = dims
+        .iter()
+        .map(|d| match d {
+            Dim::Batch => "B".into(),
+            Dim::Fixed(n) => n.to_string(),
+        })
+        .collect();
+    format!("[{}]", v.join(", "))
+}
+
+/// Checks that the graph has exactly one tensor named `name` among its inputs (or outputs)
+/// with element type `elem` and shape `dims`.
+pub fn expect_tensor(
+    path: &Path,
+    graph: &pb::GraphProto,
+    output: bool,
+    name: &str,
+    elem: pb::tensor_proto::DataType,
+    dims: &[Dim],
+) -> Result<()> {
+    let initializers: Vec<&str> = graph.initializer.iter().map(|t| t.name.as_str()).collect();
+    let list: Vec<&pb::ValueInfoProto> = if output {
+        graph.output.iter().collect()
+    } else {
+        graph
+            .input
+            .iter()
+            .filter(|v| !initializers.contains(&v.name.as_str()))
+            .collect()
+    };
+    let side = if output { "output" } else { "input" };
+    let expected = format!(
+        "{side} of type {} and shape {}",
+        type_name(elem as i32),
+        describe(dims)
+    );
+    let err = |found: String| ModelError::Tensor {
+        path: path.to_path_buf(),
+        tensor: name.to_string(),
+        expected: expected.clone(),
+        found,
+    };
+    let Some(v) = list.iter().find(|v| v.name == name) else {
+        let names: Vec<&str> = list.iter().map(|v| v.name.as_str()).collect();
+        return Err(err(format!(
+            "no such {side} (the graph's {side}s are {names:?})"
+        )));
+    };
+    let Some(pb::type_proto::Value::TensorType(t)) =
+        v.r#type.as_ref().and_then(|t| t.value.as_ref())
+    else {
+        return Err(err("a value that is not a tensor".into()));
+    };
+    let shape: Vec<String> = t
+        .shape
+        .as_ref()
+        .map(|s| {
+            s.dim
+                .iter()
+                .map(|d| match &d.value {
+                    Some(pb::tensor_shape_proto::dimension::Value::DimValue(n)) => n.to_string(),
+                    Some(pb::tensor_shape_proto::dimension::Value::DimParam(p)) => p.clone(),
+                    None => "?".into(),
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let found = format!(
+        "type {} and shape [{}]",
+        type_name(t.elem_type),
+        shape.join(", ")
+    );
+    if t.elem_type != elem as i32 || shape.len() != dims.len() {
+        return Err(err(found));
+    }
+    for (d, s) in dims.iter().zip(&shape) {
+        if let Dim::Fixed(n) = d
+            && s != &n.to_string()
+        {
+            return Err(err(found));
+        }
+    }
+    Ok(())
+}
+
+/// Reads and decodes an ONNX file, with errors that name it.
+pub fn read_proto(path: &Path) -> Result<pb::ModelProto> {
+    use tract_onnx::prelude::Framework;
+    let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let proto = tract_onnx::onnx()
+        .proto_model_for_read(&mut bytes.as_slice())
+        .map_err(|e| ModelError::NotOnnx {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+    if proto.graph.is_none() {
+        return Err(ModelError::NotOnnx {
+            path: path.to_path_buf(),
+            reason: "no graph in the file".into(),
+        });
+    }
+    Ok(proto)
+}
