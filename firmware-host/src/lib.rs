@@ -6,12 +6,17 @@
 //! rollout buffers; it handshakes with the camera node, keeps the history window, plans on
 //! observations, and stops the robot safely when observations go stale or the link drops.
 //!
-//! Not here (yet): the `plan8-planner` host binary (serial port, pty, TCP, stdio) and the tract
-//! runtime that runs a trained world model; they arrive with the "Runtime and links" issue.
+//! With the `host` feature (default) it also has [`link`] (serial port, pty, TCP, stdio) for
+//! the `plan8-planner` binary, which runs a trained world model through `plan8-onnx`.
+//! Without default features the node builds for `no_std` targets.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(missing_docs)]
 
+#[cfg(feature = "host")]
+pub mod link;
 pub mod node;
+#[cfg(feature = "host")]
+pub mod serve;
 
 pub use node::{Clock, LinkState, NodeConfig, NodeError, NodeSetupError, NodeStats, PlannerNode};
 

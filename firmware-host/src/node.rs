@@ -16,10 +16,11 @@
 //!    answers with an `Action` tagged with the observation's sequence number: a plan, or a stop
 //!    saying why (no goal yet, history still filling, planner error).
 //! 4. Timers: `Heartbeat` every `heartbeat_every_ms`; when the newest observation is older than
-//!    `stale_after_ms` the node sends one safe-stop `Action` (`StaleObservation`) and clears the
-//!    history, which then refills from fresh observations; when nothing at all was heard for
-//!    `link_timeout_ms`, or the caller reports the link down, the node forgets the handshake
-//!    and greets again.
+//!    `stale_after_ms` the node sends one safe-stop `Action` (`StaleObservation`); the history
+//!    is kept (the robot stands still while it waits, so its last frames still describe where
+//!    it is) and the next fresh observation is planned for at once. When nothing at all was
+//!    heard for `link_timeout_ms`, or the caller reports the link down, the node forgets the
+//!    handshake and the history and greets again.
 
 use core::borrow::BorrowMut;
 
@@ -548,7 +549,6 @@ where
                 });
                 if let Some((seq, _)) = stale {
                     self.stale_reported = true;
-                    self.history.clear();
                     self.stop(out, seq, PlanStatus::StaleObservation)?;
                 }
             }

@@ -195,7 +195,7 @@ fn out_of_range_and_wrong_count_tokens_are_refused_and_not_kept() {
 }
 
 #[test]
-fn stale_observations_give_one_safe_stop_and_fresh_ones_recover() {
+fn stale_observations_give_one_safe_stop_and_the_next_fresh_one_is_planned() {
     let (mut n, t) = ready_node();
     let start = selftest::start_frame(&Fsq::default_levels());
     exchange(
@@ -234,18 +234,17 @@ fn stale_observations_give_one_safe_stop_and_fresh_ones_recover() {
         vec![(4, PlanStatus::StaleObservation)],
         "exactly one safe stop"
     );
-    assert_eq!(n.history_len(), 0, "stale history is dropped");
-    // Fresh observations: the window refills, then planning resumes.
-    for s in 5..=7 {
-        assert_eq!(
-            action(&exchange(&mut n, &obs(s, start))).1,
-            PlanStatus::HistoryFilling
-        );
-    }
     assert_eq!(
-        action(&exchange(&mut n, &obs(8, start))).1,
+        n.history_len(),
+        4,
+        "the robot stood still: its history is kept"
+    );
+    // The next fresh observation is planned for at once.
+    assert_eq!(
+        action(&exchange(&mut n, &obs(5, start))).1,
         PlanStatus::Planned
     );
+    assert_eq!(n.stats().plans, 2);
 }
 
 #[test]

@@ -256,8 +256,9 @@ fn describe(dims: &[Dim]) -> String {
     format!("[{}]", v.join(", "))
 }
 
-/// Checks that the graph has exactly one tensor named `name` among its inputs (or outputs)
-/// with element type `elem` and shape `dims`.
+/// Checks that the graph has a tensor named `name` among its inputs (or outputs) with element
+/// type `elem` and shape `dims`. An output dimension the graph leaves symbolic is accepted
+/// (its size is checked when the model runs); an input's must match.
 pub fn expect_tensor(
     path: &Path,
     graph: &pb::GraphProto,
@@ -322,8 +323,11 @@ pub fn expect_tensor(
         return Err(err(found));
     }
     for (d, s) in dims.iter().zip(&shape) {
+        // Exporters often leave output sizes symbolic; those are checked on the first run.
+        let symbolic_output = output && s.parse::<usize>().is_err();
         if let Dim::Fixed(n) = d
             && s != &n.to_string()
+            && !symbolic_output
         {
             return Err(err(found));
         }

@@ -15,6 +15,8 @@
 pub mod contract;
 pub mod encoder;
 pub mod error;
+#[cfg(feature = "synthetic")]
+pub mod synthetic;
 pub mod world_model;
 
 pub use contract::{ModelInfo, ModelKind};

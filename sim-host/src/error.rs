@@ -6,6 +6,12 @@ use std::path::PathBuf;
 /// what was found.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// The link to the other node failed or the peer refused us.
+    #[error("{0}")]
+    Link(String),
+    /// A model (tokenizer or world model) failed or does not fit.
+    #[error("model: {0}")]
+    Model(String),
     /// A `--link-faults` or link specification that cannot be parsed.
     #[error("invalid link spec `{spec}`: {reason}")]
     InvalidLinkSpec {

@@ -36,8 +36,11 @@
 //! differently.
 #![deny(missing_docs)]
 
+pub mod camera;
 pub mod dataset;
+pub mod episode;
 pub mod error;
+pub mod eval;
 pub mod eval_split;
 pub mod explore;
 mod font;

@@ -48,6 +48,81 @@ enum Command {
         after_help = "Examples:\n  plan8-sim view --seed 42 --steps 400 --out map.png\n  plan8-sim view --dataset data/dev --trajectory w0000042_t000 --planned plan.json --executed run.json --goal-step 68 --out eval.png\n\nGround truth: solid black; planned: dashed orange; executed: blue with a dot per pose; start: green disk; goal: red ring."
     )]
     View(ViewArgs),
+    /// Closed-loop evaluation: camera and planner in one process joined by pipes (link faults
+    /// injected at the camera), MPC episodes with goals K steps away, summary and JSON.
+    #[command(
+        after_help = "Examples:\n  plan8-sim eval --world-seeds 900000-900009 --episodes-per-world 3 --goal-steps 8 --json\n  plan8-sim eval --world-seeds 0-9 --link-faults drop=0.01,flip=0.001 --json\n\nWith --json the last line of stdout is one JSON object. Seeds from 1000000 up are the final held-out evaluation's; use them only for that."
+    )]
+    Eval(EvalArgs),
+    /// The demo: starts the planner (plan8-planner) as a second process joined to this camera
+    /// process by a pty pair at 115200 baud, runs closed-loop episodes in one world with the
+    /// shipped models, prints progress and a summary, and draws plan8-demo.png.
+    #[command(
+        after_help = "Examples:\n  plan8-sim demo\n  plan8-sim demo --world-seed 7 --episodes 5 --goal-steps 8 --out /tmp/demo.png\n\nThe picture shows the map with each episode's executed path and goal, the goal image and the last camera image."
+    )]
+    Demo(DemoArgs),
+}
+
+#[derive(Args, Debug)]
+struct DemoArgs {
+    /// World seed (below 1000000).
+    #[arg(long, default_value_t = 42)]
+    world_seed: u64,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 3)]
+    episodes: u32,
+    /// Goal distance in steps of 0.25 s.
+    #[arg(long, default_value_t = 8)]
+    goal_steps: u32,
+    /// Folder of the models.
+    #[arg(long, default_value = "onnx/models")]
+    models: PathBuf,
+    /// Model precision.
+    #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
+    precision: String,
+    /// Link faults injected at the camera (none by default).
+    #[arg(long, default_value = "none")]
+    link_faults: String,
+    /// The planner binary (default: plan8-planner next to this binary).
+    #[arg(long)]
+    planner: Option<PathBuf>,
+    /// Where to write the picture.
+    #[arg(long, default_value = "plan8-demo.png")]
+    out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+struct EvalArgs {
+    /// World seeds, an inclusive range A-B.
+    #[arg(long, default_value = "900000-900009")]
+    world_seeds: String,
+    /// Episodes in each world.
+    #[arg(long, default_value_t = 3)]
+    episodes_per_world: u32,
+    /// Goal distance in steps of 0.25 s (an episode may take 3x as many).
+    #[arg(long, default_value_t = 8)]
+    goal_steps: u32,
+    /// Tokens per frame (selects the shipped models).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(8..=16))]
+    tokens: u16,
+    /// Model precision (selects the shipped models).
+    #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
+    precision: String,
+    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx).
+    #[arg(long, default_value = "onnx/models")]
+    models: PathBuf,
+    /// Link faults, e.g. drop=0.01,flip=0.001,dup=0.01,truncate=0.01,garbage=0.01 (none by default).
+    #[arg(long, default_value = "none")]
+    link_faults: String,
+    /// Link speed in baud.
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
+    /// Pace the link at its baud rate in real time (slower; off: bytes move at once).
+    #[arg(long)]
+    pace: bool,
+    /// Print the summary as JSON on the last line.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -180,6 +255,8 @@ fn main() -> ExitCode {
         Command::Render(a) => cmd_render(&a),
         Command::Dataset(a) => cmd_dataset(&a),
         Command::View(a) => cmd_view(&a),
+        Command::Eval(a) => cmd_eval(&a),
+        Command::Demo(a) => cmd_demo(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -415,4 +492,268 @@ fn cmd_view(a: &ViewArgs) -> Result<()> {
         a.out.display()
     );
     Ok(())
+}
+
+/// The shipped model files for `tokens` and `precision` in `dir`.
+fn model_paths(dir: &Path, tokens: u16, precision: &str) -> (PathBuf, PathBuf) {
+    let suffix = if precision == "int8" { "_int8" } else { "" };
+    (
+        dir.join(format!("encoder_{tokens}tok{suffix}.onnx")),
+        dir.join(format!("world_model_{tokens}tok{suffix}.onnx")),
+    )
+}
+
+fn cmd_eval(a: &EvalArgs) -> Result<()> {
+    use plan8_sim_host::eval::{EvalConfig, parse_seed_range, run_eval};
+    use plan8_sim_host::link::{LinkConfig, LinkFaults};
+    let world_seeds = parse_seed_range(&a.world_seeds)?;
+    if a.tokens != 8 && a.tokens != 16 {
+        return Err(SimError::InvalidConfig(format!(
+            "--tokens must be 8 or 16, got {}",
+            a.tokens
+        )));
+    }
+    let faults: LinkFaults = a.link_faults.parse()?;
+    let (encoder, world_model) = model_paths(&a.models, a.tokens, &a.precision);
+    let cfg = EvalConfig {
+        world_seeds,
+        episodes_per_world: a.episodes_per_world,
+        goal_steps: a.goal_steps,
+        encoder,
+        world_model,
+        link: LinkConfig {
+            baud: a.baud,
+            faults,
+            ..LinkConfig::DEFAULT
+        },
+        pace: a.pace,
+        link_seed: 0x5eed,
+        loop_options: plan8_sim_host::camera::LoopOptions::default(),
+    };
+    eprintln!(
+        "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}",
+        a.world_seeds, a.episodes_per_world, a.goal_steps, a.tokens, a.precision, faults
+    );
+    let summary = run_eval(&cfg, |o, i, n| {
+        eprintln!(
+            "  [{i}/{n}] world {} episode {}: {} in {} steps, {:.2} m / {:.2} rad from the goal, {} stops",
+            o.spec.world_seed,
+            o.spec.index,
+            if o.success { "reached" } else { "missed" },
+            o.steps,
+            o.position_error_m,
+            o.yaw_error_rad,
+            o.stops
+        );
+    })?;
+    println!(
+        "success {}/{} ({:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
+        summary.successes,
+        summary.episodes,
+        summary.success_rate * 100.0,
+        summary.mean_final_position_error_m,
+        summary.mean_final_yaw_error_rad,
+        summary.plan_latency_ms.median,
+        summary.plan_latency_ms.p95,
+        summary.reply_latency_ms.median
+    );
+    println!(
+        "link: {} frames sent, {} rejected, {} corrupt accepted, {:.1} bytes per observation (max {})",
+        summary.frames_sent,
+        summary.frames_rejected,
+        summary.corrupt_frames_accepted,
+        summary.bytes_per_observation,
+        summary.max_observation_frame_bytes
+    );
+    if a.json {
+        let j =
+            serde_json::to_string(&summary).map_err(|e| SimError::InvalidConfig(e.to_string()))?;
+        println!("{j}");
+    }
+    Ok(())
+}
+
+/// Peak resident memory of process `pid` in kB (`VmHWM` of /proc), if readable.
+fn peak_rss_kb(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn cmd_demo(a: &DemoArgs) -> Result<()> {
+    use plan8_firmware_host::link::Link;
+    use plan8_sim_host::camera::{Camera, CameraLink, LoopOptions};
+    use plan8_sim_host::episode::EpisodeSpec;
+    use plan8_sim_host::link::{LinkConfig, LinkFaults, LinkSim};
+    use serialport::SerialPort;
+
+    if a.world_seed >= plan8_sim_host::HELD_OUT_SEED_START {
+        return Err(SimError::InvalidConfig(
+            "world seeds from 1000000 up are reserved for the final held-out evaluation".into(),
+        ));
+    }
+    let (enc_path, wm_path) = model_paths(&a.models, 8, &a.precision);
+    let faults: LinkFaults = a.link_faults.parse()?;
+    let encoder =
+        plan8_onnx::Encoder::load(&enc_path).map_err(|e| SimError::Model(e.to_string()))?;
+    let planner = match &a.planner {
+        Some(p) => p.clone(),
+        None => std::env::current_exe()
+            .map_err(|e| SimError::io("plan8-sim", e))?
+            .with_file_name("plan8-planner"),
+    };
+    if !planner.exists() {
+        return Err(SimError::InvalidConfig(format!(
+            "planner binary {} not found; build it with `cargo build --release -p plan8-firmware-host` or pass --planner",
+            planner.display()
+        )));
+    }
+    let (master, slave) = serialport::TTYPort::pair()
+        .map_err(|e| SimError::Link(format!("cannot create a pty pair: {e}")))?;
+    let slave_path = slave
+        .name()
+        .ok_or_else(|| SimError::Link("the pty has no name".into()))?;
+    println!(
+        "camera ⇄ planner over pty {slave_path} at 115200 baud; planner: {}",
+        planner.display()
+    );
+    let mut child = std::process::Command::new(&planner)
+        .args(["--link", &format!("pty:{slave_path}"), "--world-model"])
+        .arg(&wm_path)
+        .env(
+            "RUST_LOG",
+            std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()),
+        )
+        .spawn()
+        .map_err(|e| SimError::Link(format!("cannot start {}: {e}", planner.display())))?;
+    let pid = child.id();
+    let reader = master
+        .try_clone_native()
+        .map_err(|e| SimError::Link(format!("cannot clone the pty: {e}")))?;
+    let link = Link::from_parts(Box::new(reader), Box::new(master));
+    let cfg = LinkConfig {
+        faults,
+        ..LinkConfig::DEFAULT
+    };
+    let cam_link = CameraLink::new(
+        link,
+        Some(LinkSim::new(cfg, 1)?),
+        Some(LinkSim::new(cfg, 2)?),
+        true,
+        None,
+    );
+    let world = World::generate(a.world_seed);
+    let renderer = Renderer::new(CameraConfig::default())?;
+    let mut camera = Camera::new(
+        world.clone(),
+        renderer,
+        encoder,
+        cam_link,
+        LoopOptions::default(),
+    );
+    let result = (|| -> Result<()> {
+        camera.handshake()?;
+        println!("handshake done (tokenizer and world model agree)");
+        let mut outcomes = Vec::new();
+        for e in 0..a.episodes {
+            let spec = EpisodeSpec::new(&world, e, a.goal_steps)?;
+            println!(
+                "episode {}: start ({:.2}, {:.2}) goal ({:.2}, {:.2}) {} steps away",
+                e + 1,
+                spec.start.x_m,
+                spec.start.y_m,
+                spec.goal.x_m,
+                spec.goal.y_m,
+                a.goal_steps
+            );
+            let out = camera.run_episode(spec, |step, pose, reply| {
+                let what = match reply {
+                    Some(r) => format!("{:?} cost {:.3}", r.status, r.cost),
+                    None => "no reply".to_string(),
+                };
+                let d = ((pose.x_m - spec.goal.x_m).powi(2) + (pose.y_m - spec.goal.y_m).powi(2))
+                    .sqrt();
+                println!(
+                    "  step {step:2}: at ({:.2}, {:.2}) {:.2} m from goal, {what}",
+                    pose.x_m, pose.y_m, d
+                );
+            })?;
+            println!(
+                "  -> {} in {} steps, {:.2} m / {:.2} rad from the goal",
+                if out.success { "reached" } else { "missed" },
+                out.steps,
+                out.position_error_m,
+                out.yaw_error_rad
+            );
+            outcomes.push(out);
+        }
+        let s = *camera.stats();
+        let reply: Vec<f64> = outcomes
+            .iter()
+            .flat_map(|o| o.reply_ms.iter().copied())
+            .collect();
+        let lat = plan8_sim_host::eval::Percentiles::of(&reply);
+        let ok = outcomes.iter().filter(|o| o.success).count();
+        let rss = peak_rss_kb(pid);
+        println!("summary: {ok}/{} episodes reached the goal", outcomes.len());
+        println!(
+            "  mean final distance {:.2} m",
+            outcomes.iter().map(|o| o.position_error_m).sum::<f32>() / outcomes.len().max(1) as f32
+        );
+        println!(
+            "  observation → action latency median {:.1} ms, p95 {:.1} ms ({} plans)",
+            lat.median, lat.p95, lat.n
+        );
+        println!(
+            "  wire: {:.1} bytes per observation frame (max {}), {} frames sent, {} rejected by the planner, {} rejected here",
+            s.observation_bytes as f64 / s.observations_sent.max(1) as f64,
+            s.max_observation_frame_bytes,
+            s.frames_sent,
+            s.frames_rejected_by_planner,
+            s.frames_rejected
+        );
+        if let Some(kb) = rss {
+            println!("  planner process peak RSS {:.1} MB", kb as f64 / 1024.0);
+        }
+        // The picture: the map with every episode's path, the goal image and the last view.
+        let last = outcomes
+            .last()
+            .ok_or_else(|| SimError::InvalidConfig("--episodes must be at least 1".into()))?;
+        let executed: Vec<Pose> = last.executed.clone();
+        let mut r = Renderer::new(CameraConfig::default())?;
+        let goal_img = r.render(&world, last.spec.goal)?;
+        let last_img = r.render(&world, last.final_pose)?;
+        let layers = MapLayers {
+            ground_truth: None,
+            planned: None,
+            executed: Some(&executed),
+            start: Some(last.spec.start),
+            goal: Some(last.spec.goal),
+            title: Some(format!(
+                "plan8 demo: world {}, {ok}/{} reached",
+                a.world_seed,
+                outcomes.len()
+            )),
+        };
+        let strip = [
+            StripFrame {
+                frame: &goal_img,
+                pose: Some(last.spec.goal),
+            },
+            StripFrame {
+                frame: &last_img,
+                pose: Some(last.final_pose),
+            },
+        ];
+        view::draw_view(&world, &layers, &strip)?.write_png(&a.out)?;
+        println!(
+            "wrote {} (map: executed path in blue, goal ring in red; frames: 1 = goal image, 2 = last camera image)",
+            a.out.display()
+        );
+        Ok(())
+    })();
+    let _ = child.kill();
+    let _ = child.wait();
+    drop(slave);
+    result
 }

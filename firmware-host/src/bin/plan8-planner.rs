@@ -1,0 +1,130 @@
+//! `plan8-planner`: the planner node as a host process. It loads a world model (tract),
+//! opens a link to the camera, handshakes, and answers every observation with a plan; it
+//! reconnects when the link drops.
+//!
+//! ```text
+//! plan8-planner --link pty:/dev/pts/3 --world-model onnx/models/world_model_8tok.onnx
+//! ```
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use plan8_core::maskgit::RolloutScratch;
+use plan8_core::{CemConfig, HeadKind, WorldModel};
+use plan8_firmware_host::link::{Link, LinkSpec};
+use plan8_firmware_host::serve::{ServeOptions, serve};
+use plan8_firmware_host::{Clock, NodeConfig, PlannerNode};
+use plan8_onnx::OnnxWorldModel;
+
+/// The planner node of plan8: plans robot actions from 128-bit token frames received over a
+/// serial link, with a masked-generative world model and the NWM cross-entropy method.
+#[derive(Parser, Debug)]
+#[command(
+    version,
+    after_help = "Examples:\n  plan8-planner --link serial:/dev/ttyUSB0@115200\n  plan8-planner --link pty:/dev/pts/3 --world-model onnx/models/world_model_8tok_int8.onnx\n  plan8-planner --link tcp:127.0.0.1:7000"
+)]
+struct Args {
+    /// The link to the camera: serial:PATH@BAUD, pty:PATH, tcp:HOST:PORT or stdio.
+    #[arg(long)]
+    link: LinkSpec,
+    /// World-model ONNX file (plan8 model contract v1).
+    #[arg(long, default_value = "onnx/models/world_model_8tok.onnx")]
+    world_model: PathBuf,
+    /// Plan on every k-th observation.
+    #[arg(long, default_value_t = 1)]
+    plan_every: u16,
+    /// Send a safe stop when the newest observation is older than this (milliseconds).
+    #[arg(long, default_value_t = 1000)]
+    stale_ms: u32,
+    /// Declare the link down after this long without a byte (milliseconds).
+    #[arg(long, default_value_t = 3000)]
+    link_timeout_ms: u32,
+    /// Exit after this many seconds (0 = run until killed).
+    #[arg(long, default_value_t = 0)]
+    run_seconds: u64,
+}
+
+struct MonotonicClock(Instant);
+
+impl Clock for MonotonicClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.elapsed().as_micros() as u64
+    }
+}
+
+fn fail(msg: impl std::fmt::Display) -> ! {
+    eprintln!("plan8-planner: {msg}");
+    std::process::exit(1);
+}
+
+fn main() {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
+    let args = Args::parse();
+    let wm = OnnxWorldModel::load(&args.world_model).unwrap_or_else(|e| fail(e));
+    let info = wm.info().clone();
+    log::info!(
+        "world model {} ({} tokens, {:?} head, {}, tokenizer {:016x})",
+        info.path.display(),
+        info.tokens,
+        wm.head(),
+        info.precision,
+        info.tokenizer_id
+    );
+    let mut cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
+    cfg.plan_every = args.plan_every;
+    cfg.stale_after_ms = args.stale_ms;
+    cfg.link_timeout_ms = args.link_timeout_ms;
+    match (info.tokens, wm.head()) {
+        (8, HeadKind::Factorized) => run::<8, 240, 39>(&args, cfg, wm),
+        (16, HeadKind::Factorized) => run::<16, 240, 39>(&args, cfg, wm),
+        // The joint head has 64,000 logits per token: small batches bound the memory.
+        (8, HeadKind::Joint) => run::<8, 8, 64_000>(&args, cfg, wm),
+        (16, HeadKind::Joint) => run::<16, 4, 64_000>(&args, cfg, wm),
+        (n, _) => fail(format!(
+            "{}: {n} tokens per frame; this planner is built for 8 or 16",
+            info.path.display()
+        )),
+    }
+}
+
+fn run<const N: usize, const B: usize, const W: usize>(
+    args: &Args,
+    cfg: NodeConfig,
+    wm: OnnxWorldModel,
+) {
+    if W == 39 && cfg.fsq.factorized_width() != 39 {
+        fail(format!(
+            "{}: FSQ levels {:?} are not the default; this planner is built for 8,8,8,5,5,5",
+            args.world_model.display(),
+            cfg.fsq.levels()
+        ));
+    }
+    let cem = CemConfig::nwm(N);
+    let scratch = RolloutScratch::<N, 4, B, W>::boxed();
+    let clock = MonotonicClock(Instant::now());
+    let mut node: PlannerNode<_, _, _, N, 4, B, W, 80, 8> =
+        PlannerNode::new(cfg, cem, wm, scratch, clock).unwrap_or_else(|e| fail(e));
+    let deadline =
+        (args.run_seconds > 0).then(|| Instant::now() + Duration::from_secs(args.run_seconds));
+    let spec = args.link.clone();
+    log::info!("opening {spec:?}");
+    let s = serve(
+        &mut node,
+        || Link::open(&spec),
+        ServeOptions {
+            deadline,
+            reconnect: true,
+        },
+        |s| log::info!("plan {} in {:.1} ms", s.plans, s.last_plan_us as f64 / 1e3),
+    );
+    log::info!(
+        "exiting: {} frames ok, {} rejected, {} observations, {} plans, {} stops, {} link downs",
+        s.frames_ok,
+        s.frames_rejected,
+        s.observations,
+        s.plans,
+        s.stops,
+        s.link_downs
+    );
+}

@@ -1,0 +1,64 @@
+//! Times whole plans with a world model on tract: the NWM CEM configuration (80 candidates ×
+//! 3 rollouts × 8 steps × 4 MaskGIT steps) with rollouts batched 240 at a time, from a history
+//! and goal made of random valid tokens. Prints the median and p95 of several plans.
+//!
+//! `cargo run --release -p plan8-onnx --example plan_latency -- WORLD_MODEL.onnx [PLANS]`
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::time::Instant;
+
+use plan8_core::maskgit::RolloutScratch;
+use plan8_core::{CemConfig, CemPlanner, HistoryWindow, Rng, TokenFrame};
+use plan8_onnx::OnnxWorldModel;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let Some(path) = args.get(1) else {
+        eprintln!("usage: plan_latency WORLD_MODEL.onnx [PLANS]");
+        std::process::exit(2);
+    };
+    let plans: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(5);
+    let t0 = Instant::now();
+    let mut wm = match OnnxWorldModel::load(path.as_ref()) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("{e}");
+            std::process::exit(1);
+        }
+    };
+    println!(
+        "loaded {path} in {:.0} ms: {:?}",
+        t0.elapsed().as_secs_f64() * 1e3,
+        wm.info()
+    );
+    let fsq = wm.info().fsq;
+    let mut rng = Rng::new(1);
+    let mut frame =
+        || core::array::from_fn::<u16, 8, _>(|_| rng.below(u32::from(fsq.codebook_size())) as u16);
+    let mut history = HistoryWindow::<8, 4>::new();
+    for _ in 0..4 {
+        history.push(frame());
+    }
+    let goal = TokenFrame::new(frame());
+    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let mut times = Vec::new();
+    for k in 0..plans {
+        let t = Instant::now();
+        let plan = planner
+            .plan(&mut wm, &history, &goal, &mut scratch, k as u64)
+            .unwrap();
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        println!(
+            "plan {k}: {:.1} ms, cost {:.4}, {} calls",
+            times[k], plan.cost, plan.model_calls
+        );
+    }
+    times.sort_by(f64::total_cmp);
+    let p = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
+    println!(
+        "median {:.1} ms, p95 {:.1} ms over {plans} plans",
+        p(0.5),
+        p(0.95)
+    );
+}

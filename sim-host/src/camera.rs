@@ -1,0 +1,513 @@
+//! The camera node: owns the simulated world and robot, renders, tokenizes, talks to the
+//! planner in 128-bit token frames over a (possibly faulty) link, and applies the actions it
+//! receives. It runs closed-loop MPC episodes: execute the first action of each plan, then
+//! replan on the next observation.
+
+use std::collections::HashSet;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use plan8_core::wire::{
+    self, ActionReply, FaultCode, FrameDecoder, Goal, Hello, MAX_FRAME_LEN, Message, Observation,
+    PROTOCOL_VERSION, PlanStatus, Role, Tokens,
+};
+use plan8_core::{Action, Fsq, TokenFrame};
+use plan8_firmware_host::link::{Incoming, Link};
+
+use crate::episode::EpisodeSpec;
+use crate::error::{Result, SimError};
+use crate::link::LinkSim;
+use crate::metrics::{closed_loop_success, yaw_error_rad};
+use crate::render::Renderer;
+use crate::robot::{Pose, Robot};
+use crate::world::World;
+
+/// Turns one RGB frame into tokens.
+pub trait FrameTokenizer {
+    /// Tokens per frame.
+    fn tokens(&self) -> usize;
+    /// The FSQ of the tokens.
+    fn fsq(&self) -> Fsq;
+    /// Identifies the tokenizer (the handshake carries it).
+    fn tokenizer_id(&self) -> u64;
+    /// Tokenizes `rgb` (H×W×3) into `out` (cleared first).
+    fn tokenize(&mut self, rgb: &[u8], out: &mut Vec<u16>) -> Result<()>;
+}
+
+impl FrameTokenizer for plan8_onnx::Encoder {
+    fn tokens(&self) -> usize {
+        self.info().tokens
+    }
+    fn fsq(&self) -> Fsq {
+        self.info().fsq
+    }
+    fn tokenizer_id(&self) -> u64 {
+        self.info().tokenizer_id
+    }
+    fn tokenize(&mut self, rgb: &[u8], out: &mut Vec<u16>) -> Result<()> {
+        out.clear();
+        out.resize(self.info().tokens, 0);
+        self.encode(rgb, 1, out)
+            .map_err(|e| SimError::Model(e.to_string()))
+    }
+}
+
+/// Frames the planner wrote, before any fault: the oracle that tells a corrupt frame the camera
+/// accepted from a good one (available when both ends run in one process).
+pub type FrameOracle = Arc<Mutex<HashSet<Vec<u8>>>>;
+
+/// What crossed the link, seen from the camera.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CameraStats {
+    /// Frames the camera sent.
+    pub frames_sent: u64,
+    /// Observation frames sent.
+    pub observations_sent: u64,
+    /// Bytes of observation frames sent (before faults).
+    pub observation_bytes: u64,
+    /// Longest observation frame, bytes on the wire.
+    pub max_observation_frame_bytes: usize,
+    /// Frames from the planner that the camera decoded.
+    pub frames_received: u64,
+    /// Frames from the planner that failed COBS, CRC or decoding.
+    pub frames_rejected: u64,
+    /// Frames that reached the planner corrupted and were rejected there (mirrored decoder).
+    pub frames_rejected_by_planner: u64,
+    /// Accepted frames that differ from every frame actually sent (both directions; the
+    /// camera→planner direction is always checked, the other when an oracle is given).
+    pub corrupt_frames_accepted: u64,
+    /// Waits for a reply that ran out.
+    pub reply_timeouts: u64,
+}
+
+/// The camera end of a link: encodes, injects faults, paces at the baud rate, and decodes.
+pub struct CameraLink {
+    link: Link,
+    to_planner: Option<LinkSim>,
+    from_planner: Option<LinkSim>,
+    pace: bool,
+    decoder: FrameDecoder<MAX_FRAME_LEN>,
+    mirror: FrameDecoder<MAX_FRAME_LEN>,
+    sent: HashSet<Vec<u8>>,
+    oracle: Option<FrameOracle>,
+    inbox: std::collections::VecDeque<Message>,
+    stats: CameraStats,
+}
+
+impl CameraLink {
+    /// Wraps `link`; faults in each direction are applied here, at the camera, so the link
+    /// itself can be a clean pipe or pty. With `pace`, sends sleep for the bytes' transit time.
+    pub fn new(
+        link: Link,
+        to_planner: Option<LinkSim>,
+        from_planner: Option<LinkSim>,
+        pace: bool,
+        oracle: Option<FrameOracle>,
+    ) -> Self {
+        Self {
+            link,
+            to_planner,
+            from_planner,
+            pace,
+            decoder: FrameDecoder::new(),
+            mirror: FrameDecoder::new(),
+            sent: HashSet::new(),
+            oracle,
+            inbox: Default::default(),
+            stats: CameraStats::default(),
+        }
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> &CameraStats {
+        &self.stats
+    }
+
+    /// What the simulated link did in each direction (camera→planner, planner→camera).
+    pub fn link_stats(
+        &self,
+    ) -> (
+        Option<crate::link::LinkStats>,
+        Option<crate::link::LinkStats>,
+    ) {
+        (
+            self.to_planner.as_ref().map(|l| *l.stats()),
+            self.from_planner.as_ref().map(|l| *l.stats()),
+        )
+    }
+
+    /// Sends one message.
+    pub fn send(&mut self, msg: &Message) -> Result<()> {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let frame = wire::encode(msg, &mut buf)
+            .map_err(|e| SimError::Link(e.to_string()))?
+            .to_vec();
+        self.stats.frames_sent += 1;
+        if let Message::Observation(_) = msg {
+            self.stats.observations_sent += 1;
+            self.stats.observation_bytes += frame.len() as u64;
+            self.stats.max_observation_frame_bytes =
+                self.stats.max_observation_frame_bytes.max(frame.len());
+        }
+        self.sent.insert(frame.clone());
+        let bytes = match &mut self.to_planner {
+            Some(sim) => {
+                let mut out = Vec::with_capacity(frame.len() + 8);
+                sim.carry(&frame, &mut out);
+                if self.pace {
+                    std::thread::sleep(Duration::from_secs_f64(sim.transit_s(out.len())));
+                }
+                out
+            }
+            None => frame,
+        };
+        // Decode what the planner will see, to count corruption it accepts or rejects.
+        for &b in &bytes {
+            match self.mirror.feed(b) {
+                Some(Ok(m)) if !self.is_sent(&m) => self.stats.corrupt_frames_accepted += 1,
+                Some(Ok(_)) | None => {}
+                Some(Err(_)) => self.stats.frames_rejected_by_planner += 1,
+            }
+        }
+        self.link
+            .writer
+            .write_all(&bytes)
+            .map_err(|e| SimError::Link(format!("write to the planner failed: {e}")))?;
+        self.link
+            .writer
+            .flush()
+            .map_err(|e| SimError::Link(format!("flush to the planner failed: {e}")))
+    }
+
+    fn is_sent(&self, m: &Message) -> bool {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        wire::encode(m, &mut buf).is_ok_and(|f| self.sent.contains(&*f))
+    }
+
+    /// The next message from the planner, waiting up to `timeout`.
+    pub fn recv(&mut self, timeout: Duration) -> Result<Option<Message>> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(m) = self.inbox.pop_front() {
+                return Ok(Some(m));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            match self.link.rx_recv(left) {
+                None => return Ok(None),
+                Some(Incoming::Down(why)) => {
+                    return Err(SimError::Link(format!(
+                        "link to the planner is down: {why}"
+                    )));
+                }
+                Some(Incoming::Bytes(raw)) => {
+                    let bytes = match &mut self.from_planner {
+                        Some(sim) => {
+                            let mut out = Vec::with_capacity(raw.len() + 8);
+                            sim.carry(&raw, &mut out);
+                            out
+                        }
+                        None => raw,
+                    };
+                    for &b in &bytes {
+                        match self.decoder.feed(b) {
+                            Some(Ok(m)) => {
+                                self.stats.frames_received += 1;
+                                if let Some(o) = &self.oracle {
+                                    let mut buf = [0u8; MAX_FRAME_LEN];
+                                    let known = wire::encode(&m, &mut buf).is_ok_and(|f| {
+                                        o.lock().is_ok_and(|set| set.contains(&f.to_vec()))
+                                    });
+                                    if !known {
+                                        self.stats.corrupt_frames_accepted += 1;
+                                    }
+                                }
+                                self.inbox.push_back(m);
+                            }
+                            Some(Err(_)) => self.stats.frames_rejected += 1,
+                            None => {}
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Options of the closed loop.
+#[derive(Clone, Copy, Debug)]
+pub struct LoopOptions {
+    /// How long to wait for the planner's answer to one observation.
+    pub reply_timeout: Duration,
+    /// Actions of each plan executed before replanning (1 = MPC).
+    pub execute: usize,
+    /// How long to keep greeting before giving up on the handshake.
+    pub handshake_timeout: Duration,
+}
+
+impl Default for LoopOptions {
+    fn default() -> Self {
+        Self {
+            reply_timeout: Duration::from_secs(5),
+            execute: 1,
+            handshake_timeout: Duration::from_secs(30),
+        }
+    }
+}
+
+/// The result of one closed-loop episode.
+#[derive(Clone, Debug)]
+pub struct EpisodeOutcome {
+    /// The task.
+    pub spec: EpisodeSpec,
+    /// Final pose within 0.5 m and 0.35 rad of the goal.
+    pub success: bool,
+    /// Where the robot ended.
+    pub final_pose: Pose,
+    /// Distance from the goal at the end, metres.
+    pub position_error_m: f32,
+    /// Heading error at the end, radians.
+    pub yaw_error_rad: f32,
+    /// Steps taken (each 0.25 s, a stop included).
+    pub steps: u32,
+    /// Every pose, start first.
+    pub executed: Vec<Pose>,
+    /// Observation-to-action times of planned replies, milliseconds.
+    pub reply_ms: Vec<f64>,
+    /// Replies that asked for a stop or never came.
+    pub stops: u32,
+}
+
+/// The camera: world, robot, renderer, tokenizer and link.
+pub struct Camera<T: FrameTokenizer> {
+    world: World,
+    renderer: Renderer,
+    tokenizer: T,
+    link: CameraLink,
+    opts: LoopOptions,
+    seq: u16,
+    goal_id: u16,
+    started: Instant,
+    tokens: Vec<u16>,
+    /// The last rendered frame (RGB), for pictures.
+    pub last_frame: Vec<u8>,
+}
+
+impl<T: FrameTokenizer> Camera<T> {
+    /// A camera over `link`.
+    pub fn new(
+        world: World,
+        renderer: Renderer,
+        tokenizer: T,
+        link: CameraLink,
+        opts: LoopOptions,
+    ) -> Self {
+        Self {
+            world,
+            renderer,
+            tokenizer,
+            link,
+            opts,
+            seq: 0,
+            goal_id: 0,
+            started: Instant::now(),
+            tokens: Vec::new(),
+            last_frame: Vec::new(),
+        }
+    }
+
+    /// Link counters.
+    pub fn stats(&self) -> &CameraStats {
+        self.link.stats()
+    }
+
+    /// Moves the camera (and its robot) to another world.
+    pub fn set_world(&mut self, world: World) {
+        self.world = world;
+    }
+
+    /// The world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The link.
+    pub fn link(&self) -> &CameraLink {
+        &self.link
+    }
+
+    fn hello(&self) -> Message {
+        let mut levels = heapless::Vec::new();
+        for &l in self.tokenizer.fsq().levels() {
+            let _ = levels.push(l);
+        }
+        Message::Hello(Hello {
+            protocol_version: PROTOCOL_VERSION,
+            role: Role::Camera,
+            token_count: self.tokenizer.tokens() as u8,
+            levels,
+            tokenizer_id: self.tokenizer.tokenizer_id(),
+        })
+    }
+
+    /// Greets the planner until it greets back; a refusal is an error naming its reason.
+    pub fn handshake(&mut self) -> Result<()> {
+        let deadline = Instant::now() + self.opts.handshake_timeout;
+        while Instant::now() < deadline {
+            let hello = self.hello();
+            self.link.send(&hello)?;
+            let until = Instant::now() + Duration::from_millis(500);
+            while Instant::now() < until {
+                match self
+                    .link
+                    .recv(until.saturating_duration_since(Instant::now()))?
+                {
+                    Some(Message::Hello(h)) if h.role == Role::Planner => return Ok(()),
+                    Some(Message::Fault(f)) if f.code != FaultCode::Unexpected => {
+                        return Err(SimError::Link(format!(
+                            "the planner refused the handshake: {:?} (detail {})",
+                            f.code, f.detail
+                        )));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        Err(SimError::Link(format!(
+            "no handshake with the planner within {:?}",
+            self.opts.handshake_timeout
+        )))
+    }
+
+    fn tokens_of(&mut self, pose: Pose) -> Result<Tokens> {
+        let frame = self.renderer.render(&self.world, pose)?;
+        self.last_frame = frame.into_bytes();
+        self.tokenizer
+            .tokenize(&self.last_frame, &mut self.tokens)?;
+        match self.tokens.len() {
+            8 => Ok(Tokens::T8(TokenFrame::new(
+                self.tokens[..]
+                    .try_into()
+                    .map_err(|_| SimError::Model("8 tokens".into()))?,
+            ))),
+            16 => Ok(Tokens::T16(TokenFrame::new(
+                self.tokens[..]
+                    .try_into()
+                    .map_err(|_| SimError::Model("16 tokens".into()))?,
+            ))),
+            n => Err(SimError::Model(format!(
+                "the tokenizer made {n} tokens per frame; the wire carries 8 or 16"
+            ))),
+        }
+    }
+
+    /// Sends one observation of `pose` and waits for the reply that answers it; on a refusal
+    /// or a lost goal, greets and sends the goal again.
+    fn observe(&mut self, pose: Pose, goal: &Message) -> Result<(Option<ActionReply>, f64)> {
+        self.seq = self.seq.wrapping_add(1);
+        let tokens = self.tokens_of(pose)?;
+        let ts = self.started.elapsed().as_millis() as u32;
+        let sent_at = Instant::now();
+        self.link.send(&Message::Observation(Observation {
+            seq: self.seq,
+            timestamp_ms: ts,
+            tokens,
+        }))?;
+        let deadline = sent_at + self.opts.reply_timeout;
+        loop {
+            // Wait in slices, with a heartbeat after each quiet one, so that the planner does
+            // not take a slow reply for a dead link.
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                self.link.stats.reply_timeouts += 1;
+                return Ok((None, sent_at.elapsed().as_secs_f64() * 1e3));
+            }
+            match self.link.recv(left.min(Duration::from_millis(500)))? {
+                None => {
+                    let uptime_ms = self.started.elapsed().as_millis() as u32;
+                    self.link
+                        .send(&Message::Heartbeat(wire::Heartbeat { uptime_ms }))?;
+                }
+                Some(Message::Action(a)) if a.answers_seq == self.seq => {
+                    if a.status == PlanStatus::NoGoal {
+                        self.link.send(goal)?;
+                    }
+                    return Ok((Some(a), sent_at.elapsed().as_secs_f64() * 1e3));
+                }
+                Some(Message::Fault(f)) if f.code == FaultCode::Unexpected => {
+                    // The planner lost our handshake (e.g. our Hello was corrupted, or it timed
+                    // the link out) and refused the observation: greet again, resend the goal,
+                    // and let the caller observe anew.
+                    self.handshake()?;
+                    self.link.send(goal)?;
+                    return Ok((None, sent_at.elapsed().as_secs_f64() * 1e3));
+                }
+                Some(_) => {}
+            }
+        }
+    }
+
+    /// Runs one closed-loop episode; `on_step` sees every step (for progress output).
+    pub fn run_episode(
+        &mut self,
+        spec: EpisodeSpec,
+        mut on_step: impl FnMut(u32, Pose, Option<&ActionReply>),
+    ) -> Result<EpisodeOutcome> {
+        self.goal_id = self.goal_id.wrapping_add(1);
+        let goal_tokens = self.tokens_of(spec.goal)?;
+        let goal = Message::Goal(Goal {
+            goal_id: self.goal_id,
+            tokens: goal_tokens,
+        });
+        self.link.send(&goal)?;
+        let mut robot = Robot::new(&self.world, spec.start)?;
+        // The robot has stood still for the history window: observations without steps.
+        for _ in 0..3 {
+            self.observe(robot.pose(), &goal)?;
+        }
+        let mut executed = vec![robot.pose()];
+        let (mut reply_ms, mut stops, mut steps) = (Vec::new(), 0u32, 0u32);
+        while steps < spec.step_budget() && !closed_loop_success(robot.pose(), spec.goal) {
+            let (reply, ms) = self.observe(robot.pose(), &goal)?;
+            let planned: Vec<Action> = match &reply {
+                Some(a) if a.status == PlanStatus::Planned && !a.actions.is_empty() => {
+                    reply_ms.push(ms);
+                    a.actions
+                        .iter()
+                        .take(self.opts.execute.max(1))
+                        .copied()
+                        .collect()
+                }
+                _ => {
+                    stops += 1;
+                    vec![Action::STOP]
+                }
+            };
+            for a in planned {
+                robot.step(&self.world, a);
+                steps += 1;
+                executed.push(robot.pose());
+                if closed_loop_success(robot.pose(), spec.goal) || steps >= spec.step_budget() {
+                    break;
+                }
+            }
+            on_step(steps, robot.pose(), reply.as_ref());
+        }
+        let final_pose = robot.pose();
+        let dx = final_pose.x_m - spec.goal.x_m;
+        let dy = final_pose.y_m - spec.goal.y_m;
+        Ok(EpisodeOutcome {
+            spec,
+            success: closed_loop_success(final_pose, spec.goal),
+            final_pose,
+            position_error_m: (dx * dx + dy * dy).sqrt(),
+            yaw_error_rad: yaw_error_rad(final_pose, spec.goal),
+            steps,
+            executed,
+            reply_ms,
+            stops,
+        })
+    }
+}

@@ -1,0 +1,319 @@
+//! Closed-loop evaluation in one process: the planner node runs on a thread behind OS pipes,
+//! the camera in the caller's thread, with link faults injected at the camera. Both ends
+//! record what they sent, so every frame accepted on either side is checked against what was
+//! really sent (`corrupt_frames_accepted`).
+
+use std::collections::HashSet;
+use std::io::Write;
+use std::ops::RangeInclusive;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use plan8_core::maskgit::RolloutScratch;
+use plan8_core::{CemConfig, HeadKind, WorldModel};
+use plan8_firmware_host::link::Link;
+use plan8_firmware_host::serve::{ServeOptions, serve};
+use plan8_firmware_host::{Clock, NodeConfig, PlannerNode};
+use plan8_onnx::OnnxWorldModel;
+use serde::Serialize;
+
+use crate::camera::{Camera, CameraLink, EpisodeOutcome, FrameOracle, LoopOptions};
+use crate::episode::EpisodeSpec;
+use crate::error::{Result, SimError};
+use crate::link::{LinkConfig, LinkSim};
+use crate::render::{CameraConfig, Renderer};
+use crate::world::World;
+
+/// What to evaluate.
+#[derive(Clone, Debug)]
+pub struct EvalConfig {
+    /// World seeds, inclusive.
+    pub world_seeds: RangeInclusive<u64>,
+    /// Episodes in each world.
+    pub episodes_per_world: u32,
+    /// Goal distance `K` in steps.
+    pub goal_steps: u32,
+    /// Encoder ONNX file.
+    pub encoder: PathBuf,
+    /// World-model ONNX file.
+    pub world_model: PathBuf,
+    /// Link speed and faults.
+    pub link: LinkConfig,
+    /// Sleep for the link's transit time (real time); off for fast evaluations.
+    pub pace: bool,
+    /// Seed of the link's fault generator.
+    pub link_seed: u64,
+    /// Timeouts and MPC execution of the camera loop.
+    pub loop_options: LoopOptions,
+}
+
+/// Median and 95th percentile.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct Percentiles {
+    /// Median.
+    pub median: f64,
+    /// 95th percentile.
+    pub p95: f64,
+    /// Samples.
+    pub n: usize,
+}
+
+impl Percentiles {
+    /// Of `v` (any order); zeros when empty.
+    pub fn of(v: &[f64]) -> Self {
+        if v.is_empty() {
+            return Self::default();
+        }
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        let at = |q: f64| s[((s.len() - 1) as f64 * q).round() as usize];
+        Self {
+            median: at(0.5),
+            p95: at(0.95),
+            n: s.len(),
+        }
+    }
+}
+
+/// The evaluation's numbers (the `--json` object).
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalSummary {
+    /// Episodes run.
+    pub episodes: usize,
+    /// Episodes that reached the goal.
+    pub successes: usize,
+    /// `successes / episodes`.
+    pub success_rate: f64,
+    /// Mean distance to the goal at the end, metres.
+    pub mean_final_position_error_m: f64,
+    /// Mean heading error at the end, radians.
+    pub mean_final_yaw_error_rad: f64,
+    /// Planner-side time per plan, milliseconds.
+    pub plan_latency_ms: Percentiles,
+    /// Camera-side time from sending an observation to receiving its plan, milliseconds.
+    pub reply_latency_ms: Percentiles,
+    /// Frames sent by the camera.
+    pub frames_sent: u64,
+    /// Corrupted frames rejected, both directions.
+    pub frames_rejected: u64,
+    /// Accepted frames that were not sent as such, both directions.
+    pub corrupt_frames_accepted: u64,
+    /// Mean bytes on the wire per observation frame.
+    pub bytes_per_observation: f64,
+    /// Longest observation frame on the wire.
+    pub max_observation_frame_bytes: usize,
+    /// Replies that never came.
+    pub reply_timeouts: u64,
+    /// The fault spec.
+    pub link_faults: String,
+    /// Goal distance in steps.
+    pub goal_steps: u32,
+    /// Tokens per frame.
+    pub tokens: usize,
+    /// Model precision.
+    pub precision: String,
+    /// World seeds, `A-B`.
+    pub world_seeds: String,
+    /// Wall time, seconds.
+    pub wall_s: f64,
+}
+
+/// A writer that remembers every frame written through it (split at `0x00`).
+struct RecordingWriter<W: Write> {
+    inner: W,
+    pending: Vec<u8>,
+    frames: FrameOracle,
+}
+
+impl<W: Write> Write for RecordingWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        // Record first: the reader may decode the frame as soon as the bytes are written.
+        for &b in buf {
+            self.pending.push(b);
+            if b == 0 {
+                let frame = std::mem::take(&mut self.pending);
+                if let Ok(mut set) = self.frames.lock() {
+                    set.insert(frame);
+                }
+            }
+        }
+        self.inner.write_all(buf)?;
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+struct WallClock(Instant);
+
+impl Clock for WallClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.elapsed().as_micros() as u64
+    }
+}
+
+fn planner_thread<const N: usize>(
+    wm: OnnxWorldModel,
+    link: Link,
+) -> Result<std::thread::JoinHandle<Vec<f64>>> {
+    let info = wm.info().clone();
+    let cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
+    let mut node: PlannerNode<_, _, _, N, 4, 240, 39, 80, 8> = PlannerNode::new(
+        cfg,
+        CemConfig::nwm(N),
+        wm,
+        RolloutScratch::boxed(),
+        WallClock(Instant::now()),
+    )
+    .map_err(|e| SimError::Model(e.to_string()))?;
+    Ok(std::thread::spawn(move || {
+        let mut link = Some(link);
+        let mut times = Vec::new();
+        serve(
+            &mut node,
+            || link.take().ok_or_else(|| "closed".to_string()),
+            ServeOptions {
+                deadline: None,
+                reconnect: false,
+            },
+            |s| times.push(s.last_plan_us as f64 / 1e3),
+        );
+        times
+    }))
+}
+
+/// Runs the evaluation; `progress` gets a line per episode.
+pub fn run_eval(
+    cfg: &EvalConfig,
+    mut progress: impl FnMut(&EpisodeOutcome, usize, usize),
+) -> Result<EvalSummary> {
+    let t0 = Instant::now();
+    let (encoder, wm) = plan8_onnx::load_pair(&cfg.encoder, &cfg.world_model)
+        .map_err(|e| SimError::Model(e.to_string()))?;
+    if wm.head() != HeadKind::Factorized {
+        return Err(SimError::Model(format!(
+            "{}: eval runs factorized-head world models",
+            cfg.world_model.display()
+        )));
+    }
+    let info = wm.info().clone();
+    let (h, w) = encoder.info().image.unwrap_or((64, 64));
+    let pipe = |what: &str| {
+        std::io::pipe().map_err(|e| SimError::Link(format!("cannot create the {what} pipe: {e}")))
+    };
+    let (to_cam_r, to_cam_w) = pipe("planner→camera")?;
+    let (to_planner_r, to_planner_w) = pipe("camera→planner")?;
+    let oracle: FrameOracle = Arc::new(Mutex::new(HashSet::new()));
+    let planner_link = Link::from_parts(
+        Box::new(to_planner_r),
+        Box::new(RecordingWriter {
+            inner: to_cam_w,
+            pending: Vec::new(),
+            frames: oracle.clone(),
+        }),
+    );
+    let handle = match info.tokens {
+        8 => planner_thread::<8>(wm, planner_link)?,
+        16 => planner_thread::<16>(wm, planner_link)?,
+        n => {
+            return Err(SimError::Model(format!(
+                "{n} tokens per frame; eval runs 8 or 16"
+            )));
+        }
+    };
+    let faulty = !cfg.link.faults.is_clean();
+    let sim = |salt: u64| -> Result<Option<LinkSim>> {
+        if faulty || cfg.pace {
+            Ok(Some(LinkSim::new(cfg.link, cfg.link_seed ^ salt)?))
+        } else {
+            Ok(None)
+        }
+    };
+    let cam_link = CameraLink::new(
+        Link::from_parts(Box::new(to_cam_r), Box::new(to_planner_w)),
+        sim(1)?,
+        sim(2)?,
+        cfg.pace,
+        Some(oracle),
+    );
+    let renderer = Renderer::new(CameraConfig::with_resolution(w as u32, h as u32))?;
+    let worlds: Vec<u64> = cfg.world_seeds.clone().collect();
+    let total = worlds.len() * cfg.episodes_per_world as usize;
+    let mut outcomes = Vec::with_capacity(total);
+    let mut camera = Camera::new(
+        World::generate(*cfg.world_seeds.start()),
+        renderer,
+        encoder,
+        cam_link,
+        LoopOptions::default(),
+    );
+    camera.handshake()?;
+    for &seed in &worlds {
+        camera.set_world(World::generate(seed));
+        for e in 0..cfg.episodes_per_world {
+            let spec = EpisodeSpec::new(camera.world(), e, cfg.goal_steps)?;
+            let out = camera.run_episode(spec, |_, _, _| {})?;
+            progress(&out, outcomes.len() + 1, total);
+            outcomes.push(out);
+        }
+    }
+    let cam_stats = *camera.stats();
+    drop(camera); // closes the pipes: the planner sees end of file and returns
+    let plan_ms = handle
+        .join()
+        .map_err(|_| SimError::Link("the planner thread panicked".into()))?;
+    let n = outcomes.len().max(1) as f64;
+    let reply: Vec<f64> = outcomes
+        .iter()
+        .flat_map(|o| o.reply_ms.iter().copied())
+        .collect();
+    let successes = outcomes.iter().filter(|o| o.success).count();
+    Ok(EvalSummary {
+        episodes: outcomes.len(),
+        successes,
+        success_rate: successes as f64 / n,
+        mean_final_position_error_m: outcomes
+            .iter()
+            .map(|o| f64::from(o.position_error_m))
+            .sum::<f64>()
+            / n,
+        mean_final_yaw_error_rad: outcomes
+            .iter()
+            .map(|o| f64::from(o.yaw_error_rad))
+            .sum::<f64>()
+            / n,
+        plan_latency_ms: Percentiles::of(&plan_ms),
+        reply_latency_ms: Percentiles::of(&reply),
+        frames_sent: cam_stats.frames_sent,
+        frames_rejected: cam_stats.frames_rejected + cam_stats.frames_rejected_by_planner,
+        corrupt_frames_accepted: cam_stats.corrupt_frames_accepted,
+        bytes_per_observation: cam_stats.observation_bytes as f64
+            / cam_stats.observations_sent.max(1) as f64,
+        max_observation_frame_bytes: cam_stats.max_observation_frame_bytes,
+        reply_timeouts: cam_stats.reply_timeouts,
+        link_faults: cfg.link.faults.to_string(),
+        goal_steps: cfg.goal_steps,
+        tokens: info.tokens,
+        precision: info.precision.clone(),
+        world_seeds: format!("{}-{}", cfg.world_seeds.start(), cfg.world_seeds.end()),
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Parses `A-B` (inclusive) into a seed range, refusing reversed ranges.
+pub fn parse_seed_range(s: &str) -> Result<RangeInclusive<u64>> {
+    let bad = |why: &str| {
+        SimError::InvalidConfig(format!(
+            "--world-seeds `{s}`: {why}; expected A-B, e.g. 0-9"
+        ))
+    };
+    let (a, b) = s.split_once('-').unwrap_or((s, s));
+    let a: u64 = a.trim().parse().map_err(|_| bad("not a number"))?;
+    let b: u64 = b.trim().parse().map_err(|_| bad("not a number"))?;
+    if a > b {
+        return Err(bad("the first seed is larger than the last"));
+    }
+    Ok(a..=b)
+}

@@ -1,0 +1,155 @@
+//! Camera ⇄ planner end to end with the synthetic (untrained) models of `plan8_onnx::synthetic`:
+//! what is tested is the system — handshake, observations, plans, the closed loop, faults on
+//! the link and real ptys — not the quality of the plans.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use plan8_core::CemConfig;
+use plan8_core::maskgit::RolloutScratch;
+use plan8_firmware_host::link::{Link, LinkSpec};
+use plan8_firmware_host::serve::{ServeOptions, serve};
+use plan8_firmware_host::{Clock, NodeConfig, PlannerNode};
+use plan8_onnx::synthetic::{encoder_proto, to_bytes, world_model_proto};
+use plan8_onnx::{Encoder, OnnxWorldModel};
+use plan8_sim_host::camera::{Camera, CameraLink, LoopOptions};
+use plan8_sim_host::episode::EpisodeSpec;
+use plan8_sim_host::eval::{EvalConfig, run_eval};
+use plan8_sim_host::link::{LinkConfig, LinkFaults};
+use plan8_sim_host::{CameraConfig, Renderer, World};
+
+fn models(tag: &str) -> (PathBuf, PathBuf) {
+    let dir = std::env::temp_dir().join(format!("plan8-closed-loop-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (e, w) = (dir.join("encoder.onnx"), dir.join("world_model.onnx"));
+    std::fs::write(&e, to_bytes(&encoder_proto())).unwrap();
+    std::fs::write(&w, to_bytes(&world_model_proto())).unwrap();
+    (e, w)
+}
+
+fn eval(faults: &str, tag: &str, reply_timeout: Duration) -> plan8_sim_host::eval::EvalSummary {
+    let (encoder, world_model) = models(tag);
+    let cfg = EvalConfig {
+        world_seeds: 3..=3,
+        episodes_per_world: 1,
+        goal_steps: 8,
+        encoder,
+        world_model,
+        link: LinkConfig {
+            faults: faults.parse::<LinkFaults>().unwrap(),
+            ..LinkConfig::DEFAULT
+        },
+        pace: false,
+        link_seed: 11,
+        loop_options: LoopOptions {
+            reply_timeout,
+            execute: 1,
+            handshake_timeout: Duration::from_secs(20),
+        },
+    };
+    let s = run_eval(&cfg, |_, _, _| {}).unwrap();
+    eprintln!("{s:?}");
+    s
+}
+
+#[test]
+fn closed_loop_over_a_clean_link_runs_every_episode_and_every_observation_is_answered() {
+    let s = eval("none", "clean", Duration::from_secs(10));
+    assert_eq!(s.episodes, 1);
+    assert_eq!(s.corrupt_frames_accepted, 0);
+    assert_eq!(s.frames_rejected, 0);
+    assert_eq!(s.reply_timeouts, 0);
+    assert!(
+        s.max_observation_frame_bytes <= 32,
+        "{}",
+        s.max_observation_frame_bytes
+    );
+    assert!(
+        s.plan_latency_ms.n >= 2,
+        "plans were made: {:?}",
+        s.plan_latency_ms
+    );
+}
+
+#[test]
+fn every_fault_kind_at_high_rates_accepts_no_corrupt_frame_and_the_loop_goes_on() {
+    // A lost observation or reply costs one reply timeout: keep it short.
+    let s = eval(
+        "drop=0.003,flip=0.003,dup=0.05,truncate=0.05,garbage=0.05",
+        "faulty",
+        Duration::from_millis(1500),
+    );
+    assert_eq!(s.episodes, 1, "the loop survives the faults");
+    assert_eq!(s.corrupt_frames_accepted, 0, "{s:?}");
+    assert!(s.frames_rejected > 0, "faults must show: {s:?}");
+    assert!(
+        s.plan_latency_ms.n >= 5,
+        "plans go on despite the faults: {s:?}"
+    );
+}
+
+struct WallClock(Instant);
+
+impl Clock for WallClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.elapsed().as_micros() as u64
+    }
+}
+
+#[test]
+fn camera_and_planner_talk_over_a_real_pty_pair() {
+    use serialport::SerialPort;
+    let (enc_path, wm_path) = models("pty");
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let slave_path = slave.name().unwrap();
+    let wm = OnnxWorldModel::load(&wm_path).unwrap();
+    let info = wm.info().clone();
+    let planner = std::thread::spawn(move || {
+        let mut node: PlannerNode<_, _, _, 8, 4, 240, 39, 80, 8> = PlannerNode::new(
+            NodeConfig::new(info.fsq, info.tokenizer_id),
+            CemConfig::nwm(8),
+            wm,
+            RolloutScratch::boxed(),
+            WallClock(Instant::now()),
+        )
+        .unwrap();
+        let spec = LinkSpec::Pty { path: slave_path };
+        let deadline = Instant::now() + Duration::from_secs(60);
+        serve(
+            &mut node,
+            || Link::open(&spec),
+            ServeOptions {
+                deadline: Some(deadline),
+                reconnect: false,
+            },
+            |_| {},
+        )
+    });
+    let reader = master.try_clone_native().unwrap();
+    let link = Link::from_parts(Box::new(reader), Box::new(master));
+    let cam_link = CameraLink::new(link, None, None, false, None);
+    let world = World::generate(5);
+    let encoder = Encoder::load(&enc_path).unwrap();
+    let mut camera = Camera::new(
+        world.clone(),
+        Renderer::new(CameraConfig::default()).unwrap(),
+        encoder,
+        cam_link,
+        LoopOptions {
+            reply_timeout: Duration::from_secs(10),
+            execute: 1,
+            handshake_timeout: Duration::from_secs(20),
+        },
+    );
+    camera.handshake().unwrap();
+    let spec = EpisodeSpec::new(&world, 0, 8).unwrap();
+    let out = camera.run_episode(spec, |_, _, _| {}).unwrap();
+    assert!(out.steps >= 1 && out.executed.len() == out.steps as usize + 1);
+    assert!(!out.reply_ms.is_empty(), "plans came back over the pty");
+    assert_eq!(camera.stats().corrupt_frames_accepted, 0);
+    drop(camera); // hang up: the planner sees the link go down and returns
+    drop(slave);
+    let stats = planner.join().unwrap();
+    assert!(stats.plans >= 1 && stats.frames_rejected == 0, "{stats:?}");
+}
