@@ -1,0 +1,102 @@
+"""Simulator datasets: make them with the plan8-sim binary (reproducible from world seeds) and
+load them into memory as flat arrays.
+
+Seeds 0..899,999 are for training, 900,000..999,999 for development / held-out metrics;
+seeds >= 1,000,000 are the final evaluation's and are refused here.
+"""
+
+import json
+import os
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+TRAIN_SEEDS = (0, 900_000)
+HELDOUT_SEEDS = (900_000, 1_000_000)
+RESERVED_FROM = 1_000_000
+
+
+def repo_root():
+    return Path(__file__).resolve().parents[3]
+
+
+def cache_dir():
+    return Path(os.environ.get("PLAN8_CACHE", Path.home() / ".cache" / "plan8"))
+
+
+def sim_binary():
+    """The plan8-sim binary: $PLAN8_SIM, else built with cargo into $PLAN8_CACHE/target-host."""
+    if os.environ.get("PLAN8_SIM"):
+        return Path(os.environ["PLAN8_SIM"])
+    target = cache_dir() / "target-host"
+    exe = target / "release" / "plan8-sim"
+    if not exe.exists():
+        print(f"building plan8-sim (cargo build --release -p plan8-sim-host) into {target}", flush=True)
+        subprocess.run(["cargo", "build", "--release", "-p", "plan8-sim-host"], cwd=repo_root(),
+                       env={**os.environ, "CARGO_TARGET_DIR": str(target)}, check=True)
+    return exe
+
+
+@dataclass
+class DataSpec:
+    seed_start: int
+    seed_end: int
+    trajectories_per_world: int
+    frames_per_trajectory: int
+
+    def name(self):
+        return (f"s{self.seed_start}-{self.seed_end}_t{self.trajectories_per_world}"
+                f"_f{self.frames_per_trajectory}")
+
+
+def make_dataset(spec: DataSpec, root=None):
+    """Writes the dataset once (under $PLAN8_CACHE/data/<name>) and returns its folder."""
+    if spec.seed_end > RESERVED_FROM:
+        raise ValueError(f"world seeds >= {RESERVED_FROM} are reserved for the final evaluation, "
+                         f"got {spec.seed_start}..{spec.seed_end}")
+    out = Path(root or cache_dir() / "data") / spec.name()
+    if (out / "manifest.json").exists():
+        return out
+    print(f"simulating {spec.name()} -> {out}", flush=True)
+    subprocess.run([str(sim_binary()), "dataset", "--seeds", f"{spec.seed_start}..{spec.seed_end}",
+                    "--trajectories-per-world", str(spec.trajectories_per_world),
+                    "--frames-per-trajectory", str(spec.frames_per_trajectory),
+                    "--threads", "2", "--out", str(out)], check=True, stdout=subprocess.DEVNULL)
+    return out
+
+
+@dataclass
+class Trajectories:
+    """All trajectories of a dataset, concatenated: frame i of trajectory k is
+    frames[start[k] + i]; actions[j] goes from frame j to j+1 (invalid at a trajectory end)."""
+    frames: np.ndarray   # (F, H, W, 3) uint8
+    poses: np.ndarray    # (F, 3) float32
+    actions: np.ndarray  # (F, 3) float32, last row of each trajectory zero
+    start: np.ndarray    # (K,) int64
+    length: np.ndarray   # (K,) int64
+
+    def windows(self, span):
+        """Indices f such that frames f..f+span-1 lie in one trajectory."""
+        return np.concatenate([s + np.arange(l - span + 1) for s, l in zip(self.start, self.length)])
+
+
+def load(folder):
+    folder = Path(folder)
+    m = json.loads((folder / "manifest.json").read_text())
+    frames, poses, actions, start, length = [], [], [], [], []
+    n = 0
+    for t in m["trajectories"]:
+        p = Path(t["path"])
+        p = p if p.is_absolute() else folder / p
+        f = np.load(p / "frames.npy")
+        a = np.load(p / "actions.npy")
+        frames.append(f)
+        poses.append(np.load(p / "poses.npy"))
+        actions.append(np.concatenate([a, np.zeros((1, 3), np.float32)]))
+        start.append(n)
+        length.append(len(f))
+        n += len(f)
+    return Trajectories(np.concatenate(frames), np.concatenate(poses), np.concatenate(actions),
+                        np.array(start), np.array(length))

@@ -1,0 +1,150 @@
+"""ONNX export per onnx/CONTRACT.md, int8 static quantisation (onnxruntime QOperator format,
+MatMul only), the tokenizer id, and graph facts (MatMul FLOPs, op counts)."""
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import onnx
+import torch
+from onnx import numpy_helper
+
+from . import fsq
+
+CONTRACT = "1"
+OPSET = 17
+
+
+def _levels_str(levels):
+    return ",".join(str(l) for l in levels)
+
+
+def set_metadata(model, meta):
+    del model.metadata_props[:]
+    for k, v in meta.items():
+        p = model.metadata_props.add()
+        p.key, p.value = k, str(v)
+
+
+def metadata(model):
+    return {p.key: p.value for p in model.metadata_props}
+
+
+def tokenizer_id(encoder_f32: onnx.ModelProto):
+    """First 16 hex digits of SHA-256 over the f32 encoder's initializers, in graph order, each
+    as its raw little-endian C-order bytes (numpy_helper.to_array(t).tobytes())."""
+    h = hashlib.sha256()
+    for t in encoder_f32.graph.initializer:
+        h.update(numpy_helper.to_array(t).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _finish(path, meta, output_shapes=None):
+    """Strip value_info (tract re-derives shapes; a stale concrete batch breaks it), state the
+    outputs' shapes as the contract has them ([B, ...] with B symbolic), check that no Gemm
+    slipped in, write the metadata."""
+    m = onnx.load(str(path))
+    del m.graph.value_info[:]
+    for out in m.graph.output:
+        if output_shapes and out.name in output_shapes:
+            dims = out.type.tensor_type.shape.dim
+            del dims[:]
+            for v in output_shapes[out.name]:
+                d = dims.add()
+                if isinstance(v, str):
+                    d.dim_param = v
+                else:
+                    d.dim_value = v
+    ops = {n.op_type for n in m.graph.node}
+    if "Gemm" in ops:
+        raise RuntimeError(f"{path}: the graph has Gemm nodes; tract cannot run their int8 form")
+    set_metadata(m, meta)
+    onnx.checker.check_model(m)
+    onnx.save(m, str(path))
+    return m
+
+
+def export_encoder(encoder, path, tokens, levels, image=64):
+    encoder.eval()
+    x = torch.zeros(1, image, image, 3, dtype=torch.uint8)
+    torch.onnx.export(encoder, (x,), str(path), input_names=["image"], output_names=["latents"],
+                      dynamic_axes={"image": {0: "B"}, "latents": {0: "B"}}, opset_version=OPSET,
+                      dynamo=False)
+    m = onnx.load(str(path))
+    meta = {"plan8.contract": CONTRACT, "plan8.kind": "encoder", "plan8.levels": _levels_str(levels),
+            "plan8.tokens": str(tokens), "plan8.image": f"{image}x{image}",
+            "plan8.tokenizer_id": tokenizer_id(m), "plan8.precision": "f32"}
+    return _finish(path, meta, {"latents": ["B", tokens, len(levels)]})
+
+
+def export_world_model(wm, path, tok_id):
+    wm.eval()
+    cfg = wm.cfg
+    args = (torch.full((2, cfg.history, cfg.tokens), cfg.mask_id, dtype=torch.int64),
+            torch.zeros(2, 3), torch.full((2, cfg.tokens), cfg.mask_id, dtype=torch.int64))
+    torch.onnx.export(wm, args, str(path), input_names=["history", "action", "targets"],
+                      output_names=["logits"],
+                      dynamic_axes={k: {0: "B"} for k in ["history", "action", "targets", "logits"]},
+                      opset_version=OPSET, dynamo=False)
+    meta = {"plan8.contract": CONTRACT, "plan8.kind": "world_model", "plan8.levels": _levels_str(cfg.levels),
+            "plan8.tokens": str(cfg.tokens), "plan8.history": str(cfg.history), "plan8.head": cfg.head,
+            "plan8.tokenizer_id": tok_id, "plan8.precision": "f32", "plan8.dt_s": str(cfg.dt_s)}
+    return _finish(path, meta, {"logits": ["B", cfg.tokens, cfg.width]})
+
+
+def matmul_nodes(model_path):
+    return [n.name for n in onnx.load(str(model_path)).graph.node if n.op_type == "MatMul"]
+
+
+def quantize_int8(f32_path, int8_path, calibration, per_channel=False, exclude=()):
+    """Static int8 (QOperator: QLinearMatMul), MatMul only, per-tensor weights (per-channel on
+    request), MinMax calibration on `calibration`, a list of input dicts from simulator data.
+    `exclude`: MatMul node names left in f32."""
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+
+    class Reader(CalibrationDataReader):
+        def __init__(self):
+            self.it = iter(calibration)
+
+        def get_next(self):
+            return next(self.it, None)
+
+    quantize_static(str(f32_path), str(int8_path), Reader(), quant_format=QuantFormat.QOperator,
+                    op_types_to_quantize=["MatMul"], per_channel=per_channel, nodes_to_exclude=list(exclude),
+                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+    f32 = onnx.load(str(f32_path))
+    meta = metadata(f32)
+    meta["plan8.precision"] = "int8"
+    shapes = {o.name: [d.dim_param or d.dim_value for d in o.type.tensor_type.shape.dim] for o in f32.graph.output}
+    return _finish(int8_path, meta, shapes)
+
+
+def matmul_flops(model: onnx.ModelProto, batch):
+    """2*M*K*N summed over MatMul / QLinearMatMul nodes with the batch fixed to `batch`."""
+    m = onnx.ModelProto()
+    m.CopyFrom(model)
+    for vi in list(m.graph.input) + list(m.graph.output):
+        d = vi.type.tensor_type.shape.dim[0]
+        d.ClearField("dim_param")
+        d.dim_value = batch
+    m = onnx.shape_inference.infer_shapes(m)
+    shapes = {vi.name: [d.dim_value for d in vi.type.tensor_type.shape.dim]
+              for vi in list(m.graph.value_info) + list(m.graph.input) + list(m.graph.output)}
+    for t in m.graph.initializer:
+        shapes[t.name] = list(t.dims)
+    total = 0
+    for n in m.graph.node:
+        if n.op_type in ("MatMul", "QLinearMatMul"):
+            a, b = (n.input[0], n.input[1]) if n.op_type == "MatMul" else (n.input[0], n.input[3])
+            out = shapes.get(n.output[0])
+            k = shapes[a][-1] if a in shapes else None
+            if out and k:
+                total += 2 * int(np.prod(out)) * k
+    return total
+
+
+def op_counts(model):
+    counts = {}
+    for n in model.graph.node:
+        counts[n.op_type] = counts.get(n.op_type, 0) + 1
+    return dict(sorted(counts.items()))

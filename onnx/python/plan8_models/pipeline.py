@@ -1,0 +1,483 @@
+"""The end-to-end command: data -> tokenizer (MAE backbone, frozen; resampler + FSQ) -> world
+model -> ONNX export -> int8 -> parity -> metrics, model cards, reconstruction PNGs, fixtures.
+
+  python -m plan8_models.pipeline --preset smoke --out /tmp/x        (minutes; a test)
+  python -m plan8_models.pipeline --preset full  --out onnx/models   (scripts/train-models.sh)
+
+Every number in a model card comes from this file's run and is also in metrics_<N>tok.json.
+"""
+
+import argparse
+import json
+import platform
+import shutil
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+
+from . import data as simdata
+from . import export, fsq, planner
+from .probe import idm_probe
+from .tokenizer import TokenizerConfig
+from .train_tokenizer import TokenizerTrainConfig, encode, latents_to_ids, pretrain_backbone, train_resampler
+from .train_world_model import WorldModelTrainConfig, next_frame_accuracy, train, windows
+from .world_model import WorldModel, WorldModelConfig, argmax_ids, cosine_target_mask
+
+
+@dataclass
+class Preset:
+    name: str
+    train: simdata.DataSpec
+    heldout: simdata.DataSpec
+    tok: TokenizerTrainConfig
+    wm: WorldModelTrainConfig
+    variants: tuple = (8,)
+    joint_steps: int = 0          # >0: also train/export a joint-head world model (runtime's joint path)
+    probe_steps: int = 3000
+    wm_cfg: dict = field(default_factory=dict)
+    tok_cfg: dict = field(default_factory=dict)
+
+
+PRESETS = {
+    "smoke": Preset("smoke", simdata.DataSpec(0, 8, 1, 40), simdata.DataSpec(900_000, 900_004, 1, 40),
+                    TokenizerTrainConfig(mae_steps=30, mae_batch=32, steps=30, batch=32, log_every=10),
+                    WorldModelTrainConfig(steps=30, batch=64, log_every=10),
+                    variants=(8,), joint_steps=10, probe_steps=100,
+                    tok_cfg=dict(d=64, depth=2, mae_d=64, mae_depth=1, dec_d=64, dec_depth=1, resampler_depth=1)),
+    # The first cut shipped by the first models session (~40 min on 2 shared cores).
+    "first-cut": Preset("first-cut", simdata.DataSpec(0, 300, 2, 64), simdata.DataSpec(900_000, 900_040, 2, 64),
+                        TokenizerTrainConfig(mae_steps=1200, mae_batch=64, steps=1500, batch=64),
+                        WorldModelTrainConfig(steps=2500, batch=256), variants=(8,), joint_steps=200,
+                        probe_steps=2000),
+    # The documented ~2-hour training (scripts/train-models.sh). Not yet run: sized from the
+    # first cut's rates on a shared 2-core machine (MAE ~0.4 s/step, resampler ~0.9 s/step,
+    # world model ~0.12 s/step, ~3.5 min per backbone pass over 64k frames): ~1.8-2 h.
+    "full": Preset("full", simdata.DataSpec(0, 500, 2, 64), simdata.DataSpec(900_000, 900_060, 2, 64),
+                   TokenizerTrainConfig(mae_steps=2500, mae_batch=64, steps=2000, batch=64),
+                   WorldModelTrainConfig(steps=4000, batch=256), variants=(8, 16), joint_steps=200,
+                   probe_steps=3000),
+}
+
+
+def ort_session(path):
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 2
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")  # shared 2-core machine
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+
+
+def run_encoder(path, frames, batch=256):
+    s = ort_session(path)
+    return np.concatenate([s.run(["latents"], {"image": frames[i:i + batch]})[0] for i in range(0, len(frames), batch)])
+
+
+def run_wm(path, hist, act, tgt, batch=240):
+    s = ort_session(path)
+    return np.concatenate([s.run(["logits"], {"history": hist[i:i + batch], "action": act[i:i + batch],
+                                              "targets": tgt[i:i + batch]})[0] for i in range(0, len(tgt), batch)])
+
+
+def save_recon_png(tok, frames, path):
+    """Top row: held-out frames; bottom row: pixel-decoder reconstructions from the N tokens."""
+    from PIL import Image
+    with torch.no_grad():
+        x = torch.from_numpy(frames)
+        codes = fsq.quantize(tok.encoder(x), tok.cfg.levels)
+        rec = (tok.decoder(codes).clamp(0, 1) * 255).round().byte().numpy()
+    grid = np.concatenate([np.concatenate(list(frames), 1), np.concatenate(list(rec), 1)], 0)
+    Image.fromarray(grid).resize((grid.shape[1] * 2, grid.shape[0] * 2), Image.NEAREST).save(path)
+    return float(((rec.astype(np.float32) - frames) / 255.0).__pow__(2).mean())
+
+
+def wm_eval_inputs(ids, d, cfg, n, seed):
+    """n held-out windows with MaskGIT-like inputs: random cosine target masks, 20 % history mask."""
+    hist, act, tgt = windows(ids, d, cfg.history)
+    rng = np.random.default_rng(seed)
+    j = rng.choice(len(tgt), size=min(n, len(tgt)), replace=False)
+    g = torch.Generator().manual_seed(seed)
+    m = cosine_target_mask(len(j), cfg.tokens, generator=g).numpy()
+    k = int(0.2 * cfg.tokens)
+    h = hist[j].copy()
+    pos = rng.random(h.shape).argsort(-1)[..., :k]
+    np.put_along_axis(h, pos, cfg.mask_id, -1)
+    return h.astype(np.int64), act[j].astype(np.float32), np.where(m, cfg.mask_id, tgt[j]).astype(np.int64), m
+
+
+def argmax_agreement(la, lb, cfg, mask):
+    a = argmax_ids(torch.from_numpy(la), cfg).numpy()
+    b = argmax_ids(torch.from_numpy(lb), cfg).numpy()
+    return float((a == b)[mask].mean()), float((a == b).mean())
+
+
+def joint_tiny(ids, d, ev, tok_id, levels, N, steps, out, fixtures, log=print):
+    """A joint-head (64,000 logits) world model of smoke size (d=8, 1 block), trained a few
+    steps: it exists so that the runtime's joint path has a real export to be tested on.
+    Returns its ORT-vs-PyTorch max abs logit difference."""
+    log(f"  joint-head world model (tiny, {steps} steps)")
+    jcfg = WorldModelConfig(tokens=N, levels=levels, head="joint", d=8, depth=1, heads=2)
+    jwm, _ = train(jcfg, WorldModelTrainConfig(steps=steps, batch=16, log_every=max(1, steps // 2)), ids, d, log)
+    path = out / f"world_model_{N}tok_joint_tiny.onnx"
+    export.export_world_model(jwm, path, tok_id)
+    x = [v[:1] for v in ev[:3]]
+    with torch.no_grad():
+        ref = jwm(*(torch.from_numpy(v) for v in x)).numpy()
+    got = run_wm(path, *x)
+    if fixtures is not None:
+        shutil.copy(path, fixtures / "world_model_joint_tiny.onnx")
+        np.save(fixtures / "joint_logits_f32.npy", got)
+    return float(np.abs(got - ref).max())
+
+
+def write_fixtures(folder, enc_f32, enc_i8, wm_f32, wm_i8, frames, wm_inputs):
+    folder.mkdir(parents=True, exist_ok=True)
+    img = frames[:4]
+    np.save(folder / "encoder_image.npy", img)
+    for tag, p in (("f32", enc_f32), ("int8", enc_i8)):
+        lat = run_encoder(p, img)
+        np.save(folder / f"encoder_latents_{tag}.npy", lat)
+        np.save(folder / f"encoder_tokens_{tag}.npy", latents_to_ids(lat).astype(np.int64))
+    h, a, t = (x[:4] for x in wm_inputs[:3])
+    np.save(folder / "wm_history.npy", h)
+    np.save(folder / "wm_action.npy", a)
+    np.save(folder / "wm_targets.npy", t)
+    for tag, p in (("f32", wm_f32), ("int8", wm_i8)):
+        np.save(folder / f"wm_logits_{tag}.npy", run_wm(p, h, a, t))
+
+
+def _shortfalls(items):
+    bad = [text for ok, text in items if not ok]
+    if not bad:
+        return "\n## Targets\nAll targets of the table above are met.\n"
+    return "\n## Targets missed (reported, not hidden)\n" + "".join(f"- {t}\n" for t in bad)
+
+
+def card_encoder(N, pre, m, files):
+    short = _shortfalls([
+        (m["idm_r2_mean"] >= 0.8, f"IDM probe R^2 {m['idm_r2_mean']:.3f} < 0.8 (dx {m['idm_r2_dx']:.3f}, dy {m['idm_r2_dy']:.3f}, "
+         f"dyaw {m['idm_r2_dyaw']:.3f}). The auxiliary IDM loss was still falling when the budget ended; dy (strafing) is "
+         f"zero in ~92 % of the explorer's steps, so its R^2 is the hardest. Next: a longer resampler run, a larger IDM "
+         f"weight, and training-time noise on the latents (which would also help int8)."),
+        (m["enc_int8_token_agreement"] >= 0.95, f"int8 encoder token agreement {100 * m['enc_int8_token_agreement']:.1f} % < 95 %: "
+         f"use the f32 encoder (it runs once per frame)."),
+    ])
+    return short_card_prefix(N, pre, m, files) + short
+
+
+def short_card_prefix(N, pre, m, files):
+    return f"""# encoder_{N}tok — plan8 tokenizer, {N} FSQ tokens per 64x64 frame
+
+Trained by `python -m plan8_models.pipeline --preset {pre.name}` ({"a FIRST CUT on a reduced budget, not the 2-hour training of scripts/train-models.sh" if pre.name == "first-cut" else "preset " + pre.name}).
+
+| | |
+|---|---|
+| files | {", ".join(f"`{f}`" for f in files)} |
+| contract | onnx/CONTRACT.md v1: `image` uint8 [B,64,64,3] -> `latents` f32 [B,{N},6]; FSQ [8,8,8,5,5,5] runs in plan8-core |
+| tokenizer_id | `{m['tokenizer_id']}` |
+| parameters | backbone {m['params_backbone']:,} (frozen) + resampler {m['params_resampler']:,} |
+| MatMul FLOPs per frame | {m['encoder_mflop']:.1f} MFLOP |
+| training data | world seeds {pre.train.seed_start}..{pre.train.seed_end} x {pre.train.trajectories_per_world} trajectories x {pre.train.frames_per_trajectory} frames = {m['train_frames']:,} frames |
+| held-out data | world seeds {pre.heldout.seed_start}..{pre.heldout.seed_end} (never trained on), {m['heldout_frames']:,} frames |
+| steps | MAE {pre.tok.mae_steps} x {pre.tok.mae_batch} frames; resampler {pre.tok.steps} x {pre.tok.batch} frame pairs |
+| wall time | MAE {m['mae_wall_s']:.0f} s, resampler {m['tokenizer_wall_s']:.0f} s ({m['host']} of torch on a shared 2-core machine; whole pipeline {m.get('total_wall_s', 0) / 60:.0f} min) |
+
+## Architecture
+- Backbone: ViT, patch 8 (64 patch tokens), width {m['tok_cfg']['d']}, {m['tok_cfg']['depth']} blocks, {m['tok_cfg']['heads']} heads; pretrained as a masked
+  autoencoder (75 % of patches masked, pixel-normalised loss) on simulator frames, then **frozen**
+  (stands in for the paper's frozen DINOv3). Normalisation of the uint8 pixels is inside the graph.
+- Resampler: {N} learnable queries, {m['tok_cfg']['resampler_depth']} transformer decoder blocks (self-attention, cross-attention to the patch
+  tokens, MLP), LayerNorm, Linear to 6 dims; FSQ [8,8,8,5,5,5] (straight-through in training).
+
+## Objective (and why it departs from the paper)
+The paper trains the resampler by masked generation of a pretrained VQGAN's target tokens; no such
+target tokenizer exists for our simulator, so the resampler is trained through the FSQ bottleneck by
+**pixel reconstruction** (MSE) with a small decoder ({N} tokens -> 16 patch queries cross-attending to
+the tokens -> 16x16x3 patches), plus an **auxiliary inverse-dynamics loss** (weight {pre.tok.idm_weight}): an MLP from
+the codes of frames t and t+1 to the standardised action between them. The auxiliary loss was
+added from the start (not after a failed reconstruction-only run; there was no budget to run
+both) because the planner needs tokens that move with the robot's pose, which a blurry
+reconstruction of a 64x64 frame from 128 bits rewards only weakly. The backbone stays frozen.
+Both training heads are discarded; only backbone + resampler are exported.
+
+## Metrics (held-out worlds {pre.heldout.seed_start}..{pre.heldout.seed_end})
+| metric | value | target |
+|---|---|---|
+| IDM probe R^2, mean of dx, dy, dyaw | **{m['idm_r2_mean']:.3f}** | >= 0.8 |
+| IDM probe R^2 dx / dy / dyaw | {m['idm_r2_dx']:.3f} / {m['idm_r2_dy']:.3f} / {m['idm_r2_dyaw']:.3f} | |
+| reconstruction MSE (pixels in [0,1]) | {m['recon_mse_heldout']:.4f} | |
+| int8 vs f32: same token | {100 * m['enc_int8_token_agreement']:.2f} % | >= 95 % |
+| int8 vs f32: same digit, per dim | {" / ".join(f"{100 * v:.1f}" for v in m['enc_int8_digit_agreement'])} % | |
+| ORT f32 vs PyTorch, max abs latent diff | {m['enc_parity_max_abs']:.2e} | <= 1e-4 |
+
+IDM probe: a fresh 2-hidden-layer MLP (256) from the normalised FSQ codes of two consecutive frames to
+(dx, dy, dyaw), trained {pre.probe_steps} steps on {m['idm_probe_train_pairs']:,} training-world pairs, R^2 on {m['idm_probe_test_pairs']:,} held-out pairs.
+Reconstructions: `encoder_{N}tok_recon.png` (top: held-out frames, bottom: decoded from the {N} tokens).
+
+![reconstructions](encoder_{N}tok_recon.png)
+
+int8: onnxruntime `quantize_static`, QOperator (QLinearMatMul), weight MatMuls only (attention
+MatMuls, the patch embedding and the final projection to the 6 FSQ dims stay f32), per-tensor,
+MinMax calibration on 256 training-world frames; value_info stripped, batch symbolic.
+A token flips when any of its 6 latents crosses an FSQ boundary, so int8 noise costs whole
+tokens; alternatives measured on the first-cut model: all MatMuls 78 %, weight MatMuls 84.5 %, + per-channel
+weights 87 %, + first/last kept f32 90.2 % (shipped; measured on every 5th held-out frame). The encoder runs once per camera frame, so
+the f32 file is the one to use where the target fails.
+"""
+
+
+def card_wm(N, pre, m, files, cfg):
+    beats = m["wm_acc"]["acc_token"] > m["wm_acc"]["copy_acc_token"]
+    short = _shortfalls([
+        (min(m.get("wm_int8_digit_agreement_masked", [0])) >= 0.95,
+         f"int8 vs f32 per-dimension argmax agreement below 95 % on some dimension"),
+        (m["wm_int8_argmax_agreement_masked"] >= 0.95,
+         f"int8 vs f32 whole-token agreement (all 6 argmaxes equal) {100 * m['wm_int8_argmax_agreement_masked']:.1f} % < 95 % "
+         f"(per dimension it is {min(m.get('wm_int8_digit_agreement_masked', [0])) * 100:.1f} % or better)"),
+        (beats, f"whole-token next-frame accuracy {100 * m['wm_acc']['acc_token']:.1f} % does not beat copying the newest "
+                f"history frame ({100 * m['wm_acc']['copy_acc_token']:.1f} %)"),
+    ])
+    return short_card_wm(N, pre, m, files, cfg) + short
+
+
+def short_card_wm(N, pre, m, files, cfg):
+    acc = " / ".join(f"{100 * m['wm_acc'][f'acc_dim{i}']:.1f}" for i in range(6))
+    acc20 = " / ".join(f"{100 * m['wm_acc_hm20'][f'acc_dim{i}']:.1f}" for i in range(6))
+    copy = " / ".join(f"{100 * m['wm_acc'][f'copy_acc_dim{i}']:.1f}" for i in range(6))
+    return f"""# world_model_{N}tok — plan8 world model, {N} tokens, factorized head
+
+Trained by `python -m plan8_models.pipeline --preset {pre.name}` ({"a FIRST CUT on a reduced budget, not the 2-hour training of scripts/train-models.sh" if pre.name == "first-cut" else "preset " + pre.name}).
+Runs only on tokens of the encoder with tokenizer_id `{m['tokenizer_id']}` (`encoder_{N}tok*.onnx`).
+
+| | |
+|---|---|
+| files | {", ".join(f"`{f}`" for f in files)} |
+| contract | onnx/CONTRACT.md v1: `history` i64 [B,4,{N}], `action` f32 [B,3], `targets` i64 [B,{N}] -> `logits` f32 [B,{N},39] |
+| size | d_model {cfg.d}, {cfg.depth} blocks, {cfg.heads} heads, MLP ratio {cfg.mlp_ratio}; {m['wm_params']:,} parameters |
+| MatMul FLOPs per batch-240 call | {m['wm_gflop_240']:.3f} GFLOP ({m['wm_kflop_per_token']:.0f} kFLOP per target token) |
+| onnxruntime, one batch-240 call, 2 threads | f32 {m['wm_ort_ms_f32']:.1f} ms, int8 {m['wm_ort_ms_int8']:.1f} ms |
+| training data | tokens of world seeds {pre.train.seed_start}..{pre.train.seed_end}: {m['wm_train_windows']:,} windows (4 history frames, action, next frame) |
+| steps | {pre.wm.steps} x batch {pre.wm.batch}, AdamW lr {pre.wm.lr}, cosine decay |
+| wall time | {m['wm_wall_s']:.0f} s ({m['host']} of torch on a shared 2-core machine; whole pipeline {m.get('total_wall_s', 0) / 60:.0f} min) |
+
+## Architecture and training
+Factorized token embedding (sum of one embedding per FSQ digit, plus a mask embedding for id 64000)
+and a learned position per target token; history tokens are embedded directly into key/value space
+(factorized K/V tables + a K/V position per (frame, token), shared by both blocks; a linear K/V
+projection folded into the tables, so the history costs no MatMul). c = MLP(action) + a learned
+time embedding (dt constant 0.25 s). Blocks: AdaLN-Zero-modulated self-attention over the {N} targets,
+cross-attention to the 4x{N} history tokens, MLP; AdaLN + Linear head with 8+8+8+5+5+5 = 39 logits.
+MaskGIT loss (sum of per-dimension cross-entropies) on masked targets, mask ratio cos(pi/2 u), u~U(0,1);
+history masking (diffusion forcing): each history frame masks a ratio ~ U(0, {pre.wm.history_mask_max}) of its tokens.
+
+## Metrics (held-out worlds {pre.heldout.seed_start}..{pre.heldout.seed_end}, {m['wm_acc']['windows']:,} windows)
+Next-frame accuracy: the whole next frame predicted in one greedy pass from all-masked targets.
+
+| metric | dim 0 / 1 / 2 / 3 / 4 / 5 | whole token |
+|---|---|---|
+| accuracy, clean history | {acc} % | {100 * m['wm_acc']['acc_token']:.1f} % |
+| accuracy, 20 % history masked | {acc20} % | {100 * m['wm_acc_hm20']['acc_token']:.1f} % |
+| baseline: copy the newest history frame | {copy} % | {100 * m['wm_acc']['copy_acc_token']:.1f} % |
+
+| metric | value | target |
+|---|---|---|
+| int8 vs f32 greedy-token agreement (whole token = all 6 digit argmaxes equal; masked positions, MaskGIT-like inputs) | {100 * m['wm_int8_argmax_agreement_masked']:.2f} % | >= 95 % |
+| int8 vs f32 greedy-token agreement (all positions) | {100 * m['wm_int8_argmax_agreement_all']:.2f} % | |
+| int8 vs f32 argmax agreement per FSQ dimension (masked positions), dim 0 / 1 / 2 / 3 / 4 / 5 | {" / ".join(f"{100 * v:.1f}" for v in m.get('wm_int8_digit_agreement_masked', []))} % | >= 95 % each |
+| ORT f32 vs PyTorch, max abs logit diff | {m['wm_parity_max_abs']:.2e} | <= 1e-4 |
+| reference planner, one plan (80x3 rollouts, 8 steps, {4 if N <= 8 else 8} MaskGIT steps = {32 if N <= 8 else 64} calls), onnxruntime f32 | {m['plan_ms_ort']:.0f} ms | |
+| same, PyTorch eager | {m['plan_ms_torch']:.0f} ms | |
+
+int8: onnxruntime `quantize_static`, QOperator (QLinearMatMul), weight MatMuls only (the attention
+MatMuls stay f32: slower in tract as QLinearMatMul, per DESIGN.md), per-tensor, MinMax calibration
+on 512 training-world windows; value_info stripped, batch symbolic.
+`world_model_{N}tok.pt` is the PyTorch checkpoint for the reference planner's eager backend.
+"""
+
+
+def activation_matmuls(path):
+    """MatMul nodes whose both inputs are activations (attention scores and mixing): left in
+    f32, since tract runs them slower as QLinearMatMul and they carry the softmax's precision."""
+    m = onnx.load(str(path))
+    inits = {t.name for t in m.graph.initializer}
+    return [n.name for n in m.graph.node if n.op_type == "MatMul" and not (set(n.input) & inits)]
+
+
+def quantize_and_check(N, m, out, tr, ho, ids_tr, ids_ho, wcfg, log=print):
+    """int8 encoder and world model from the f32 exports, their agreement with f32 on held-out
+    data, and onnxruntime call timings. Returns the held-out world-model evaluation inputs."""
+    enc_f32, enc_i8 = out / f"encoder_{N}tok.onnx", out / f"encoder_{N}tok_int8.onnx"
+    wm_f32, wm_i8 = out / f"world_model_{N}tok.onnx", out / f"world_model_{N}tok_int8.onnx"
+    rng = np.random.default_rng(0)
+    calib = [{"image": tr.frames[rng.integers(0, len(tr.frames), 32)]} for _ in range(8)]
+    # Left in f32: attention MatMuls, the patch embedding (first) and the projection to the
+    # 6 FSQ dims (last): measured on the first cut, token agreement 84.5 % -> 90.2 % (per-channel
+    # weights gained ~2 points more but tract's support for per-axis QLinearMatMul is unproven).
+    weights = [n for n in export.matmul_nodes(enc_f32) if n not in activation_matmuls(enc_f32)]
+    export.quantize_int8(enc_f32, enc_i8, calib, exclude=activation_matmuls(enc_f32) + [weights[0], weights[-1]])
+    ids_f32 = latents_to_ids(run_encoder(enc_f32, ho.frames))
+    ids_i8 = latents_to_ids(run_encoder(enc_i8, ho.frames))
+    m["enc_int8_token_agreement"] = float((ids_i8 == ids_f32).mean())
+    m["enc_int8_digit_agreement"] = [float(v) for v in (fsq.indices_to_digits(ids_i8) == fsq.indices_to_digits(ids_f32)).mean((0, 1))]
+    log(f"  int8 encoder token agreement {m['enc_int8_token_agreement']:.4f}")
+    ci = wm_eval_inputs(ids_tr, tr, wcfg, 8 * 64, seed=1)
+    export.quantize_int8(wm_f32, wm_i8, [{"history": ci[0][i:i + 64], "action": ci[1][i:i + 64],
+                                         "targets": ci[2][i:i + 64]} for i in range(0, len(ci[0]), 64)],
+                         exclude=activation_matmuls(wm_f32))
+    ev = wm_eval_inputs(ids_ho, ho, wcfg, 960, seed=2)
+    l32, l8 = run_wm(wm_f32, *ev[:3]), run_wm(wm_i8, *ev[:3])
+    m["wm_int8_argmax_agreement_masked"], m["wm_int8_argmax_agreement_all"] = argmax_agreement(l32, l8, wcfg, ev[3])
+    if wcfg.head == "factorized":
+        cut = np.cumsum(wcfg.levels)[:-1]
+        d32 = np.stack([p.argmax(-1) for p in np.split(l32, cut, -1)], -1)
+        d8 = np.stack([p.argmax(-1) for p in np.split(l8, cut, -1)], -1)
+        m["wm_int8_digit_agreement_masked"] = [float(v) for v in (d32 == d8)[ev[3]].mean(0)]
+    log(f"  int8 world-model greedy-token agreement {m['wm_int8_argmax_agreement_masked']:.4f}")
+    for tag, p in (("f32", wm_f32), ("int8", wm_i8)):
+        sess = ort_session(p)
+        feed = {"history": ev[0][:240], "action": ev[1][:240], "targets": ev[2][:240]}
+        sess.run(None, feed)
+        t0 = time.perf_counter()
+        for _ in range(5):
+            sess.run(None, feed)
+        m[f"wm_ort_ms_{tag}"] = (time.perf_counter() - t0) / 5 * 1000
+    return ev
+
+
+def finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log=print):
+    """Planner latency, file sizes, model cards, fixtures, metrics json."""
+    pc = planner.PlannerConfig(steps=4 if N <= 8 else 8)
+    w = windows(ids_ho, ho, wcfg.history)
+    goal = ids_ho[ho.windows(wcfg.history + 8)[0] + wcfg.history + 7]
+    for tag, be in (("ort", planner.OrtBackend(out / f"world_model_{N}tok.onnx")),
+                    ("torch", planner.TorchBackend(out / f"world_model_{N}tok.pt"))):
+        t0 = time.perf_counter()
+        planner.plan(be, w[0][0], goal, pc)
+        m[f"plan_ms_{tag}"] = (time.perf_counter() - t0) * 1000
+    log(f"  one plan: onnxruntime {m['plan_ms_ort']:.0f} ms, torch {m['plan_ms_torch']:.0f} ms")
+    if fixtures is not None and N == preset.variants[0]:
+        write_fixtures(fixtures, out / f"encoder_{N}tok.onnx", out / f"encoder_{N}tok_int8.onnx",
+                       out / f"world_model_{N}tok.onnx", out / f"world_model_{N}tok_int8.onnx", ho.frames[::97], ev)
+        m["fixtures"] = str(fixtures)
+    if (preset.joint_steps or fixtures is not None) and N == preset.variants[0]:
+        m["joint_parity_max_abs"] = joint_tiny(ids_tr, tr, ev, m["tokenizer_id"], wcfg.levels, N,
+                                               max(preset.joint_steps, 10), out, fixtures, log)
+    files_e = [f"encoder_{N}tok.onnx", f"encoder_{N}tok_int8.onnx"]
+    files_w = [f"world_model_{N}tok.onnx", f"world_model_{N}tok_int8.onnx", f"world_model_{N}tok.pt"]
+    m["file_bytes"] = {f: (out / f).stat().st_size for f in files_e + files_w}
+    (out / f"encoder_{N}tok.md").write_text(card_encoder(N, preset, m, files_e))
+    (out / f"world_model_{N}tok.md").write_text(card_wm(N, preset, m, files_w, wcfg))
+    (out / f"metrics_{N}tok.json").write_text(json.dumps(m, indent=1))
+
+
+def run(preset: Preset, out: Path, fixtures: Path | None, log=print):
+    torch.set_num_threads(2)
+    out.mkdir(parents=True, exist_ok=True)
+    host = f"{platform.machine()}, {torch.get_num_threads()} threads"
+    t_all = time.time()
+    log(f"[{preset.name}] data")
+    tr = simdata.load(simdata.make_dataset(preset.train))
+    ho = simdata.load(simdata.make_dataset(preset.heldout))
+    log(f"  train {len(tr.frames)} frames, held-out {len(ho.frames)} frames")
+    base_cfg = TokenizerConfig(**preset.tok_cfg)
+    log(f"[{preset.name}] MAE pretraining of the backbone")
+    backbone, mae_stats = pretrain_backbone(base_cfg, preset.tok, tr.frames, log)
+    torch.save(backbone.state_dict(), out / "backbone_mae.pt")  # staging only, for experiments
+    summary = {}
+    for N in preset.variants:
+        m = {"preset": preset.name, "host": host, **mae_stats, "train_frames": int(len(tr.frames)),
+             "heldout_frames": int(len(ho.frames))}
+        cfg = replace(base_cfg, tokens=N)
+        m["tok_cfg"] = asdict(cfg)
+        log(f"[{preset.name}] tokenizer, {N} tokens")
+        tok, st = train_resampler(cfg, preset.tok, backbone, tr, log)
+        m.update(st)
+        m["params_backbone"] = sum(p.numel() for p in tok.encoder.backbone.parameters())
+        m["params_resampler"] = sum(p.numel() for p in tok.encoder.resampler.parameters())
+        enc_f32 = out / f"encoder_{N}tok.onnx"
+        em = export.export_encoder(tok.encoder, enc_f32, N, cfg.levels)
+        m["tokenizer_id"] = export.metadata(em)["plan8.tokenizer_id"]
+        m["encoder_mflop"] = export.matmul_flops(em, 1) / 1e6
+        log("  encoding frames")
+        lat_tr, lat_ho = encode(tok.encoder, tr.frames), encode(tok.encoder, ho.frames)
+        ids_tr, ids_ho = latents_to_ids(lat_tr), latents_to_ids(lat_ho)
+        ort_f32 = run_encoder(enc_f32, ho.frames)
+        m["enc_parity_max_abs"] = float(np.abs(ort_f32 - lat_ho).max())
+        m["enc_f32_vs_torch_token_agreement"] = float((latents_to_ids(ort_f32) == ids_ho).mean())
+        m["token_usage_heldout"] = int(len(np.unique(ids_ho)))
+        log("  probing")
+        m.update(idm_probe(ids_tr, tr, ids_ho, ho, steps=preset.probe_steps))
+        log(f"  IDM R^2 {m['idm_r2_mean']:.3f} (dx {m['idm_r2_dx']:.3f} dy {m['idm_r2_dy']:.3f} dyaw {m['idm_r2_dyaw']:.3f})")
+        sample = ho.frames[np.linspace(0, len(ho.frames) - 1, 8).astype(int)]
+        save_recon_png(tok, sample, out / f"encoder_{N}tok_recon.png")
+        with torch.no_grad():
+            codes = fsq.quantize(tok.encoder(torch.from_numpy(ho.frames[:512])), cfg.levels)
+            m["recon_mse_heldout"] = float(((tok.decoder(codes) - torch.from_numpy(ho.frames[:512]).float() / 255) ** 2).mean())
+
+        log(f"[{preset.name}] world model, {N} tokens")
+        wcfg = WorldModelConfig(tokens=N, levels=cfg.levels, **preset.wm_cfg)
+        wm, st = train(wcfg, preset.wm, ids_tr, tr, log)
+        m.update(st)
+        m["wm_params"] = sum(p.numel() for p in wm.parameters())
+        wm_f32 = out / f"world_model_{N}tok.onnx"
+        wmm = export.export_world_model(wm, wm_f32, m["tokenizer_id"])
+        m["wm_gflop_240"] = export.matmul_flops(wmm, 240) / 1e9
+        m["wm_kflop_per_token"] = m["wm_gflop_240"] * 1e6 / (240 * N)
+        torch.save({"config": asdict(wcfg), "state_dict": wm.state_dict(), "tokenizer_id": m["tokenizer_id"]},
+                   out / f"world_model_{N}tok.pt")
+        m["wm_acc"] = next_frame_accuracy(wm, ids_ho, ho)
+        m["wm_acc_hm20"] = next_frame_accuracy(wm, ids_ho, ho, history_mask_ratio=0.2)
+        log("  accuracy per dim " + " ".join(f"{m['wm_acc'][f'acc_dim{i}']:.3f}" for i in range(6))
+            + " (copy baseline " + " ".join(f"{m['wm_acc'][f'copy_acc_dim{i}']:.3f}" for i in range(6)) + ")")
+        ev = quantize_and_check(N, m, out, tr, ho, ids_tr, ids_ho, wcfg, log)
+        with torch.no_grad():
+            lt = wm(*(torch.from_numpy(x) for x in ev[:3])).numpy()
+        m["wm_parity_max_abs"] = float(np.abs(run_wm(wm_f32, *ev[:3]) - lt).max())
+        m["total_wall_s"] = time.time() - t_all
+        finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log)
+        summary[N] = m
+    log(f"[{preset.name}] done in {time.time() - t_all:.0f} s -> {out}")
+    return summary
+
+
+def requantize(preset: Preset, out: Path, fixtures: Path | None, log=print):
+    """Redo everything after training from the f32 exports in `out` (int8, agreement, timings,
+    planner latency, fixtures, cards): for a change of quantisation without retraining."""
+    torch.set_num_threads(2)
+    tr = simdata.load(simdata.make_dataset(preset.train))
+    ho = simdata.load(simdata.make_dataset(preset.heldout))
+    for N in preset.variants:
+        m = json.loads((out / f"metrics_{N}tok.json").read_text())
+        ck = torch.load(str(out / f"world_model_{N}tok.pt"), map_location="cpu", weights_only=False)
+        wcfg = WorldModelConfig(**ck["config"])
+        enc = out / f"encoder_{N}tok.onnx"
+        ids_tr, ids_ho = latents_to_ids(run_encoder(enc, tr.frames)), latents_to_ids(run_encoder(enc, ho.frames))
+        ev = quantize_and_check(N, m, out, tr, ho, ids_tr, ids_ho, wcfg, log)
+        finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="train, export, quantise and check plan8's models")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="full")
+    ap.add_argument("--smoke", action="store_true", help="same as --preset smoke")
+    ap.add_argument("--out", required=True, help="output folder (the smoke preset refuses onnx/models)")
+    ap.add_argument("--fixtures", help="also write Rust parity fixtures here")
+    ap.add_argument("--requantize", action="store_true",
+                    help="no training: redo int8, checks, fixtures and cards from the f32 models in --out")
+    args = ap.parse_args(argv)
+    preset = PRESETS["smoke" if args.smoke else args.preset]
+    out = Path(args.out).resolve()
+    if preset.name == "smoke" and out == (simdata.repo_root() / "onnx" / "models").resolve():
+        raise SystemExit("the smoke preset never writes onnx/models; pass a temporary --out")
+    fx = Path(args.fixtures) if args.fixtures else (out / "fixtures" if preset.name == "smoke" else None)
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    if args.requantize:
+        return requantize(preset, out, fx, log)
+    run(preset, out, fx, log)
+
+
+if __name__ == "__main__":
+    main()

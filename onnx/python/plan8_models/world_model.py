@@ -1,0 +1,155 @@
+"""Action-conditioned masked-generative world model in FSQ token space (CDiT-style, NWM/CompACT).
+
+history [B,tau,N] int64 and targets [B,N] int64 (mask id = codebook size where unknown),
+action [B,3] float32 -> logits [B,N,W]. Factorized embedding (sum of one embedding per FSQ
+digit; the mask token has its own), learned positional embedding per (frame, token),
+conditioning c = MLP(action) + time embedding (constant dt = 0.25 s, so a learned vector),
+blocks of AdaLN-modulated self-attention over the N targets, cross-attention to the tau*N
+history tokens, MLP; AdaLN + Linear head: factorized (sum L_i = 39 logits) or joint
+(prod L_i = 64,000).
+
+History tokens are only ever keys/values, so they are embedded straight into key/value space:
+a factorized K/V embedding (per-digit tables of width 2d, plus a mask vector and a learned
+per-(frame, token) K/V position), shared by every block. That is exactly a linear K/V
+projection of a factorized embedding with the projection folded into the tables: it costs no
+MatMul, which is what brings a batch-240 call to ~0.4 GFLOP (the planner's budget).
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from . import fsq
+from .layers import MLP, CrossAttention, Linear, SelfAttention
+
+
+@dataclass
+class WorldModelConfig:
+    tokens: int = 8
+    history: int = 4
+    levels: tuple = fsq.LEVELS
+    d: int = 64
+    depth: int = 2
+    heads: int = 4
+    mlp_ratio: int = 2
+    head: str = "factorized"   # or "joint"
+    dt_s: float = 0.25
+
+    @property
+    def mask_id(self):
+        return fsq.codebook_size(self.levels)
+
+    @property
+    def width(self):
+        return sum(self.levels) if self.head == "factorized" else fsq.codebook_size(self.levels)
+
+
+def modulate(x, shift, scale):
+    return x * (1 + scale) + shift
+
+
+class TokenEmbedding(nn.Module):
+    """Sum of per-FSQ-dimension digit embeddings; a separate embedding for the mask id."""
+
+    def __init__(self, cfg: WorldModelConfig, width):
+        super().__init__()
+        self.table = nn.Parameter(torch.randn(sum(cfg.levels), width) * 0.02)
+        self.mask = nn.Parameter(torch.randn(width) * 0.02)
+        self.mask_id = cfg.mask_id
+        self.register_buffer("basis", torch.as_tensor(fsq.basis(cfg.levels)), persistent=False)
+        self.register_buffer("levels", torch.as_tensor(cfg.levels, dtype=torch.int64), persistent=False)
+        self.register_buffer("offsets", torch.as_tensor(np.concatenate([[0], np.cumsum(cfg.levels)[:-1]]),
+                                                        dtype=torch.int64), persistent=False)
+
+    def forward(self, ids):
+        q = torch.div(ids.unsqueeze(-1), self.basis, rounding_mode="trunc")
+        digits = q - torch.div(q, self.levels, rounding_mode="trunc") * self.levels
+        e = self.table[digits + self.offsets].sum(-2)
+        return torch.where((ids == self.mask_id).unsqueeze(-1), self.mask, e)
+
+
+class Block(nn.Module):
+    def __init__(self, cfg: WorldModelConfig):
+        super().__init__()
+        d = cfg.d
+        self.d = d
+        self.ln1, self.ln2, self.ln3 = (nn.LayerNorm(d, elementwise_affine=False) for _ in range(3))
+        self.self_attn = SelfAttention(d, cfg.heads)
+        self.cross = CrossAttention(d, cfg.heads, project_kv=False)
+        self.mlp = MLP(d, cfg.mlp_ratio * d)
+        self.ada = Linear(d, 9 * d, zero=True)  # adaLN-Zero
+
+    def forward(self, x, hist, c):
+        s1, k1, g1, s2, k2, g2, s3, k3, g3 = self.ada(c).split(self.d, dim=-1)
+        x = x + g1 * self.self_attn(modulate(self.ln1(x), s1, k1))
+        x = x + g2 * self.cross(modulate(self.ln2(x), s2, k2), hist)
+        return x + g3 * self.mlp(modulate(self.ln3(x), s3, k3))
+
+
+class WorldModel(nn.Module):
+    def __init__(self, cfg: WorldModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d
+        self.embed = TokenEmbedding(cfg, d)
+        self.hist_kv = TokenEmbedding(cfg, 2 * d)
+        self.pos_hist_kv = nn.Parameter(torch.randn(1, cfg.history * cfg.tokens, 2 * d) * 0.02)
+        self.pos_tgt = nn.Parameter(torch.randn(1, cfg.tokens, d) * 0.02)
+        self.act1, self.act2 = Linear(3, d), Linear(d, d)
+        self.time = nn.Parameter(torch.zeros(1, 1, d))  # relative time embedding (dt constant)
+        self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.depth))
+        self.ln_out = nn.LayerNorm(d, elementwise_affine=False)
+        self.ada_out = Linear(d, 2 * d, zero=True)
+        self.head = Linear(d, cfg.width)
+
+    def forward(self, history, action, targets):
+        T = self.cfg.history * self.cfg.tokens
+        h = self.hist_kv(history).reshape(-1, T, 2 * self.cfg.d) + self.pos_hist_kv  # [B,tau*N,2d]
+        x = self.embed(targets) + self.pos_tgt
+        c = self.act2(F.silu(self.act1(action.unsqueeze(1)))) + self.time   # [B,1,d]
+        c = F.silu(c)
+        for b in self.blocks:
+            x = b(x, h, c)
+        shift, scale = self.ada_out(c).split(self.cfg.d, dim=-1)
+        return self.head(modulate(self.ln_out(x), shift, scale))
+
+    def loss(self, history, action, targets, masked):
+        """MaskGIT cross-entropy on the masked target positions. `targets` holds the true ids;
+        `masked` [B,N] bool says which are replaced by the mask id in the input."""
+        inp = torch.where(masked, self.cfg.mask_id, targets)
+        logits = self(history, action, inp)
+        m = masked.float()
+        if self.cfg.head == "joint":
+            ce = F.cross_entropy(logits.flatten(0, 1), targets.flatten(), reduction="none").view_as(m)
+        else:
+            digits = fsq.indices_to_digits(targets, self.cfg.levels)
+            ce = 0
+            for i, part in enumerate(logits.split(list(self.cfg.levels), dim=-1)):
+                ce = ce + F.cross_entropy(part.flatten(0, 1), digits[..., i].flatten(), reduction="none").view_as(m)
+        return (ce * m).sum() / m.sum().clamp(min=1)
+
+
+def cosine_target_mask(B, N, generator=None, device=None):
+    """MaskGIT training mask: ratio cos(pi/2 * u), u ~ U(0,1) -> in (0,1], at least 1 token."""
+    u = torch.rand(B, 1, generator=generator, device=device)
+    n = torch.ceil(torch.cos(math.pi / 2 * u) * N).clamp(1, N)
+    rank = torch.rand(B, N, generator=generator, device=device).argsort(1).argsort(1)
+    return rank < n
+
+
+def history_mask(B, tau, N, max_ratio, generator=None, device=None):
+    """Diffusion forcing: each history frame masks each token with its own ratio ~ U(0, max)."""
+    ratio = torch.rand(B, tau, 1, generator=generator, device=device) * max_ratio
+    return torch.rand(B, tau, N, generator=generator, device=device) < ratio
+
+
+def argmax_ids(logits, cfg: WorldModelConfig):
+    """Greedy token ids from logits [..., W]."""
+    if cfg.head == "joint":
+        return logits.argmax(-1)
+    digits = torch.stack([p.argmax(-1) for p in logits.split(list(cfg.levels), dim=-1)], -1)
+    return (digits * torch.as_tensor(fsq.basis(cfg.levels), device=logits.device)).sum(-1)

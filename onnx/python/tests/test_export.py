@@ -1,0 +1,115 @@
+"""Exports follow onnx/CONTRACT.md and match PyTorch in onnxruntime.
+
+Tolerances: f32 ONNX vs PyTorch eager, max abs difference <= 1e-4 on latents and logits
+(observed ~1e-6). int8 graphs are checked structurally here (tiny random models say nothing
+about quantisation error); the shipped models' int8 agreement is in their model cards."""
+
+import re
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+
+from plan8_models import export
+
+F32_ATOL = 1e-4
+ENC_KEYS = {"plan8.contract", "plan8.kind", "plan8.levels", "plan8.tokens", "plan8.image",
+            "plan8.tokenizer_id", "plan8.precision"}
+WM_KEYS = {"plan8.contract", "plan8.kind", "plan8.levels", "plan8.tokens", "plan8.history",
+           "plan8.head", "plan8.tokenizer_id", "plan8.precision", "plan8.dt_s"}
+
+
+def _sess(p):
+    return ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
+
+
+def _io(model):
+    def desc(vi):
+        t = vi.type.tensor_type
+        return vi.name, t.elem_type, [d.dim_param or d.dim_value for d in t.shape.dim]
+    return [desc(v) for v in model.graph.input], [desc(v) for v in model.graph.output]
+
+
+def _wm_inputs(rng, B, N=8, mask_id=64000):
+    h = rng.integers(0, mask_id, (B, 4, N)).astype(np.int64)
+    h[rng.random(h.shape) < 0.2] = mask_id
+    t = rng.integers(0, mask_id, (B, N)).astype(np.int64)
+    t[rng.random(t.shape) < 0.5] = mask_id
+    return {"history": h, "action": rng.normal(size=(B, 3)).astype(np.float32) * 0.3, "targets": t}
+
+
+def test_encoder_f32_matches_pytorch(tiny):
+    x = np.random.default_rng(0).integers(0, 256, (5, 64, 64, 3), dtype=np.uint8)
+    out = _sess(tiny["dir"] / "encoder.onnx").run(["latents"], {"image": x})[0]
+    with torch.no_grad():
+        ref = tiny["encoder"](torch.from_numpy(x)).numpy()
+    assert out.shape == (5, 8, 6) and out.dtype == np.float32
+    assert np.abs(out - ref).max() <= F32_ATOL
+
+
+def test_world_model_f32_matches_pytorch_for_both_heads(tiny):
+    rng = np.random.default_rng(1)
+    for head, width in (("factorized", 39), ("joint", 64000)):
+        feed = _wm_inputs(rng, 3)
+        out = _sess(tiny["dir"] / f"wm_{head}.onnx").run(["logits"], feed)[0]
+        with torch.no_grad():
+            ref = tiny["wm"][head](*(torch.from_numpy(feed[k]) for k in ("history", "action", "targets"))).numpy()
+        assert out.shape == (3, 8, width)
+        assert np.abs(out - ref).max() <= F32_ATOL, head
+
+
+def test_encoder_graphs_follow_the_contract(tiny):
+    for name, prec in (("encoder.onnx", "f32"), ("encoder_int8.onnx", "int8")):
+        m = onnx.load(str(tiny["dir"] / name))
+        ins, outs = _io(m)
+        assert ins == [("image", onnx.TensorProto.UINT8, ["B", 64, 64, 3])]
+        assert outs == [("latents", onnx.TensorProto.FLOAT, ["B", 8, 6])]
+        meta = export.metadata(m)
+        assert set(meta) == ENC_KEYS
+        assert meta["plan8.kind"] == "encoder" and meta["plan8.precision"] == prec
+        assert meta["plan8.levels"] == "8,8,8,5,5,5" and meta["plan8.image"] == "64x64"
+        assert meta["plan8.tokenizer_id"] == tiny["tokenizer_id"]
+
+
+def test_tokenizer_id_is_sha256_prefix_of_f32_initializers(tiny):
+    m = onnx.load(str(tiny["dir"] / "encoder.onnx"))
+    tid = export.tokenizer_id(m)
+    assert re.fullmatch(r"[0-9a-f]{16}", tid) and tid == tiny["tokenizer_id"]
+
+
+def test_world_model_graphs_follow_the_contract(tiny):
+    for name, head, width, prec in (("wm_factorized.onnx", "factorized", 39, "f32"),
+                                    ("wm_factorized_int8.onnx", "factorized", 39, "int8"),
+                                    ("wm_joint.onnx", "joint", 64000, "f32")):
+        m = onnx.load(str(tiny["dir"] / name))
+        ins, outs = _io(m)
+        assert ins == [("history", onnx.TensorProto.INT64, ["B", 4, 8]),
+                       ("action", onnx.TensorProto.FLOAT, ["B", 3]),
+                       ("targets", onnx.TensorProto.INT64, ["B", 8])]
+        assert outs == [("logits", onnx.TensorProto.FLOAT, ["B", 8, width])]
+        meta = export.metadata(m)
+        assert set(meta) == WM_KEYS
+        assert (meta["plan8.kind"], meta["plan8.head"], meta["plan8.precision"]) == ("world_model", head, prec)
+        assert meta["plan8.history"] == "4" and meta["plan8.dt_s"] == "0.25"
+        assert meta["plan8.tokenizer_id"] == tiny["tokenizer_id"]
+
+
+def test_graphs_have_no_gemm_and_int8_uses_qlinearmatmul_without_value_info(tiny):
+    for p in sorted(tiny["dir"].glob("*.onnx")):
+        m = onnx.load(str(p))
+        ops = export.op_counts(m)
+        assert "Gemm" not in ops and "QGemm" not in ops, p.name
+        assert len(m.graph.value_info) == 0, p.name
+        if "int8" in p.name:
+            assert ops.get("QLinearMatMul", 0) > 0 and "MatMul" not in ops, (p.name, ops)
+
+
+def test_int8_graphs_run_with_any_batch(tiny):
+    rng = np.random.default_rng(2)
+    for B in (1, 7):
+        lat = _sess(tiny["dir"] / "encoder_int8.onnx").run(
+            ["latents"], {"image": rng.integers(0, 256, (B, 64, 64, 3), dtype=np.uint8)})[0]
+        assert lat.shape == (B, 8, 6) and np.isfinite(lat).all()
+        lg = _sess(tiny["dir"] / "wm_factorized_int8.onnx").run(["logits"], _wm_inputs(rng, B))[0]
+        assert lg.shape == (B, 8, 39) and np.isfinite(lg).all()

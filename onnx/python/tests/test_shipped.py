@@ -1,0 +1,49 @@
+"""The models in onnx/models: contract-consistent, within the size budget, and reproducing the
+parity fixtures in onnx/tests/fixtures (what the Rust tract test compares against)."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+
+from plan8_models import export, fsq
+
+ROOT = Path(__file__).resolve().parents[3]
+MODELS = ROOT / "onnx" / "models"
+FIX = ROOT / "onnx" / "tests" / "fixtures"
+pytestmark = pytest.mark.skipif(not (MODELS / "encoder_8tok.onnx").exists(), reason="no shipped models")
+
+
+def _run(path, feed):
+    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(None, feed)[0]
+
+
+def test_shipped_models_fit_the_20_mb_budget():
+    assert sum(p.stat().st_size for p in MODELS.iterdir() if p.is_file()) <= 20 * 1024 * 1024
+
+
+def test_shipped_world_models_carry_their_encoders_tokenizer_id():
+    for wm in MODELS.glob("world_model_*tok*.onnx"):
+        n = re.search(r"_(\d+tok)", wm.name).group(1)
+        enc_id = export.metadata(onnx.load(str(MODELS / f"encoder_{n}.onnx")))["plan8.tokenizer_id"]
+        assert export.metadata(onnx.load(str(wm)))["plan8.tokenizer_id"] == enc_id, wm.name
+        assert export.tokenizer_id(onnx.load(str(MODELS / f"encoder_{n}.onnx"))) == enc_id
+
+
+@pytest.mark.skipif(not (FIX / "encoder_image.npy").exists(), reason="no fixtures")
+def test_fixtures_reproduce_with_onnxruntime():
+    img = np.load(FIX / "encoder_image.npy")
+    for tag, name in (("f32", "encoder_8tok.onnx"), ("int8", "encoder_8tok_int8.onnx")):
+        lat = _run(MODELS / name, {"image": img})
+        assert np.allclose(lat, np.load(FIX / f"encoder_latents_{tag}.npy"), atol=1e-5)
+        ids = fsq.latents_to_indices(lat).numpy()
+        assert np.array_equal(ids, np.load(FIX / f"encoder_tokens_{tag}.npy"))
+    feed = {k: np.load(FIX / f"wm_{k}.npy") for k in ("history", "action", "targets")}
+    for tag, name in (("f32", "world_model_8tok.onnx"), ("int8", "world_model_8tok_int8.onnx")):
+        assert np.allclose(_run(MODELS / name, feed), np.load(FIX / f"wm_logits_{tag}.npy"), atol=1e-4)
+    if (FIX / "world_model_joint_tiny.onnx").exists():
+        one = {k: v[:1] for k, v in feed.items()}
+        assert np.allclose(_run(FIX / "world_model_joint_tiny.onnx", one), np.load(FIX / "joint_logits_f32.npy"), atol=1e-4)

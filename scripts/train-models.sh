@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Trains plan8's shipped models reproducibly from simulator world seeds and writes them, with
+# their model cards, reconstruction PNGs and metrics, into onnx/models/, and the Rust parity
+# fixtures into onnx/tests/fixtures/.
+#
+#   scripts/train-models.sh            # preset "full": 8- and 16-token models, ~2 h on 2 cores
+#   scripts/train-models.sh first-cut  # the reduced budget of the first shipped models
+#
+# Everything trains into a staging folder under $PLAN8_CACHE first; onnx/models/ is replaced
+# only when the whole run succeeded, so it never holds a half-written model set.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+PRESET=${1:-full}
+export PLAN8_CACHE=${PLAN8_CACHE:-$HOME/.cache/plan8}
+step() { printf '\n==> %s\n' "$*"; }
+t0=$(date +%s)
+step "python environment"
+VENV=$(scripts/py-env.sh | tail -1)
+step "plan8-sim (release)"
+CARGO_TARGET_DIR="$PLAN8_CACHE/target-host" cargo build --release --locked -p plan8-sim-host
+export PLAN8_SIM="$PLAN8_CACHE/target-host/release/plan8-sim"
+STAGE="$PLAN8_CACHE/runs/$PRESET"
+rm -rf "$STAGE"
+step "training preset $PRESET into $STAGE"
+(cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.pipeline --preset "$PRESET" \
+   --out "$STAGE" --fixtures "$STAGE/fixtures")
+step "installing into onnx/models and onnx/tests/fixtures"
+find onnx/models -maxdepth 1 -type f \( -name '*.onnx' -o -name '*.pt' -o -name '*.md' -o -name '*.png' -o -name 'metrics_*.json' \) -delete
+for f in "$STAGE"/encoder_* "$STAGE"/world_model_* "$STAGE"/metrics_*.json; do
+  case "$f" in *joint_tiny*) continue ;; esac
+  cp "$f" onnx/models/
+done
+find onnx/tests/fixtures -maxdepth 1 -type f \( -name '*.npy' -o -name '*.onnx' \) -delete
+cp "$STAGE"/fixtures/*.npy "$STAGE"/fixtures/*.onnx onnx/tests/fixtures/
+du -sh onnx/models onnx/tests/fixtures
+step "pytest"
+(cd onnx/python && "$VENV/bin/python" -m pytest -q -p no:warnings)
+echo "train-models ($PRESET): done in $(( $(date +%s) - t0 )) s"
