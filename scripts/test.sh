@@ -3,7 +3,9 @@
 #
 # Installs what it needs on a fresh Debian machine (the ARM cross toolchain and QEMU), then:
 #   1. cargo fmt --check, clippy -D warnings (workspace and the Cortex-M4 firmware)
-#   2. the host tests of the whole workspace
+#   2. the host tests of the whole workspace (tract parity on the shipped models included)
+#   2b. the Python smoke run (train -> export -> quantise -> parity on tiny data) and pytest,
+#       in a venv outside the clone (scripts/py-smoke.sh)
 #   3. plan8-core for Cortex-M4F (thumbv7em-none-eabihf, no_std, no alloc) and the self-test
 #      firmware under qemu-system-arm (mps2-an386)
 #   4. plan8-core's tests for aarch64 Linux under qemu-user
@@ -47,6 +49,8 @@ cargo test --workspace --locked
 host_fp=$(cargo test -p plan8-core --locked --test planner selftest_plan_fingerprint -- --nocapture 2>/dev/null \
           | grep -o 'plan8-selftest fingerprint [0-9a-f]* cost [0-9a-f]*' || true)
 [ -n "$host_fp" ] || { echo "host self-test printed no fingerprint" >&2; exit 1; }
+step "Python models: smoke pipeline and pytest"
+PLAN8_CACHE="$CACHE" bash scripts/py-smoke.sh
 
 if [ "${PLAN8_SKIP_CROSS:-0}" = 1 ]; then
   echo "PLAN8_SKIP_CROSS=1: skipping the Cortex-M4 and aarch64 steps"
