@@ -12,6 +12,29 @@ use plan8_core::maskgit::RolloutScratch;
 use crate::link::{Incoming, Link};
 use crate::node::{Clock, NodeStats, PlannerNode};
 
+/// The host's monotonic clock (`std::time::Instant`), counted from its creation.
+#[derive(Clone, Copy, Debug)]
+pub struct StdClock(Instant);
+
+impl StdClock {
+    /// A clock that reads 0 now.
+    pub fn new() -> Self {
+        Self(Instant::now())
+    }
+}
+
+impl Default for StdClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Clock for StdClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.elapsed().as_micros() as u64
+    }
+}
+
 /// When `serve` returns.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ServeOptions {

@@ -13,8 +13,8 @@ use std::time::Instant;
 use plan8_core::maskgit::RolloutScratch;
 use plan8_core::{CemConfig, HeadKind, WorldModel};
 use plan8_firmware_host::link::Link;
-use plan8_firmware_host::serve::{ServeOptions, serve};
-use plan8_firmware_host::{Clock, NodeConfig, PlannerNode};
+use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
+use plan8_firmware_host::{NodeConfig, PlannerNode};
 use plan8_onnx::OnnxWorldModel;
 use serde::Serialize;
 
@@ -146,14 +146,6 @@ impl<W: Write> Write for RecordingWriter<W> {
     }
 }
 
-struct WallClock(Instant);
-
-impl Clock for WallClock {
-    fn now_us(&mut self) -> u64 {
-        self.0.elapsed().as_micros() as u64
-    }
-}
-
 fn planner_thread<const N: usize>(
     wm: OnnxWorldModel,
     link: Link,
@@ -165,7 +157,7 @@ fn planner_thread<const N: usize>(
         CemConfig::nwm(N),
         wm,
         RolloutScratch::boxed(),
-        WallClock(Instant::now()),
+        StdClock::new(),
     )
     .map_err(|e| SimError::Model(e.to_string()))?;
     Ok(std::thread::spawn(move || {

@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 use plan8_core::CemConfig;
 use plan8_core::maskgit::RolloutScratch;
 use plan8_firmware_host::link::{Link, LinkSpec};
-use plan8_firmware_host::serve::{ServeOptions, serve};
-use plan8_firmware_host::{Clock, NodeConfig, PlannerNode};
+use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
+use plan8_firmware_host::{NodeConfig, PlannerNode};
 use plan8_onnx::synthetic::{encoder_proto, to_bytes, world_model_proto};
 use plan8_onnx::{Encoder, OnnxWorldModel};
 use plan8_sim_host::camera::{Camera, CameraLink, LoopOptions};
@@ -89,14 +89,6 @@ fn every_fault_kind_at_high_rates_accepts_no_corrupt_frame_and_the_loop_goes_on(
     );
 }
 
-struct WallClock(Instant);
-
-impl Clock for WallClock {
-    fn now_us(&mut self) -> u64 {
-        self.0.elapsed().as_micros() as u64
-    }
-}
-
 #[test]
 fn camera_and_planner_talk_over_a_real_pty_pair() {
     use serialport::SerialPort;
@@ -111,7 +103,7 @@ fn camera_and_planner_talk_over_a_real_pty_pair() {
             CemConfig::nwm(8),
             wm,
             RolloutScratch::boxed(),
-            WallClock(Instant::now()),
+            StdClock::new(),
         )
         .unwrap();
         let spec = LinkSpec::Pty { path: slave_path };

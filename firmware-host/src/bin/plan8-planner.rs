@@ -13,8 +13,8 @@ use clap::Parser;
 use plan8_core::maskgit::RolloutScratch;
 use plan8_core::{CemConfig, HeadKind, WorldModel};
 use plan8_firmware_host::link::{Link, LinkSpec};
-use plan8_firmware_host::serve::{ServeOptions, serve};
-use plan8_firmware_host::{Clock, NodeConfig, PlannerNode};
+use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
+use plan8_firmware_host::{NodeConfig, PlannerNode};
 use plan8_onnx::OnnxWorldModel;
 
 /// The planner node of plan8: plans robot actions from 128-bit token frames received over a
@@ -43,14 +43,6 @@ struct Args {
     /// Exit after this many seconds (0 = run until killed).
     #[arg(long, default_value_t = 0)]
     run_seconds: u64,
-}
-
-struct MonotonicClock(Instant);
-
-impl Clock for MonotonicClock {
-    fn now_us(&mut self) -> u64 {
-        self.0.elapsed().as_micros() as u64
-    }
 }
 
 fn fail(msg: impl std::fmt::Display) -> ! {
@@ -102,7 +94,7 @@ fn run<const N: usize, const B: usize, const W: usize>(
     }
     let cem = CemConfig::nwm(N);
     let scratch = RolloutScratch::<N, 4, B, W>::boxed();
-    let clock = MonotonicClock(Instant::now());
+    let clock = StdClock::new();
     let mut node: PlannerNode<_, _, _, N, 4, B, W, 80, 8> =
         PlannerNode::new(cfg, cem, wm, scratch, clock).unwrap_or_else(|e| fail(e));
     let deadline =
