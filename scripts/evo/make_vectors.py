@@ -8,8 +8,8 @@ script; it only reads the committed JSON.
 Generated with evo 1.38.1 (numpy 2.4.6) from a virtual environment outside the
 repository::
 
-    python -m venv /root/.cache/plan8-py && /root/.cache/plan8-py/bin/pip install evo
-    /root/.cache/plan8-py/bin/python scripts/evo/make_vectors.py
+    python -m venv "$VENV" && "$VENV"/bin/pip install evo   # any venv outside the clone
+    "$VENV"/bin/python scripts/evo/make_vectors.py
 
 What is compared (the NWM protocol's definitions):
 

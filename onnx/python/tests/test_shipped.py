@@ -14,7 +14,7 @@ from plan8_models import export, fsq
 ROOT = Path(__file__).resolve().parents[3]
 MODELS = ROOT / "onnx" / "models"
 FIX = ROOT / "onnx" / "tests" / "fixtures"
-pytestmark = pytest.mark.skipif(not (MODELS / "encoder_8tok.onnx").exists(), reason="no shipped models")
+# The models and fixtures ship with the repository: a missing file is a failure, not a skip.
 
 
 def _run(path, feed):
@@ -33,7 +33,6 @@ def test_shipped_world_models_carry_their_encoders_tokenizer_id():
         assert export.tokenizer_id(onnx.load(str(MODELS / f"encoder_{n}.onnx"))) == enc_id
 
 
-@pytest.mark.skipif(not (FIX / "encoder_image.npy").exists(), reason="no fixtures")
 def test_fixtures_reproduce_with_onnxruntime():
     img = np.load(FIX / "encoder_image.npy")
     for tag, name in (("f32", "encoder_8tok.onnx"), ("int8", "encoder_8tok_int8.onnx")):
