@@ -348,11 +348,14 @@ pub fn read_proto(path: &Path) -> Result<pb::ModelProto> {
             path: path.to_path_buf(),
             reason: e.to_string(),
         })?;
-    if proto.graph.is_none() {
-        return Err(ModelError::NotOnnx {
-            path: path.to_path_buf(),
-            reason: "no graph in the file".into(),
-        });
-    }
+    graph_of(path, &proto)?;
     Ok(proto)
+}
+
+/// The graph of a decoded model (which [`read_proto`] has checked is there).
+pub fn graph_of<'a>(path: &Path, proto: &'a pb::ModelProto) -> Result<&'a pb::GraphProto> {
+    proto.graph.as_ref().ok_or_else(|| ModelError::NotOnnx {
+        path: path.to_path_buf(),
+        reason: "no graph in the file".into(),
+    })
 }

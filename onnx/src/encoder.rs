@@ -6,7 +6,7 @@ use std::path::Path;
 use tract_onnx::pb::tensor_proto::DataType;
 use tract_onnx::prelude::*;
 
-use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, read_proto};
+use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, graph_of, read_proto};
 use crate::error::{ModelError, Result};
 use crate::world_model::{optimise, output_f32};
 
@@ -23,10 +23,7 @@ impl Encoder {
         let proto = read_proto(path)?;
         let info = ModelInfo::from_proto(path, &proto, ModelKind::Encoder)?;
         let (h, w) = info.image.unwrap_or((0, 0));
-        let graph = proto.graph.as_ref().ok_or_else(|| ModelError::NotOnnx {
-            path: path.into(),
-            reason: "no graph".into(),
-        })?;
+        let graph = graph_of(path, &proto)?;
         expect_tensor(
             path,
             graph,

@@ -7,7 +7,7 @@ use tract_onnx::pb;
 use tract_onnx::pb::tensor_proto::DataType;
 use tract_onnx::prelude::*;
 
-use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, read_proto};
+use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, graph_of, read_proto};
 use crate::error::{ModelError, Result};
 
 /// Parses `proto` with tract, sets the input facts that `facts` builds from the symbolic batch
@@ -94,10 +94,7 @@ impl OnnxWorldModel {
         let info = ModelInfo::from_proto(path, &proto, ModelKind::WorldModel)?;
         let (n, tau) = (info.tokens, info.history.unwrap_or(0));
         let width = info.head.unwrap_or(HeadKind::Factorized).width(&info.fsq);
-        let graph = proto.graph.as_ref().ok_or_else(|| ModelError::NotOnnx {
-            path: path.into(),
-            reason: "no graph".into(),
-        })?;
+        let graph = graph_of(path, &proto)?;
         expect_tensor(
             path,
             graph,
