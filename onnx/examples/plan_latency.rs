@@ -2,7 +2,7 @@
 //! 3 rollouts × 8 steps × 4 MaskGIT steps) with rollouts batched 240 at a time, from a history
 //! and goal made of random valid tokens. Prints the median and p95 of several plans.
 //!
-//! `cargo run --release -p plan8-onnx --example plan_latency -- WORLD_MODEL.onnx [PLANS]`
+//! `cargo run --release -p plan8-onnx --example plan_latency -- WORLD_MODEL.onnx [PLANS] [LANES]`
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::time::Instant;
@@ -14,12 +14,22 @@ use plan8_onnx::OnnxWorldModel;
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let Some(path) = args.get(1) else {
-        eprintln!("usage: plan_latency WORLD_MODEL.onnx [PLANS]");
+        eprintln!("usage: plan_latency WORLD_MODEL.onnx [PLANS] [LANES]");
         std::process::exit(2);
     };
     let plans: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(5);
+    let lanes: usize = args
+        .get(3)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(plan8_onnx::default_lanes);
     let t0 = Instant::now();
-    let mut wm = match OnnxWorldModel::load(path.as_ref()) {
+    let mut wm = match OnnxWorldModel::load_with(
+        path.as_ref(),
+        plan8_onnx::LoadOptions {
+            lanes,
+            batch: std::env::var_os("PLAN8_ANY_BATCH").is_none().then_some(240),
+        },
+    ) {
         Ok(m) => m,
         Err(e) => {
             eprintln!("{e}");
@@ -27,8 +37,9 @@ fn main() {
         }
     };
     println!(
-        "loaded {path} in {:.0} ms: {:?}",
+        "loaded {path} in {:.0} ms, {} lane(s): {:?}",
         t0.elapsed().as_secs_f64() * 1e3,
+        wm.lanes(),
         wm.info()
     );
     let fsq = wm.info().fsq;

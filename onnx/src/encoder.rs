@@ -44,11 +44,16 @@ impl Encoder {
                 Dim::Fixed(info.fsq.dims()),
             ],
         )?;
-        let state = optimise(path, &proto, |b| {
+        let plan = optimise(path, &proto, None, |b| {
             vec![InferenceFact::dt_shape(
                 u8::datum_type(),
                 tvec![b, h.into(), w.into(), 3.into()],
             )]
+        })?;
+        let state = TypedSimpleState::new(&plan).map_err(|e| ModelError::Tract {
+            path: path.to_path_buf(),
+            stage: "plan",
+            reason: format!("{e:#}"),
         })?;
         let name = path
             .file_name()

@@ -15,6 +15,7 @@
 pub mod contract;
 pub mod encoder;
 pub mod error;
+mod lanes;
 #[cfg(feature = "synthetic")]
 pub mod synthetic;
 pub mod world_model;
@@ -22,15 +23,24 @@ pub mod world_model;
 pub use contract::{ModelInfo, ModelKind};
 pub use encoder::Encoder;
 pub use error::{ModelError, Result};
-pub use world_model::OnnxWorldModel;
+pub use world_model::{LoadOptions, OnnxWorldModel, default_lanes};
 
 use std::path::Path;
 
 /// Loads an encoder and a world model and checks that they belong together (same tokenizer
 /// id, tokens per frame and FSQ levels).
 pub fn load_pair(encoder: &Path, world_model: &Path) -> Result<(Encoder, OnnxWorldModel)> {
+    load_pair_with(encoder, world_model, LoadOptions::default())
+}
+
+/// [`load_pair`] with the world model loaded by [`OnnxWorldModel::load_with`].
+pub fn load_pair_with(
+    encoder: &Path,
+    world_model: &Path,
+    options: LoadOptions,
+) -> Result<(Encoder, OnnxWorldModel)> {
     let enc = Encoder::load(encoder)?;
-    let wm = OnnxWorldModel::load(world_model)?;
+    let wm = OnnxWorldModel::load_with(world_model, options)?;
     check_pair(enc.info(), wm.info())?;
     Ok((enc, wm))
 }

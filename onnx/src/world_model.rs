@@ -6,17 +6,20 @@ use plan8_core::{Action, HeadKind, WorldModel};
 use tract_onnx::pb;
 use tract_onnx::pb::tensor_proto::DataType;
 use tract_onnx::prelude::*;
+use tract_onnx::tract_core::internal::format_err;
 
 use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, graph_of, read_proto};
 use crate::error::{ModelError, Result};
+use crate::lanes::{Lanes, Plans};
 
-/// Parses `proto` with tract, sets the input facts that `facts` builds from the symbolic batch
-/// dimension, optimises and plans it, and returns a reusable state.
+/// Parses `proto` with tract, sets the input facts that `facts` builds from the batch
+/// dimension (symbolic `B` when `batch` is `None`), optimises it and returns the runnable plan.
 pub(crate) fn optimise(
     path: &Path,
     proto: &pb::ModelProto,
+    batch: Option<usize>,
     facts: impl Fn(TDim) -> Vec<InferenceFact>,
-) -> Result<TypedSimpleState> {
+) -> Result<Arc<TypedSimplePlan>> {
     let tract_err = |stage: &'static str| {
         move |e: TractError| ModelError::Tract {
             path: path.to_path_buf(),
@@ -27,31 +30,29 @@ pub(crate) fn optimise(
     let mut model = tract_onnx::onnx()
         .model_for_proto_model(proto)
         .map_err(tract_err("parse"))?;
-    let batch: TDim = model.symbols.sym("B").into();
+    let batch: TDim = match batch {
+        Some(b) => b.into(),
+        None => model.symbols.sym("B").into(),
+    };
     for (i, f) in facts(batch).into_iter().enumerate() {
         model.set_input_fact(i, f).map_err(tract_err("parse"))?;
     }
-    let plan = model
+    model
         .into_optimized()
         .map_err(tract_err("optimise"))?
         .into_runnable()
-        .map_err(tract_err("plan"))?;
-    TypedSimpleState::new(&plan).map_err(tract_err("plan"))
+        .map_err(tract_err("plan"))
 }
 
 /// Copies the single f32 output of a run, checking its length.
 pub(crate) fn output_f32(model: &str, out: &TVec<TValue>, expected: usize) -> Result<Vec<f32>> {
-    let mut v = Vec::with_capacity(expected);
-    copy_output_f32(model, out, &mut v, expected)?;
+    let mut v = vec![0.0; expected];
+    copy_output_f32(model, out, &mut v)?;
     Ok(v)
 }
 
-fn copy_output_f32(
-    model: &str,
-    out: &TVec<TValue>,
-    into: &mut Vec<f32>,
-    expected: usize,
-) -> Result<()> {
+/// Copies the single f32 output of a run into `into`, which must be exactly its size.
+fn copy_output_f32(model: &str, out: &TVec<TValue>, into: &mut [f32]) -> Result<()> {
     let run = |reason: String| ModelError::Run {
         model: model.to_string(),
         reason,
@@ -62,34 +63,79 @@ fn copy_output_f32(
     let view = t
         .to_plain_array_view::<f32>()
         .map_err(|e| run(format!("output is not f32: {e}")))?;
-    if view.len() != expected {
+    if view.len() != into.len() {
         return Err(run(format!(
-            "output has {} values, expected {expected} (shape {:?})",
+            "output has {} values, expected {} (shape {:?})",
             view.len(),
+            into.len(),
             view.shape()
         )));
     }
-    into.clear();
-    into.extend(view.iter().copied());
+    match view.as_slice() {
+        Some(s) => into.copy_from_slice(s),
+        None => into.iter_mut().zip(view.iter()).for_each(|(d, &v)| *d = v),
+    }
     Ok(())
 }
 
 /// A loaded world model, ready to be driven by the planner.
+///
+/// A batch is split into contiguous chunks, one per lane; the lanes (tract states sharing one
+/// plan) run at the same time, lane 0 on the caller's thread. The inputs of each chunk are
+/// built once per context and their buffers reused by every `predict`.
 pub struct OnnxWorldModel {
     info: ModelInfo,
     name: String,
-    state: TypedSimpleState,
+    lanes: Lanes,
     width: usize,
-    history: Option<Tensor>,
-    actions: Option<Tensor>,
+    chunks: Vec<Chunk>,
     batch: usize,
-    targets_i64: Vec<i64>,
-    logits: Vec<f32>,
+}
+
+/// One lane's share of the batch: rows `start..start + len`, and its input tensors.
+struct Chunk {
+    start: usize,
+    len: usize,
+    history: TValue,
+    actions: TValue,
+    targets: Option<Arc<Tensor>>,
+}
+
+/// The lanes a model gets when the caller does not say: one per core the OS offers, at most 4.
+pub fn default_lanes() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(4))
+}
+
+/// How a world model is loaded for running.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// Tract states that split each batch between them, each on its own thread (at least 1).
+    pub lanes: usize,
+    /// The batch size the caller will mostly run, if it knows it (the planner's `B`): each
+    /// lane then also gets a plan optimised for exactly its chunk of that batch. Every other
+    /// size still runs, on the plan for any batch.
+    pub batch: Option<usize>,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        Self {
+            lanes: default_lanes(),
+            batch: None,
+        }
+    }
 }
 
 impl OnnxWorldModel {
-    /// Loads `path`, checks it against the contract and optimises it for any batch size.
+    /// Loads `path` with the default [`LoadOptions`]; see [`OnnxWorldModel::load_with`].
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, LoadOptions::default())
+    }
+
+    /// Loads `path`, checks it against the contract, optimises it for any batch size (and for
+    /// `options.batch`'s chunk size) and starts `options.lanes` tract states that split each
+    /// batch between them.
+    pub fn load_with(path: &Path, options: LoadOptions) -> Result<Self> {
         let proto = read_proto(path)?;
         let info = ModelInfo::from_proto(path, &proto, ModelKind::WorldModel)?;
         let (n, tau) = (info.tokens, info.history.unwrap_or(0));
@@ -143,28 +189,46 @@ impl OnnxWorldModel {
                 found: format!("{order:?}"),
             });
         }
-        let state = optimise(path, &proto, |b| {
+        let facts = |b: TDim| {
             vec![
                 InferenceFact::dt_shape(i64::datum_type(), tvec![b.clone(), tau.into(), n.into()]),
                 InferenceFact::dt_shape(f32::datum_type(), tvec![b.clone(), 3.into()]),
                 InferenceFact::dt_shape(i64::datum_type(), tvec![b, n.into()]),
             ]
-        })?;
+        };
+        let lanes = options.lanes.max(1);
+        let any = optimise(path, &proto, None, facts)?;
+        let fixed = match options.batch {
+            Some(b) if b > 0 => {
+                // The chunk size `set_context` gives every lane but maybe the last.
+                let chunk = b.div_ceil(lanes.min(b));
+                Some((chunk, optimise(path, &proto, Some(chunk), facts)?))
+            }
+            _ => None,
+        };
+        let plans = Plans { any, fixed };
         let name = path
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
+        let lanes = Lanes::new(&plans, lanes).map_err(|e| ModelError::Tract {
+            path: path.to_path_buf(),
+            stage: "plan",
+            reason: format!("{e:#}"),
+        })?;
         Ok(Self {
             info,
             name,
-            state,
+            lanes,
             width,
-            history: None,
-            actions: None,
+            chunks: Vec::new(),
             batch: 0,
-            targets_i64: Vec::new(),
-            logits: Vec::new(),
         })
+    }
+
+    /// How many tract states split a batch between them.
+    pub fn lanes(&self) -> usize {
+        self.lanes.count()
     }
 
     /// The checked metadata.
@@ -204,45 +268,86 @@ impl WorldModel for OnnxWorldModel {
                 b * tau * n
             )));
         }
-        let h: Vec<i64> = history.iter().map(|&t| i64::from(t)).collect();
-        let a: Vec<f32> = actions.iter().flat_map(|a| a.to_array()).collect();
-        self.history =
-            Some(Tensor::from_shape(&[b, tau, n], &h).map_err(|e| self.run_err(e.to_string()))?);
-        self.actions =
-            Some(Tensor::from_shape(&[b, 3], &a).map_err(|e| self.run_err(e.to_string()))?);
+        let lanes = self.lanes.count().min(b);
+        let per = b.div_ceil(lanes);
+        self.chunks.clear();
+        self.batch = 0;
+        for start in (0..b).step_by(per) {
+            let len = per.min(b - start);
+            let h: Vec<i64> = history[start * tau * n..(start + len) * tau * n]
+                .iter()
+                .map(|&t| i64::from(t))
+                .collect();
+            let a: Vec<f32> = actions[start..start + len]
+                .iter()
+                .flat_map(|a| a.to_array())
+                .collect();
+            let tensor = |shape: &[usize], data: Vec<_>| Tensor::from_shape(shape, &data);
+            let history = tensor(&[len, tau, n], h).map_err(|e| self.run_err(e.to_string()))?;
+            let actions =
+                Tensor::from_shape(&[len, 3], &a).map_err(|e| self.run_err(e.to_string()))?;
+            self.chunks.push(Chunk {
+                start,
+                len,
+                history: history.into_tvalue(),
+                actions: actions.into_tvalue(),
+                targets: None,
+            });
+        }
         self.batch = b;
         Ok(())
     }
 
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {
-        let (n, b) = (self.info.tokens, self.batch);
-        let (Some(h), Some(a)) = (self.history.clone(), self.actions.clone()) else {
+        let (n, b, width) = (self.info.tokens, self.batch, self.width);
+        if self.chunks.is_empty() {
             return Err(self.run_err("predict called before set_context".into()));
-        };
-        if targets.len() != b * n || logits.len() != b * n * self.width {
+        }
+        if targets.len() != b * n || logits.len() != b * n * width {
             return Err(self.run_err(format!(
                 "targets/logits hold {}/{} values, a batch of {b} needs {}/{}",
                 targets.len(),
                 logits.len(),
                 b * n,
-                b * n * self.width
+                b * n * width
             )));
         }
-        self.targets_i64.clear();
-        self.targets_i64
-            .extend(targets.iter().map(|&t| i64::from(t)));
-        let t = Tensor::from_shape(&[b, n], &self.targets_i64)
-            .map_err(|e| self.run_err(e.to_string()))?;
-        let out = self
-            .state
-            .run(tvec![h.into(), a.into(), t.into()])
-            .map_err(|e| self.run_err(e.to_string()))?;
-        let mut buf = std::mem::take(&mut self.logits);
-        let r = copy_output_f32(&self.name, &out, &mut buf, logits.len());
-        if r.is_ok() {
-            logits.copy_from_slice(&buf);
+        let mut jobs = Vec::with_capacity(self.chunks.len());
+        for c in &mut self.chunks {
+            let rows = &targets[c.start * n..(c.start + c.len) * n];
+            // The previous call's tensor is ours alone again once tract has run it: refill it.
+            let reused = c.targets.as_mut().and_then(Arc::get_mut).and_then(|t| {
+                let mut view = t.to_plain_array_view_mut::<i64>().ok()?;
+                let s = view.as_slice_mut()?;
+                for (d, &t) in s.iter_mut().zip(rows) {
+                    *d = i64::from(t);
+                }
+                Some(())
+            });
+            if reused.is_none() {
+                let v: Vec<i64> = rows.iter().map(|&t| i64::from(t)).collect();
+                let t = Tensor::from_shape(&[c.len, n], &v).map_err(|e| ModelError::Run {
+                    model: self.name.clone(),
+                    reason: e.to_string(),
+                })?;
+                c.targets = Some(Arc::new(t));
+            }
+            let t = c.targets.clone().map(IntoTValue::into_tvalue);
+            jobs.push(
+                tvec![c.history.clone(), c.actions.clone()]
+                    .into_iter()
+                    .chain(t)
+                    .collect(),
+            );
         }
-        self.logits = buf;
-        r
+        let chunks = &self.chunks;
+        let name = &self.name;
+        self.lanes
+            .run(jobs, |i, out| {
+                let c = &chunks[i];
+                let dst = &mut logits[c.start * n * width..(c.start + c.len) * n * width];
+                copy_output_f32(name, &out, dst).map_err(|e| format_err!("{e}"))
+            })
+            .map_err(|e| self.run_err(format!("{e:#}")))
     }
 }

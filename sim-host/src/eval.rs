@@ -146,13 +146,16 @@ impl<W: Write> Write for RecordingWriter<W> {
     }
 }
 
+/// Rollouts per world-model call: the NWM configuration's 80 candidates × 3 rollouts.
+const ROLLOUT_BATCH: usize = 240;
+
 fn planner_thread<const N: usize>(
     wm: OnnxWorldModel,
     link: Link,
 ) -> Result<std::thread::JoinHandle<Vec<f64>>> {
     let info = wm.info().clone();
     let cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
-    let mut node: PlannerNode<_, _, _, N, 4, 240, 39, 80, 8> = PlannerNode::new(
+    let mut node: PlannerNode<_, _, _, N, 4, ROLLOUT_BATCH, 39, 80, 8> = PlannerNode::new(
         cfg,
         CemConfig::nwm(N),
         wm,
@@ -182,7 +185,11 @@ pub fn run_eval(
     mut progress: impl FnMut(&EpisodeOutcome, usize, usize),
 ) -> Result<EvalSummary> {
     let t0 = Instant::now();
-    let (encoder, wm) = plan8_onnx::load_pair(&cfg.encoder, &cfg.world_model)
+    let options = plan8_onnx::LoadOptions {
+        batch: Some(ROLLOUT_BATCH),
+        ..Default::default()
+    };
+    let (encoder, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
         .map_err(|e| SimError::Model(e.to_string()))?;
     if wm.head() != HeadKind::Factorized {
         return Err(SimError::Model(format!(

@@ -15,7 +15,7 @@ use plan8_core::{CemConfig, HeadKind, WorldModel};
 use plan8_firmware_host::link::{Link, LinkSpec};
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
-use plan8_onnx::OnnxWorldModel;
+use plan8_onnx::{LoadOptions, OnnxWorldModel};
 
 /// The planner node of plan8: plans robot actions from 128-bit token frames received over a
 /// serial link, with a masked-generative world model and the NWM cross-entropy method.
@@ -40,6 +40,10 @@ struct Args {
     /// Declare the link down after this long without a byte (milliseconds).
     #[arg(long, default_value_t = 3000)]
     link_timeout_ms: u32,
+    /// Tract states that split each world-model batch between them, one thread each
+    /// (default: one per core, at most 4).
+    #[arg(long, default_value_t = plan8_onnx::default_lanes())]
+    lanes: usize,
     /// Exit after this many seconds (0 = run until killed).
     #[arg(long, default_value_t = 0)]
     run_seconds: u64,
@@ -53,15 +57,24 @@ fn fail(msg: impl std::fmt::Display) -> ! {
 fn main() {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     let args = Args::parse();
-    let wm = OnnxWorldModel::load(&args.world_model).unwrap_or_else(|e| fail(e));
+    if args.lanes == 0 {
+        fail("--lanes must be at least 1");
+    }
+    // The factorized head's batch (below) gets plans optimised for its chunks.
+    let options = LoadOptions {
+        lanes: args.lanes,
+        batch: Some(240),
+    };
+    let wm = OnnxWorldModel::load_with(&args.world_model, options).unwrap_or_else(|e| fail(e));
     let info = wm.info().clone();
     log::info!(
-        "world model {} ({} tokens, {:?} head, {}, tokenizer {:016x})",
+        "world model {} ({} tokens, {:?} head, {}, tokenizer {:016x}), {} lane(s)",
         info.path.display(),
         info.tokens,
         wm.head(),
         info.precision,
-        info.tokenizer_id
+        info.tokenizer_id,
+        wm.lanes()
     );
     let mut cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
     cfg.plan_every = args.plan_every;

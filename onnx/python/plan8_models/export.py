@@ -82,10 +82,13 @@ def export_world_model(wm, path, tok_id):
     cfg = wm.cfg
     args = (torch.full((2, cfg.history, cfg.tokens), cfg.mask_id, dtype=torch.int64),
             torch.zeros(2, 3), torch.full((2, cfg.tokens), cfg.mask_id, dtype=torch.int64))
-    torch.onnx.export(wm, args, str(path), input_names=["history", "action", "targets"],
-                      output_names=["logits"],
-                      dynamic_axes={k: {0: "B"} for k in ["history", "action", "targets", "logits"]},
-                      opset_version=OPSET, dynamo=False)
+    from .world_model import export_form
+
+    with export_form(wm):
+        torch.onnx.export(wm, args, str(path), input_names=["history", "action", "targets"],
+                          output_names=["logits"],
+                          dynamic_axes={k: {0: "B"} for k in ["history", "action", "targets", "logits"]},
+                          opset_version=OPSET, dynamo=False)
     meta = {"plan8.contract": CONTRACT, "plan8.kind": "world_model", "plan8.levels": _levels_str(cfg.levels),
             "plan8.tokens": str(cfg.tokens), "plan8.history": str(cfg.history), "plan8.head": cfg.head,
             "plan8.tokenizer_id": tok_id, "plan8.precision": "f32", "plan8.dt_s": str(cfg.dt_s)}

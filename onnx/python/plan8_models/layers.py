@@ -24,6 +24,16 @@ class Linear(nn.Module):
         return y + self.bias if self.bias is not None else y
 
 
+# How `attention` normalises its weights. "softmax" (training, the reference) is torch's
+# softmax. "exp-clip" is what the world model is exported with: exp(clip(s, -CLIP, CLIP)), and
+# the row sums divide the (much smaller) attention output instead of the weights. It equals
+# softmax exactly while every score lies within +-CLIP (then no exp overflows or underflows);
+# tract runs it about 5x faster than its Softmax, which pays a per-row kernel call on x86
+# (rows here are 8 or 32 long). `export_form()` in world_model.py switches it.
+ATTENTION_FORM = "softmax"
+SCORE_CLIP = 60.0
+
+
 def attention(q, k, v, heads):
     """q [B,Tq,d], k/v [B,Tk,d] -> [B,Tq,d], softmax(q k^T / sqrt(dh)) v per head."""
     # Token counts and widths are static (python ints at export); only the batch is symbolic
@@ -33,8 +43,13 @@ def attention(q, k, v, heads):
     q = q.reshape(-1, Tq, heads, dh).transpose(1, 2)
     k = k.reshape(-1, Tk, heads, dh).permute(0, 2, 3, 1)  # [B,h,dh,Tk]: no transpose in MatMul
     v = v.reshape(-1, Tk, heads, dh).transpose(1, 2)
-    w = torch.softmax((q * (1.0 / math.sqrt(dh))) @ k, dim=-1)
-    return (w @ v).transpose(1, 2).reshape(-1, Tq, d)
+    s = (q * (1.0 / math.sqrt(dh))) @ k
+    if ATTENTION_FORM == "exp-clip":
+        w = torch.exp(torch.clamp(s, -SCORE_CLIP, SCORE_CLIP))
+        o = (w @ v) / w.sum(-1, keepdim=True)
+    else:
+        o = torch.softmax(s, dim=-1) @ v
+    return o.transpose(1, 2).reshape(-1, Tq, d)
 
 
 class SelfAttention(nn.Module):
@@ -60,9 +75,11 @@ class CrossAttention(nn.Module):
         self.out = Linear(d, d)
 
     def forward(self, x, kv):
+        """`kv`: memory [B,Tk,d] (projected here), or with `project_kv` False either keys and
+        values side by side [B,Tk,2d] or a (keys, values) pair."""
         if self.kv is not None:
             kv = self.kv(kv)
-        k, v = kv.split(self.d, dim=-1)
+        k, v = kv if isinstance(kv, tuple) else kv.split(self.d, dim=-1)
         return self.out(attention(self.q(x), k, v, self.heads))
 
 

@@ -417,30 +417,57 @@ def run(preset: Preset, out: Path, fixtures: Path | None, log=print):
             codes = fsq.quantize(tok.encoder(torch.from_numpy(ho.frames[:512])), cfg.levels)
             m["recon_mse_heldout"] = float(((tok.decoder(codes) - torch.from_numpy(ho.frames[:512]).float() / 255) ** 2).mean())
 
-        log(f"[{preset.name}] world model, {N} tokens")
-        wcfg = WorldModelConfig(tokens=N, levels=cfg.levels, **preset.wm_cfg)
-        wm, st = train(wcfg, preset.wm, ids_tr, tr, log)
-        m.update(st)
-        m["wm_params"] = sum(p.numel() for p in wm.parameters())
-        wm_f32 = out / f"world_model_{N}tok.onnx"
-        wmm = export.export_world_model(wm, wm_f32, m["tokenizer_id"])
-        m["wm_gflop_240"] = export.matmul_flops(wmm, 240) / 1e9
-        m["wm_kflop_per_token"] = m["wm_gflop_240"] * 1e6 / (240 * N)
-        torch.save({"config": asdict(wcfg), "state_dict": wm.state_dict(), "tokenizer_id": m["tokenizer_id"]},
-                   out / f"world_model_{N}tok.pt")
-        m["wm_acc"] = next_frame_accuracy(wm, ids_ho, ho)
-        m["wm_acc_hm20"] = next_frame_accuracy(wm, ids_ho, ho, history_mask_ratio=0.2)
-        log("  accuracy per dim " + " ".join(f"{m['wm_acc'][f'acc_dim{i}']:.3f}" for i in range(6))
-            + " (copy baseline " + " ".join(f"{m['wm_acc'][f'copy_acc_dim{i}']:.3f}" for i in range(6)) + ")")
-        ev = quantize_and_check(N, m, out, tr, ho, ids_tr, ids_ho, wcfg, log)
-        with torch.no_grad():
-            lt = wm(*(torch.from_numpy(x) for x in ev[:3])).numpy()
-        m["wm_parity_max_abs"] = float(np.abs(run_wm(wm_f32, *ev[:3]) - lt).max())
+        ev, wcfg = world_model_stage(preset, N, m, out, tr, ho, ids_tr, ids_ho, cfg.levels, log)
         m["total_wall_s"] = time.time() - t_all
         finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log)
         summary[N] = m
     log(f"[{preset.name}] done in {time.time() - t_all:.0f} s -> {out}")
     return summary
+
+
+def world_model_stage(preset, N, m, out, tr, ho, ids_tr, ids_ho, levels, log=print, wm_cfg=None):
+    """Trains, exports, saves and checks the N-token world model on the encoder's token ids:
+    accuracy, int8 quantisation and agreement, torch-vs-onnxruntime parity. Fills `m`; returns
+    the held-out evaluation inputs and the model config."""
+    log(f"[{preset.name}] world model, {N} tokens")
+    wcfg = WorldModelConfig(tokens=N, levels=levels, **(preset.wm_cfg if wm_cfg is None else wm_cfg))
+    wm, st = train(wcfg, preset.wm, ids_tr, tr, log)
+    m.update(st)
+    m["wm_params"] = sum(p.numel() for p in wm.parameters())
+    wm_f32 = out / f"world_model_{N}tok.onnx"
+    wmm = export.export_world_model(wm, wm_f32, m["tokenizer_id"])
+    m["wm_gflop_240"] = export.matmul_flops(wmm, 240) / 1e9
+    m["wm_kflop_per_token"] = m["wm_gflop_240"] * 1e6 / (240 * N)
+    torch.save({"config": asdict(wcfg), "state_dict": wm.state_dict(), "tokenizer_id": m["tokenizer_id"]},
+               out / f"world_model_{N}tok.pt")
+    m["wm_acc"] = next_frame_accuracy(wm, ids_ho, ho)
+    m["wm_acc_hm20"] = next_frame_accuracy(wm, ids_ho, ho, history_mask_ratio=0.2)
+    log("  accuracy per dim " + " ".join(f"{m['wm_acc'][f'acc_dim{i}']:.3f}" for i in range(6))
+        + " (copy baseline " + " ".join(f"{m['wm_acc'][f'copy_acc_dim{i}']:.3f}" for i in range(6)) + ")")
+    ev = quantize_and_check(N, m, out, tr, ho, ids_tr, ids_ho, wcfg, log)
+    with torch.no_grad():
+        lt = wm(*(torch.from_numpy(x) for x in ev[:3])).numpy()
+    m["wm_parity_max_abs"] = float(np.abs(run_wm(wm_f32, *ev[:3]) - lt).max())
+    return ev, wcfg
+
+
+def retrain_world_model(preset: Preset, out: Path, fixtures: Path | None, log=print, wm_cfg=None):
+    """Keeps the tokenizers in `out` and trains their world models anew (the preset's config,
+    or `wm_cfg`), then redoes int8, checks, fixtures and cards: for a world-model change."""
+    torch.set_num_threads(2)
+    t_all = time.time()
+    tr = simdata.load(simdata.make_dataset(preset.train))
+    ho = simdata.load(simdata.make_dataset(preset.heldout))
+    for N in preset.variants:
+        m = json.loads((out / f"metrics_{N}tok.json").read_text())
+        for k in [k for k in m if k.startswith(("wm_", "plan_ms", "joint_"))]:
+            del m[k]
+        enc = out / f"encoder_{N}tok.onnx"
+        ids_tr, ids_ho = latents_to_ids(run_encoder(enc, tr.frames)), latents_to_ids(run_encoder(enc, ho.frames))
+        log(f"[{preset.name}] world model only, {N} tokens")
+        ev, wcfg = world_model_stage(preset, N, m, out, tr, ho, ids_tr, ids_ho, fsq.LEVELS, log, wm_cfg)
+        m["world_model_retrained"] = f"world model retrained alone ({time.time() - t_all:.0f} s); tokenizer unchanged"
+        finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log)
 
 
 def requantize(preset: Preset, out: Path, fixtures: Path | None, log=print):
@@ -467,6 +494,9 @@ def main(argv=None):
     ap.add_argument("--fixtures", help="also write Rust parity fixtures here")
     ap.add_argument("--requantize", action="store_true",
                     help="no training: redo int8, checks, fixtures and cards from the f32 models in --out")
+    ap.add_argument("--world-model-only", action="store_true",
+                    help="no tokenizer training: train the world models anew on the encoders in --out")
+    ap.add_argument("--wm-cfg", help="world-model config override, e.g. d=32,heads=2,depth=2")
     args = ap.parse_args(argv)
     preset = PRESETS["smoke" if args.smoke else args.preset]
     out = Path(args.out).resolve()
@@ -476,6 +506,11 @@ def main(argv=None):
     log = lambda s: print(s, flush=True)  # noqa: E731
     if args.requantize:
         return requantize(preset, out, fx, log)
+    if args.world_model_only:
+        wm_cfg = None
+        if args.wm_cfg:
+            wm_cfg = {k: int(v) for k, v in (kv.split("=") for kv in args.wm_cfg.split(","))}
+        return retrain_world_model(preset, out, fx, log, wm_cfg)
     run(preset, out, fx, log)
 
 

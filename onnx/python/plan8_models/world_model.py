@@ -16,6 +16,7 @@ MatMul, which is what brings a batch-240 call to ~0.4 GFLOP (the planner's budge
 """
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +24,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from . import fsq
+from . import fsq, layers
 from .layers import MLP, CrossAttention, Linear, SelfAttention
 
 
@@ -48,6 +49,31 @@ class WorldModelConfig:
         return sum(self.levels) if self.head == "factorized" else fsq.codebook_size(self.levels)
 
 
+# True while exporting (see `export_form`): embeddings use their folded tables and attention
+# its exp-clip normalisation, the same function in the ops tract runs fastest.
+EXPORT_FORM = False
+
+
+@contextmanager
+def export_form(model):
+    """`model`'s export form, for torch.onnx.export: TokenEmbedding.forward_folded (tables folded
+    beforehand, so the trace sees them as constants) and layers.ATTENTION_FORM = "exp-clip".
+    Both compute the training form's function (up to f32 summation order, and while attention
+    scores stay within +-layers.SCORE_CLIP)."""
+    global EXPORT_FORM
+    embeddings = [m for m in model.modules() if isinstance(m, TokenEmbedding)]
+    for e in embeddings:
+        e.frozen_tables = e.folded()
+    saved = (EXPORT_FORM, layers.ATTENTION_FORM)
+    EXPORT_FORM, layers.ATTENTION_FORM = True, "exp-clip"
+    try:
+        yield
+    finally:
+        EXPORT_FORM, layers.ATTENTION_FORM = saved
+        for e in embeddings:
+            e.frozen_tables = None
+
+
 def modulate(x, shift, scale):
     return x * (1 + scale) + shift
 
@@ -60,16 +86,58 @@ class TokenEmbedding(nn.Module):
         self.table = nn.Parameter(torch.randn(sum(cfg.levels), width) * 0.02)
         self.mask = nn.Parameter(torch.randn(width) * 0.02)
         self.mask_id = cfg.mask_id
+        self.frozen_tables = None  # set by export_form
         self.register_buffer("basis", torch.as_tensor(fsq.basis(cfg.levels)), persistent=False)
         self.register_buffer("levels", torch.as_tensor(cfg.levels, dtype=torch.int64), persistent=False)
         self.register_buffer("offsets", torch.as_tensor(np.concatenate([[0], np.cumsum(cfg.levels)[:-1]]),
                                                         dtype=torch.int64), persistent=False)
 
+    def split(self):
+        """Index of the first FSQ digit of the high group: the low digits' radix product P is the
+        one that makes the two folded tables (P rows and C/P + 1 rows) smallest."""
+        levels = [int(l) for l in self.levels]
+        size = int(np.prod(levels))
+        cands = [(int(np.prod(levels[:k])) + size // int(np.prod(levels[:k])), k) for k in range(1, len(levels))]
+        return min(cands)[1]
+
+    def folded(self):
+        """The export form's two tables: (low [P, w], high [C/P + 1, w], P). An id's embedding is
+        low[id mod P] + high[id div P], the digit tables summed over the low and the high digit
+        groups. The mask id C = P * (C/P) lands on high's extra row, mask - low[0]."""
+        k = self.split()
+        levels = [int(l) for l in self.levels]
+        p, size = int(np.prod(levels[:k])), int(np.prod(levels))
+        with torch.no_grad():
+            def group_sum(ids, digits):
+                q = torch.div(ids.unsqueeze(-1), self.basis, rounding_mode="trunc")
+                d = q - torch.div(q, self.levels, rounding_mode="trunc") * self.levels
+                return self.table[(d + self.offsets)[..., digits]].sum(-2)
+            low = group_sum(torch.arange(p), list(range(k)))
+            high = group_sum(torch.arange(size // p) * p, list(range(k, len(levels))))
+            high = torch.cat([high, (self.mask - low[0]).unsqueeze(0)])
+        return low, high, p
+
     def forward(self, ids):
+        if EXPORT_FORM:
+            return self.forward_folded(ids)
         q = torch.div(ids.unsqueeze(-1), self.basis, rounding_mode="trunc")
         digits = q - torch.div(q, self.levels, rounding_mode="trunc") * self.levels
         e = self.table[digits + self.offsets].sum(-2)
         return torch.where((ids == self.mask_id).unsqueeze(-1), self.mask, e)
+
+    def forward_folded(self, ids, halves=False):
+        """Two Gathers from the folded tables; the id is split in f32 (exact: ids < 2^24, and
+        the +0.5 keeps the quotient 0.5/P away from an integer, so a reciprocal multiply cannot
+        floor it wrongly). tract runs int64 Div about 100x slower than this."""
+        low, high, p = self.frozen_tables or self.folded()
+        f = ids.to(torch.float32)
+        hi = torch.floor((f + 0.5) / p)
+        lo, hi = (f - hi * p).long(), hi.long()
+        if halves:  # the first and the second half of the width, from tables split apart
+            w = low.shape[1] // 2
+            return (low[:, :w].contiguous()[lo] + high[:, :w].contiguous()[hi],
+                    low[:, w:].contiguous()[lo] + high[:, w:].contiguous()[hi])
+        return low[lo] + high[hi]
 
 
 class Block(nn.Module):
@@ -108,7 +176,12 @@ class WorldModel(nn.Module):
 
     def forward(self, history, action, targets):
         T = self.cfg.history * self.cfg.tokens
-        h = self.hist_kv(history).reshape(-1, T, 2 * self.cfg.d) + self.pos_hist_kv  # [B,tau*N,2d]
+        if EXPORT_FORM:  # keys and values gathered apart: no Slice of a [B,T,2d] tensor
+            d = self.cfg.d
+            k, v = self.hist_kv.forward_folded(history, halves=True)
+            h = (k.reshape(-1, T, d) + self.pos_hist_kv[..., :d], v.reshape(-1, T, d) + self.pos_hist_kv[..., d:])
+        else:
+            h = self.hist_kv(history).reshape(-1, T, 2 * self.cfg.d) + self.pos_hist_kv  # [B,tau*N,2d]
         x = self.embed(targets) + self.pos_tgt
         c = self.act2(F.silu(self.act1(action.unsqueeze(1)))) + self.time   # [B,1,d]
         c = F.silu(c)
