@@ -7,6 +7,7 @@ use std::thread::JoinHandle;
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::{bail, format_err};
+use tract_onnx::tract_core::ops::Cost;
 
 /// A result from a lane's thread.
 type LaneResult = TractResult<TVec<TValue>>;
@@ -45,6 +46,22 @@ pub(crate) struct Plans {
     pub(crate) any: Arc<TypedSimplePlan>,
     /// A chunk size and the plan optimised for exactly it.
     pub(crate) fixed: Option<(usize, Arc<TypedSimplePlan>)>,
+}
+
+/// Multiply-adds that one run of `plan` performs, from tract's own cost model (MatMul and
+/// EinSum nodes); `None` while a dimension is symbolic.
+pub(crate) fn fma_per_run(plan: &TypedSimplePlan) -> Option<u64> {
+    let model = plan.model();
+    let mut total = 0u64;
+    for node in model.nodes() {
+        let inputs = model.node_input_facts(node.id).ok()?;
+        for (cost, count) in node.op.cost(&inputs).ok()? {
+            if let Cost::FMA(_) = cost {
+                total += u64::try_from(count.to_i64().ok()?).ok()?;
+            }
+        }
+    }
+    Some(total)
 }
 
 /// A lane's thread: it owns a state and runs the inputs it is sent.

@@ -16,6 +16,8 @@ pub mod contract;
 pub mod encoder;
 pub mod error;
 mod lanes;
+pub mod peak;
+mod proto;
 #[cfg(feature = "synthetic")]
 pub mod synthetic;
 pub mod world_model;

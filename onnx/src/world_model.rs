@@ -10,7 +10,7 @@ use tract_onnx::tract_core::internal::format_err;
 
 use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, graph_of, read_proto};
 use crate::error::{ModelError, Result};
-use crate::lanes::{Lanes, Plans};
+use crate::lanes::{Lanes, Plans, fma_per_run};
 
 /// Parses `proto` with tract, sets the input facts that `facts` builds from the batch
 /// dimension (symbolic `B` when `batch` is `None`), optimises it and returns the runnable plan.
@@ -90,6 +90,7 @@ pub struct OnnxWorldModel {
     width: usize,
     chunks: Vec<Chunk>,
     batch: usize,
+    fma_per_row: Option<f64>,
 }
 
 /// One lane's share of the batch: rows `start..start + len`, and its input tensors.
@@ -206,6 +207,9 @@ impl OnnxWorldModel {
             }
             _ => None,
         };
+        let fma_per_row = fixed
+            .as_ref()
+            .and_then(|(chunk, p)| Some(fma_per_run(p)? as f64 / *chunk as f64));
         let plans = Plans { any, fixed };
         let name = path
             .file_name()
@@ -223,7 +227,14 @@ impl OnnxWorldModel {
             width,
             chunks: Vec::new(),
             batch: 0,
+            fma_per_row,
         })
+    }
+
+    /// Multiply-adds per batch row (one rollout, one call), counted by tract's cost model on
+    /// the fixed-batch plan; `None` when the model was loaded without a batch size.
+    pub fn fma_per_row(&self) -> Option<f64> {
+        self.fma_per_row
     }
 
     /// How many tract states split a batch between them.

@@ -36,6 +36,7 @@
 //! differently.
 #![deny(missing_docs)]
 
+pub mod bench;
 pub mod camera;
 pub mod dataset;
 pub mod episode;

@@ -251,6 +251,7 @@ def short_card_wm(N, pre, m, files, cfg):
 
 Trained by `python -m plan8_models.pipeline --preset {pre.name}` ({"a FIRST CUT on a reduced budget, not the 2-hour training of scripts/train-models.sh" if pre.name == "first-cut" else "preset " + pre.name}).
 Runs only on tokens of the encoder with tokenizer_id `{m['tokenizer_id']}` (`encoder_{N}tok*.onnx`).
+{("Retrained alone with `--world-model-only` on the shipped tokenizer: " + m['world_model_retrained'] + ".") if m.get('world_model_retrained') else ""}
 
 | | |
 |---|---|
@@ -270,6 +271,16 @@ and a learned position per target token; history tokens are embedded directly in
 projection folded into the tables, so the history costs no MatMul). c = MLP(action) + a learned
 time embedding (dt constant 0.25 s). Blocks: AdaLN-Zero-modulated self-attention over the {N} targets,
 cross-attention to the 4x{N} history tokens, MLP; AdaLN + Linear head with 8+8+8+5+5+5 = 39 logits.
+The size is what keeps one NWM plan (32 batch-240 calls) near 250 ms in tract on 2 cores: the
+first cut's d64 / 4 heads took 850 ms per plan in the same export form, for next-frame accuracy
+within 1-2 points of this one.
+
+Export form (`world_model.export_form`, the same function as training): an id's embedding is two
+Gathers from tables folded over the low three and the high three FSQ digits (the id split in f32:
+tract runs int64 Div ~100x slower), and attention is exp(clip(s, -60, 60)) normalised after the
+value product (tract's x86 Softmax pays a kernel call per 8-long row); equal to softmax while every
+score lies within +-60.
+
 MaskGIT loss (sum of per-dimension cross-entropies) on masked targets, mask ratio cos(pi/2 u), u~U(0,1);
 history masking (diffusion forcing): each history frame masks a ratio ~ U(0, {pre.wm.history_mask_max}) of its tokens.
 

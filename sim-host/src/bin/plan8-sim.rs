@@ -61,6 +61,45 @@ enum Command {
         after_help = "Examples:\n  plan8-sim demo\n  plan8-sim demo --world-seed 7 --episodes 5 --goal-steps 8 --out /tmp/demo.png\n\nThe picture shows the map with each episode's executed path and goal, the goal image and the last camera image."
     )]
     Demo(DemoArgs),
+    /// Times whole plans (NWM configuration: 80 candidates x 3 rollouts x 8 steps) on the
+    /// shipped models from camera frames of one world: median and p95, split into the world
+    /// model and the rest, encoder time per frame, GFLOP per plan and the fraction of the
+    /// machine's matmul peak (measured by a tract probe after the plans).
+    #[command(
+        after_help = "Examples:\n  plan8-sim bench-plan\n  plan8-sim bench-plan --plans 50 --lanes 1 --json\n  plan8-sim bench-plan --tokens 8 --precision int8"
+    )]
+    BenchPlan(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+struct BenchArgs {
+    /// World the frames come from (below 1000000).
+    #[arg(long, default_value_t = 900_000)]
+    world_seed: u64,
+    /// Plans to time.
+    #[arg(long, default_value_t = 20)]
+    plans: usize,
+    /// Untimed plans first.
+    #[arg(long, default_value_t = 2)]
+    warmup: usize,
+    /// Goal distance in steps of 0.25 s.
+    #[arg(long, default_value_t = 8)]
+    goal_steps: u32,
+    /// World-model lanes: tract states splitting each batch, one thread each.
+    #[arg(long, default_value_t = plan8_onnx::default_lanes())]
+    lanes: usize,
+    /// Tokens per frame (selects the shipped models).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(8..=16))]
+    tokens: u16,
+    /// Model precision (selects the shipped models).
+    #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
+    precision: String,
+    /// Folder of the models.
+    #[arg(long, default_value = "onnx/models")]
+    models: PathBuf,
+    /// Print the report as JSON on the last line.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -256,6 +295,7 @@ fn main() -> ExitCode {
         Command::Dataset(a) => cmd_dataset(&a),
         Command::View(a) => cmd_view(&a),
         Command::Eval(a) => cmd_eval(&a),
+        Command::BenchPlan(a) => cmd_bench(&a),
         Command::Demo(a) => cmd_demo(&a),
     };
     match result {
@@ -501,6 +541,65 @@ fn model_paths(dir: &Path, tokens: u16, precision: &str) -> (PathBuf, PathBuf) {
         dir.join(format!("encoder_{tokens}tok{suffix}.onnx")),
         dir.join(format!("world_model_{tokens}tok{suffix}.onnx")),
     )
+}
+
+fn cmd_bench(a: &BenchArgs) -> Result<()> {
+    use plan8_sim_host::bench::{BenchConfig, run_bench};
+    if a.world_seed >= 1_000_000 {
+        return Err(SimError::InvalidConfig(format!(
+            "world seeds of 1000000 and above are reserved for the held-out evaluation, got {}",
+            a.world_seed
+        )));
+    }
+    if a.plans == 0 || a.lanes == 0 || (a.tokens != 8 && a.tokens != 16) {
+        return Err(SimError::InvalidConfig(
+            "--plans and --lanes must be at least 1, --tokens 8 or 16".into(),
+        ));
+    }
+    let (encoder, world_model) = model_paths(&a.models, a.tokens, &a.precision);
+    let cfg = BenchConfig {
+        encoder,
+        world_model,
+        world_seed: a.world_seed,
+        plans: a.plans,
+        warmup: a.warmup,
+        goal_steps: a.goal_steps,
+        lanes: a.lanes,
+        peak_probe: std::time::Duration::from_secs(2),
+    };
+    eprintln!(
+        "bench-plan: {} plans (+{} warm-up) on {} tokens {}, {} lane(s), world {}",
+        a.plans, a.warmup, a.tokens, a.precision, a.lanes, a.world_seed
+    );
+    let r = run_bench(&cfg, |i, n| eprint!("\r  plan {i}/{n}"))?;
+    eprintln!();
+    println!("machine: {}", r.machine);
+    println!(
+        "plan latency: median {:.1} ms, p95 {:.1} ms over {} plans ({} world-model calls each)",
+        r.plan_latency_ms.median, r.plan_latency_ms.p95, r.plans, r.model_calls_per_plan
+    );
+    println!(
+        "  world model {:.1} ms, sampling + CEM + cost {:.1} ms (medians); encoder {:.2} ms per frame; latent cost of 240 frames {:.3} ms",
+        r.rollout_model_ms.median,
+        r.sampling_and_cem_ms.median,
+        r.encode_ms.median,
+        r.cost_batch_ms.median
+    );
+    println!(
+        "  {:.2} GFLOP per plan -> {:.1} GFLOP/s in the world model, {:.0} % of the {:.1} GFLOP/s matmul peak on {} thread(s)",
+        r.gflop_per_plan,
+        r.achieved_gflop_per_s,
+        100.0 * r.fraction_of_peak,
+        r.matmul_peak_gflop_per_s,
+        r.lanes
+    );
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&r).map_err(|e| SimError::InvalidConfig(e.to_string()))?
+        );
+    }
+    Ok(())
 }
 
 fn cmd_eval(a: &EvalArgs) -> Result<()> {

@@ -1,0 +1,281 @@
+//! `plan8-sim bench-plan`: the latency of one trajectory optimisation with the NWM CEM
+//! configuration (80 candidates × 3 rollouts × 8 steps, 4 MaskGIT steps for 8 tokens, 8 for
+//! 16) on the shipped models, from real camera frames of a simulated world.
+//!
+//! Each plan's time is split into the world model (tract, inside `set_context`/`predict`) and
+//! the rest (MaskGIT sampling, CEM statistics, the latent cost), measured around the core
+//! planner with a timing wrapper; the encoder's time per camera frame and the latent cost of
+//! one batch of final frames are measured apart. Multiply-adds per plan come from tract's cost
+//! model, and are compared with the machine's matmul peak measured by [`plan8_onnx::peak`].
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use plan8_core::maskgit::RolloutScratch;
+use plan8_core::{
+    Action, CemConfig, CemPlanner, GoalCodes, HeadKind, HistoryWindow, LatentCost, TokenFrame,
+    WorldModel,
+};
+use plan8_onnx::{Encoder, LoadOptions, OnnxWorldModel};
+use serde::Serialize;
+
+use crate::episode::EpisodeSpec;
+use crate::error::{Result, SimError};
+use crate::eval::Percentiles;
+use crate::render::{CameraConfig, Renderer};
+use crate::robot::Robot;
+use crate::world::World;
+
+/// Rollouts per world-model call (80 candidates × 3 rollouts).
+const BATCH: usize = 240;
+
+/// What to benchmark.
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    /// Encoder ONNX file.
+    pub encoder: PathBuf,
+    /// World-model ONNX file.
+    pub world_model: PathBuf,
+    /// World the frames come from (training range, below 1,000,000).
+    pub world_seed: u64,
+    /// Plans to time (each from its own episode's start and goal).
+    pub plans: usize,
+    /// Untimed plans first.
+    pub warmup: usize,
+    /// Goal distance in steps.
+    pub goal_steps: u32,
+    /// World-model lanes (tract states on their own threads).
+    pub lanes: usize,
+    /// How long the matmul peak probe runs.
+    pub peak_probe: Duration,
+}
+
+/// The result; with `--json` it is the last line of stdout.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    /// CPU model and logical cores, from the OS.
+    pub machine: String,
+    /// Tokens per frame.
+    pub tokens: usize,
+    /// `f32` or `int8`.
+    pub precision: String,
+    /// World-model lanes.
+    pub lanes: usize,
+    /// Timed plans.
+    pub plans: usize,
+    /// World-model calls per plan.
+    pub model_calls_per_plan: u32,
+    /// Whole plan, milliseconds.
+    pub plan_latency_ms: Percentiles,
+    /// Inside the world model (tract), per plan.
+    pub rollout_model_ms: Percentiles,
+    /// The rest of a plan: MaskGIT sampling, CEM statistics, the latent cost.
+    pub sampling_and_cem_ms: Percentiles,
+    /// Encoding one camera frame (the camera's side, once per observation).
+    pub encode_ms: Percentiles,
+    /// The latent L1 cost of one batch of 240 final frames, measured apart.
+    pub cost_batch_ms: Percentiles,
+    /// World-model multiply-adds per plan ×2, in 10⁹ (from tract's cost model).
+    pub gflop_per_plan: f64,
+    /// `gflop_per_plan` over the median time in the world model.
+    pub achieved_gflop_per_s: f64,
+    /// The machine's f32 matmul peak as tract reaches it, all lanes' threads together.
+    pub matmul_peak_gflop_per_s: f64,
+    /// `achieved_gflop_per_s / matmul_peak_gflop_per_s`.
+    pub fraction_of_peak: f64,
+}
+
+/// A world model that adds up the time spent inside it.
+struct Timed<M> {
+    inner: M,
+    spent: Duration,
+}
+
+impl<M: WorldModel> WorldModel for Timed<M> {
+    type Error = M::Error;
+    fn tokens(&self) -> usize {
+        self.inner.tokens()
+    }
+    fn history_len(&self) -> usize {
+        self.inner.history_len()
+    }
+    fn head(&self) -> HeadKind {
+        self.inner.head()
+    }
+    fn set_context(
+        &mut self,
+        history: &[u16],
+        actions: &[Action],
+    ) -> core::result::Result<(), M::Error> {
+        let t = Instant::now();
+        let r = self.inner.set_context(history, actions);
+        self.spent += t.elapsed();
+        r
+    }
+    fn predict(
+        &mut self,
+        targets: &[u16],
+        logits: &mut [f32],
+    ) -> core::result::Result<(), M::Error> {
+        let t = Instant::now();
+        let r = self.inner.predict(targets, logits);
+        self.spent += t.elapsed();
+        r
+    }
+}
+
+/// The CPU model and core count, for the report.
+pub fn machine_description() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{cpu}, {cores} logical cores")
+}
+
+fn model_err(e: impl std::fmt::Display) -> SimError {
+    SimError::Model(e.to_string())
+}
+
+/// Renders and encodes the four history frames (the start pose repeated, as a robot that has
+/// just woken up sees) and the goal frame of an episode, timing each encoding.
+fn frames<const N: usize>(
+    world: &World,
+    spec: &EpisodeSpec,
+    renderer: &mut Renderer,
+    encoder: &mut Encoder,
+    encode_ms: &mut Vec<f64>,
+) -> Result<(HistoryWindow<N, 4>, TokenFrame<N>)> {
+    let mut encode = |pose| -> Result<[u16; N]> {
+        let frame = renderer.render(world, pose)?;
+        let mut tokens = [0u16; N];
+        let t = Instant::now();
+        encoder
+            .encode(frame.as_bytes(), 1, &mut tokens)
+            .map_err(model_err)?;
+        encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        Ok(tokens)
+    };
+    let start = Robot::new(world, spec.start)?.pose();
+    let mut history = HistoryWindow::new();
+    let first = encode(start)?;
+    for _ in 0..4 {
+        history.push(first);
+    }
+    let goal = TokenFrame::new(encode(spec.goal)?);
+    Ok((history, goal))
+}
+
+/// Runs the benchmark; `progress(done, total)` after each plan.
+pub fn run_bench(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> Result<BenchReport> {
+    let options = LoadOptions {
+        lanes: cfg.lanes,
+        batch: Some(BATCH),
+    };
+    let (mut encoder, wm) =
+        plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options).map_err(model_err)?;
+    if wm.head() != HeadKind::Factorized {
+        return Err(SimError::Model(format!(
+            "{}: bench-plan runs factorized-head world models",
+            cfg.world_model.display()
+        )));
+    }
+    match wm.info().tokens {
+        8 => bench::<8>(cfg, &mut encoder, wm, &mut progress),
+        16 => bench::<16>(cfg, &mut encoder, wm, &mut progress),
+        n => Err(SimError::Model(format!(
+            "{}: {n} tokens per frame; bench-plan runs 8 or 16",
+            cfg.world_model.display()
+        ))),
+    }
+}
+
+fn bench<const N: usize>(
+    cfg: &BenchConfig,
+    encoder: &mut Encoder,
+    wm: OnnxWorldModel,
+    progress: &mut impl FnMut(usize, usize),
+) -> Result<BenchReport> {
+    let info = wm.info().clone();
+    let world = World::generate(cfg.world_seed);
+    let (h, w) = encoder.info().image.unwrap_or((64, 64));
+    let side = u32::try_from(w.max(h)).map_err(model_err)?;
+    let mut renderer = Renderer::new(CameraConfig::with_resolution(side, side))?;
+    let fma_per_row = wm.fma_per_row();
+    let lanes = wm.lanes();
+    let mut model = Timed {
+        inner: wm,
+        spent: Duration::ZERO,
+    };
+    let cem = CemConfig::nwm(N);
+    let mut planner = CemPlanner::<80, 8>::new(cem, info.fsq)
+        .map_err(|e| SimError::Model(format!("CEM configuration: {e:?}")))?;
+    let mut scratch = RolloutScratch::<N, 4, BATCH, 39>::boxed();
+    let (mut plan_ms, mut model_ms, mut rest_ms, mut encode_ms, mut cost_ms) =
+        (vec![], vec![], vec![], vec![], vec![]);
+    let mut calls = 0;
+    let total = cfg.warmup + cfg.plans;
+    for i in 0..total {
+        let spec = EpisodeSpec::new(&world, i as u32, cfg.goal_steps)?;
+        let mut enc_times = Vec::new();
+        let (history, goal) = frames::<N>(&world, &spec, &mut renderer, encoder, &mut enc_times)?;
+        model.spent = Duration::ZERO;
+        let t = Instant::now();
+        let plan = planner
+            .plan(&mut model, &history, &goal, &mut scratch, i as u64)
+            .map_err(|e| SimError::Model(format!("{e:?}")))?;
+        let elapsed = t.elapsed();
+        calls = plan.model_calls;
+        // The latent cost of a batch of final frames, alone: 240 copies of the history's frames.
+        let codes = GoalCodes::new(&info.fsq, LatentCost::L1, &goal.tokens).map_err(model_err)?;
+        let finals = [*history.latest().unwrap_or(&goal.tokens); BATCH];
+        let mut costs = [0f32; BATCH];
+        let tc = Instant::now();
+        codes.frame_costs(&finals, &mut costs).map_err(model_err)?;
+        let cost_elapsed = tc.elapsed();
+        if i >= cfg.warmup {
+            plan_ms.push(elapsed.as_secs_f64() * 1e3);
+            model_ms.push(model.spent.as_secs_f64() * 1e3);
+            rest_ms.push((elapsed - model.spent.min(elapsed)).as_secs_f64() * 1e3);
+            encode_ms.extend(enc_times);
+            cost_ms.push(cost_elapsed.as_secs_f64() * 1e3);
+        }
+        progress(i + 1, total);
+    }
+    let gflop = fma_per_row.map_or(0.0, |f| 2.0 * f * BATCH as f64 * f64::from(calls) / 1e9);
+    let model_p = Percentiles::of(&model_ms);
+    let achieved = if model_p.median > 0.0 {
+        gflop / (model_p.median / 1e3)
+    } else {
+        0.0
+    };
+    let peak = plan8_onnx::peak::matmul_peak(lanes, cfg.peak_probe).map_err(model_err)?;
+    let peak_gflop = 2.0 * peak.gfma_per_s;
+    Ok(BenchReport {
+        machine: machine_description(),
+        tokens: N,
+        precision: info.precision.clone(),
+        lanes,
+        plans: cfg.plans,
+        model_calls_per_plan: calls,
+        plan_latency_ms: Percentiles::of(&plan_ms),
+        rollout_model_ms: model_p,
+        sampling_and_cem_ms: Percentiles::of(&rest_ms),
+        encode_ms: Percentiles::of(&encode_ms),
+        cost_batch_ms: Percentiles::of(&cost_ms),
+        gflop_per_plan: gflop,
+        achieved_gflop_per_s: achieved,
+        matmul_peak_gflop_per_s: peak_gflop,
+        fraction_of_peak: if peak_gflop > 0.0 {
+            achieved / peak_gflop
+        } else {
+            0.0
+        },
+    })
+}
