@@ -71,6 +71,20 @@ enum Command {
     BenchPlan(BenchArgs),
 }
 
+/// Which shipped models to load.
+#[derive(Args, Debug)]
+struct ModelArgs {
+    /// Tokens per frame (selects the shipped models).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(8..=16))]
+    tokens: u16,
+    /// Model precision (selects the shipped models).
+    #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
+    precision: String,
+    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx).
+    #[arg(long, default_value = "onnx/models")]
+    models: PathBuf,
+}
+
 #[derive(Args, Debug)]
 struct BenchArgs {
     /// World the frames come from (below 1000000).
@@ -88,15 +102,8 @@ struct BenchArgs {
     /// World-model lanes: tract states splitting each batch, one thread each.
     #[arg(long, default_value_t = plan8_onnx::default_lanes())]
     lanes: usize,
-    /// Tokens per frame (selects the shipped models).
-    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(8..=16))]
-    tokens: u16,
-    /// Model precision (selects the shipped models).
-    #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
-    precision: String,
-    /// Folder of the models.
-    #[arg(long, default_value = "onnx/models")]
-    models: PathBuf,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Print the report as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -141,15 +148,8 @@ struct EvalArgs {
     /// Goal distance in steps of 0.25 s (an episode may take 3x as many).
     #[arg(long, default_value_t = 8)]
     goal_steps: u32,
-    /// Tokens per frame (selects the shipped models).
-    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(8..=16))]
-    tokens: u16,
-    /// Model precision (selects the shipped models).
-    #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
-    precision: String,
-    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx).
-    #[arg(long, default_value = "onnx/models")]
-    models: PathBuf,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Link faults, e.g. drop=0.01,flip=0.001,dup=0.01,truncate=0.01,garbage=0.01 (none by default).
     #[arg(long, default_value = "none")]
     link_faults: String,
@@ -545,18 +545,17 @@ fn model_paths(dir: &Path, tokens: u16, precision: &str) -> (PathBuf, PathBuf) {
 
 fn cmd_bench(a: &BenchArgs) -> Result<()> {
     use plan8_sim_host::bench::{BenchConfig, run_bench};
-    if a.world_seed >= 1_000_000 {
-        return Err(SimError::InvalidConfig(format!(
-            "world seeds of 1000000 and above are reserved for the held-out evaluation, got {}",
-            a.world_seed
-        )));
+    if a.world_seed >= plan8_sim_host::HELD_OUT_SEED_START {
+        return Err(SimError::InvalidConfig(
+            "world seeds from 1000000 up are reserved for the final held-out evaluation".into(),
+        ));
     }
-    if a.plans == 0 || a.lanes == 0 || (a.tokens != 8 && a.tokens != 16) {
+    if a.plans == 0 || a.lanes == 0 || (a.model.tokens != 8 && a.model.tokens != 16) {
         return Err(SimError::InvalidConfig(
             "--plans and --lanes must be at least 1, --tokens 8 or 16".into(),
         ));
     }
-    let (encoder, world_model) = model_paths(&a.models, a.tokens, &a.precision);
+    let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision);
     let cfg = BenchConfig {
         encoder,
         world_model,
@@ -569,7 +568,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
     };
     eprintln!(
         "bench-plan: {} plans (+{} warm-up) on {} tokens {}, {} lane(s), world {}",
-        a.plans, a.warmup, a.tokens, a.precision, a.lanes, a.world_seed
+        a.plans, a.warmup, a.model.tokens, a.model.precision, a.lanes, a.world_seed
     );
     let r = run_bench(&cfg, |i, n| eprint!("\r  plan {i}/{n}"))?;
     eprintln!();
@@ -606,14 +605,14 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
     use plan8_sim_host::eval::{EvalConfig, parse_seed_range, run_eval};
     use plan8_sim_host::link::{LinkConfig, LinkFaults};
     let world_seeds = parse_seed_range(&a.world_seeds)?;
-    if a.tokens != 8 && a.tokens != 16 {
+    if a.model.tokens != 8 && a.model.tokens != 16 {
         return Err(SimError::InvalidConfig(format!(
             "--tokens must be 8 or 16, got {}",
-            a.tokens
+            a.model.tokens
         )));
     }
     let faults: LinkFaults = a.link_faults.parse()?;
-    let (encoder, world_model) = model_paths(&a.models, a.tokens, &a.precision);
+    let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision);
     let cfg = EvalConfig {
         world_seeds,
         episodes_per_world: a.episodes_per_world,
@@ -631,7 +630,12 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
     };
     eprintln!(
         "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}",
-        a.world_seeds, a.episodes_per_world, a.goal_steps, a.tokens, a.precision, faults
+        a.world_seeds,
+        a.episodes_per_world,
+        a.goal_steps,
+        a.model.tokens,
+        a.model.precision,
+        faults
     );
     let summary = run_eval(&cfg, |o, i, n| {
         eprintln!(
