@@ -43,6 +43,10 @@ class Preset:
     tok_cfg: dict = field(default_factory=dict)
 
 
+# The shipped world model's size: what keeps one NWM plan near 250 ms in tract on 2 cores
+# (d64 / 4 heads took 850 ms; see the model card).
+WM_SIZE = dict(d=32, heads=2, depth=2)
+
 PRESETS = {
     "smoke": Preset("smoke", simdata.DataSpec(0, 8, 1, 40), simdata.DataSpec(900_000, 900_004, 1, 40),
                     TokenizerTrainConfig(mae_steps=30, mae_batch=32, steps=30, batch=32, log_every=10),
@@ -53,14 +57,14 @@ PRESETS = {
     "first-cut": Preset("first-cut", simdata.DataSpec(0, 300, 2, 64), simdata.DataSpec(900_000, 900_040, 2, 64),
                         TokenizerTrainConfig(mae_steps=1200, mae_batch=64, steps=1500, batch=64),
                         WorldModelTrainConfig(steps=2500, batch=256), variants=(8,), joint_steps=200,
-                        probe_steps=2000),
+                        probe_steps=2000, wm_cfg=WM_SIZE),
     # The documented ~2-hour training (scripts/train-models.sh). Not yet run: sized from the
     # first cut's rates on a shared 2-core machine (MAE ~0.4 s/step, resampler ~0.9 s/step,
     # world model ~0.12 s/step, ~3.5 min per backbone pass over 64k frames): ~1.8-2 h.
     "full": Preset("full", simdata.DataSpec(0, 500, 2, 64), simdata.DataSpec(900_000, 900_060, 2, 64),
                    TokenizerTrainConfig(mae_steps=2500, mae_batch=64, steps=2000, batch=64),
                    WorldModelTrainConfig(steps=4000, batch=256), variants=(8, 16), joint_steps=200,
-                   probe_steps=3000),
+                   probe_steps=3000, wm_cfg=WM_SIZE),
 }
 
 
