@@ -3,6 +3,10 @@
 //! and goal made of random valid tokens. Prints the median and p95 of several plans.
 //!
 //! `cargo run --release -p plan8-onnx --example plan_latency -- WORLD_MODEL.onnx [PLANS] [LANES]`
+//!
+//! LANES defaults to one per core (at most 4). Each lane gets a plan optimised for its chunk of
+//! the 240-row batch; set `PLAN8_ANY_BATCH=1` to time the symbolic-batch plan instead. For the
+//! whole picture with real camera frames use `plan8-sim bench-plan`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::time::Instant;

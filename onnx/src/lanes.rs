@@ -119,18 +119,18 @@ impl Lanes {
         1 + self.workers.len()
     }
 
-    /// Runs `inputs[i]` on lane `i` (at most [`Lanes::count`] of them), all at the same time,
-    /// and hands each lane's outputs to `take(i, outputs)` in lane order. Every lane that was
-    /// started is waited for, even when another failed; the first error is returned.
+    /// Runs the `i`-th of `inputs` on lane `i` (at most [`Lanes::count`] of them), all at the
+    /// same time, and hands each lane's outputs to `take(i, outputs)` in lane order. Every lane
+    /// that was started is waited for, even when another failed; the first error is returned.
     pub(crate) fn run(
         &mut self,
-        inputs: Vec<TVec<TValue>>,
+        inputs: impl ExactSizeIterator<Item = TVec<TValue>>,
         mut take: impl FnMut(usize, TVec<TValue>) -> TractResult<()>,
     ) -> TractResult<()> {
         if inputs.len() > self.count() {
             bail!("{} chunks for {} lanes", inputs.len(), self.count());
         }
-        let mut inputs = inputs.into_iter();
+        let mut inputs = inputs;
         let first = inputs.next();
         let mut started = 0;
         let mut error: Option<TractError> = None;

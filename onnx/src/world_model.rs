@@ -81,25 +81,47 @@ fn copy_output_f32(model: &str, out: &TVec<TValue>, into: &mut [f32]) -> Result<
 /// A loaded world model, ready to be driven by the planner.
 ///
 /// A batch is split into contiguous chunks, one per lane; the lanes (tract states sharing one
-/// plan) run at the same time, lane 0 on the caller's thread. The inputs of each chunk are
-/// built once per context and their buffers reused by every `predict`.
+/// plan) run at the same time, lane 0 on the caller's thread. Each chunk's input tensors are
+/// refilled in place, so after the first plan no call allocates an input of ours.
 pub struct OnnxWorldModel {
     info: ModelInfo,
     name: String,
     lanes: Lanes,
     width: usize,
     chunks: Vec<Chunk>,
-    batch: usize,
     fma_per_row: Option<f64>,
 }
 
-/// One lane's share of the batch: rows `start..start + len`, and its input tensors.
+/// One lane's share of the batch: rows `start..start + len`, and its input tensors (kept
+/// between calls and refilled in place, see [`refill`]).
+#[derive(Default)]
 struct Chunk {
     start: usize,
     len: usize,
-    history: TValue,
-    actions: TValue,
+    history: Option<Arc<Tensor>>,
+    actions: Option<Arc<Tensor>>,
     targets: Option<Arc<Tensor>>,
+}
+
+/// Puts `values` in `slot` as a tensor of `shape`. Once tract has run a tensor that a node
+/// reads it holds no reference to it, so the one in `slot` is refilled in place when its shape
+/// matches; a new one is made the first time, when the shape changes, or when tract still
+/// holds the tensor (an input no node reads is never released).
+fn refill<T: Datum + Copy>(
+    slot: &mut Option<Arc<Tensor>>,
+    shape: &[usize],
+    values: impl Iterator<Item = T> + Clone,
+) -> TractResult<()> {
+    if let Some(t) = slot.as_mut().and_then(Arc::get_mut)
+        && t.shape() == shape
+        && let Some(dst) = t.to_plain_array_view_mut::<T>()?.as_slice_mut()
+    {
+        dst.iter_mut().zip(values).for_each(|(d, v)| *d = v);
+        return Ok(());
+    }
+    let v: Vec<T> = values.collect();
+    *slot = Some(Arc::new(Tensor::from_shape(shape, &v)?));
+    Ok(())
 }
 
 /// The lanes a model gets when the caller does not say: one per core the OS offers, at most 4.
@@ -226,7 +248,6 @@ impl OnnxWorldModel {
             lanes,
             width,
             chunks: Vec::new(),
-            batch: 0,
             fma_per_row,
         })
     }
@@ -279,41 +300,35 @@ impl WorldModel for OnnxWorldModel {
                 b * tau * n
             )));
         }
-        let lanes = self.lanes.count().min(b);
-        let per = b.div_ceil(lanes);
-        self.chunks.clear();
-        self.batch = 0;
-        for start in (0..b).step_by(per) {
-            let len = per.min(b - start);
-            let h: Vec<i64> = history[start * tau * n..(start + len) * tau * n]
-                .iter()
-                .map(|&t| i64::from(t))
-                .collect();
-            let a: Vec<f32> = actions[start..start + len]
-                .iter()
-                .flat_map(|a| a.to_array())
-                .collect();
-            let tensor = |shape: &[usize], data: Vec<_>| Tensor::from_shape(shape, &data);
-            let history = tensor(&[len, tau, n], h).map_err(|e| self.run_err(e.to_string()))?;
-            let actions =
-                Tensor::from_shape(&[len, 3], &a).map_err(|e| self.run_err(e.to_string()))?;
-            self.chunks.push(Chunk {
-                start,
-                len,
-                history: history.into_tvalue(),
-                actions: actions.into_tvalue(),
-                targets: None,
-            });
+        let per = b.div_ceil(self.lanes.count().min(b));
+        let count = b.div_ceil(per);
+        self.chunks.truncate(count);
+        self.chunks.resize_with(count, Chunk::default);
+        for (i, c) in self.chunks.iter_mut().enumerate() {
+            c.start = i * per;
+            c.len = per.min(b - c.start);
+            let rows = c.start..c.start + c.len;
+            let h = &history[rows.start * tau * n..rows.end * tau * n];
+            let a = actions[rows].iter().flat_map(|a| a.to_array());
+            refill(
+                &mut c.history,
+                &[c.len, tau, n],
+                h.iter().map(|&t| i64::from(t)),
+            )
+            .and_then(|()| refill(&mut c.actions, &[c.len, 3], a))
+            .map_err(|e| ModelError::Run {
+                model: self.name.clone(),
+                reason: e.to_string(),
+            })?;
         }
-        self.batch = b;
         Ok(())
     }
 
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {
-        let (n, b, width) = (self.info.tokens, self.batch, self.width);
-        if self.chunks.is_empty() {
+        let (n, width) = (self.info.tokens, self.width);
+        let Some(b) = self.chunks.last().map(|c| c.start + c.len) else {
             return Err(self.run_err("predict called before set_context".into()));
-        }
+        };
         if targets.len() != b * n || logits.len() != b * n * width {
             return Err(self.run_err(format!(
                 "targets/logits hold {}/{} values, a batch of {b} needs {}/{}",
@@ -323,36 +338,27 @@ impl WorldModel for OnnxWorldModel {
                 b * n * width
             )));
         }
-        let mut jobs = Vec::with_capacity(self.chunks.len());
         for c in &mut self.chunks {
             let rows = &targets[c.start * n..(c.start + c.len) * n];
-            // The previous call's tensor is ours alone again once tract has run it: refill it.
-            let reused = c.targets.as_mut().and_then(Arc::get_mut).and_then(|t| {
-                let mut view = t.to_plain_array_view_mut::<i64>().ok()?;
-                let s = view.as_slice_mut()?;
-                for (d, &t) in s.iter_mut().zip(rows) {
-                    *d = i64::from(t);
-                }
-                Some(())
-            });
-            if reused.is_none() {
-                let v: Vec<i64> = rows.iter().map(|&t| i64::from(t)).collect();
-                let t = Tensor::from_shape(&[c.len, n], &v).map_err(|e| ModelError::Run {
-                    model: self.name.clone(),
-                    reason: e.to_string(),
-                })?;
-                c.targets = Some(Arc::new(t));
-            }
-            let t = c.targets.clone().map(IntoTValue::into_tvalue);
-            jobs.push(
-                tvec![c.history.clone(), c.actions.clone()]
-                    .into_iter()
-                    .chain(t)
-                    .collect(),
-            );
+            refill(
+                &mut c.targets,
+                &[c.len, n],
+                rows.iter().map(|&t| i64::from(t)),
+            )
+            .map_err(|e| ModelError::Run {
+                model: self.name.clone(),
+                reason: e.to_string(),
+            })?;
         }
         let chunks = &self.chunks;
         let name = &self.name;
+        let jobs = chunks.iter().map(|c| {
+            [&c.history, &c.actions, &c.targets]
+                .into_iter()
+                .flatten()
+                .map(|t| t.clone().into_tvalue())
+                .collect()
+        });
         self.lanes
             .run(jobs, |i, out| {
                 let c = &chunks[i];
@@ -360,5 +366,48 @@ impl WorldModel for OnnxWorldModel {
                 copy_output_f32(name, &out, dst).map_err(|e| format_err!("{e}"))
             })
             .map_err(|e| self.run_err(format!("{e:#}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+    use super::*;
+
+    fn pointers(m: &OnnxWorldModel) -> Vec<*const Tensor> {
+        m.chunks
+            .iter()
+            .flat_map(|c| [&c.history, &c.actions, &c.targets])
+            .map(|t| t.as_ref().map_or(std::ptr::null(), Arc::as_ptr))
+            .collect()
+    }
+
+    /// On the shipped model, which reads every input. (tract never releases an input that no
+    /// node reads, such as the synthetic model's `history`; `refill` then allocates anew.)
+    #[test]
+    fn input_tensors_are_refilled_in_place_not_reallocated() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/world_model_8tok.onnx");
+        let options = LoadOptions {
+            lanes: 2,
+            batch: Some(6),
+        };
+        let mut m = OnnxWorldModel::load_with(&path, options).unwrap();
+        let step = |m: &mut OnnxWorldModel, t: u16| {
+            m.set_context(&[t; 6 * 32], &[Action::STOP; 6]).unwrap();
+            let mut logits = vec![0.0; 6 * 8 * 39];
+            m.predict(&[t; 48], &mut logits).unwrap();
+            m.predict(&[t + 1; 48], &mut logits).unwrap();
+        };
+        step(&mut m, 1);
+        let first = pointers(&m);
+        assert_eq!(first.len(), 6);
+        assert!(first.iter().all(|p| !p.is_null()));
+        step(&mut m, 2);
+        assert_eq!(pointers(&m), first, "a tensor was allocated anew");
+        // Another batch size changes the chunks' shapes: new tensors, still correct sizes.
+        m.set_context(&[3; 4 * 32], &[Action::STOP; 4]).unwrap();
+        let mut logits = vec![0.0; 4 * 8 * 39];
+        m.predict(&[3; 32], &mut logits).unwrap();
+        assert!(logits.iter().all(|v| v.is_finite()));
     }
 }

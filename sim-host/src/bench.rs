@@ -23,7 +23,6 @@ use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
 use crate::eval::Percentiles;
 use crate::render::{CameraConfig, Renderer};
-use crate::robot::Robot;
 use crate::world::World;
 
 /// Rollouts per world-model call (80 candidates × 3 rollouts).
@@ -162,9 +161,8 @@ fn frames<const N: usize>(
         encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
         Ok(tokens)
     };
-    let start = Robot::new(world, spec.start)?.pose();
     let mut history = HistoryWindow::new();
-    let first = encode(start)?;
+    let first = encode(spec.start)?;
     for _ in 0..4 {
         history.push(first);
     }

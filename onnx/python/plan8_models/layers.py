@@ -28,8 +28,9 @@ class Linear(nn.Module):
 # softmax. "exp-clip" is what the world model is exported with: exp(clip(s, -CLIP, CLIP)), and
 # the row sums divide the (much smaller) attention output instead of the weights. It equals
 # softmax exactly while every score lies within +-CLIP (then no exp overflows or underflows);
-# tract runs it about 5x faster than its Softmax, which pays a per-row kernel call on x86
-# (rows here are 8 or 32 long). `export_form()` in world_model.py switches it.
+# tract's x86 Softmax pays a kernel call per row (rows here are 8 or 32 long): its four Softmax
+# nodes took 19 ms of a 122 ms batch-240 call, the Exp and ReduceSum nodes that replace them
+# 1.3 ms (onnx/examples/profile_ops.rs). `export_form()` in world_model.py switches it.
 ATTENTION_FORM = "softmax"
 SCORE_CLIP = 60.0
 
