@@ -137,3 +137,14 @@ pub fn set_meta(m: &mut ModelProto, key: &str, value: &str) {
 pub fn to_bytes(m: &ModelProto) -> Vec<u8> {
     m.encode_to_vec()
 }
+
+/// Writes `bytes` to `name` in a folder of the temporary directory that belongs to this
+/// process and `tag` (made if missing), and returns the file's path: for tests that need a
+/// model file.
+pub fn write_temp(tag: &str, name: &str, bytes: &[u8]) -> std::io::Result<std::path::PathBuf> {
+    let dir = std::env::temp_dir().join(format!("plan8-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let p = dir.join(name);
+    std::fs::write(&p, bytes)?;
+    Ok(p)
+}

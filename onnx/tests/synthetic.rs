@@ -7,16 +7,12 @@ use std::path::PathBuf;
 
 use plan8_core::maskgit::RolloutScratch;
 use plan8_core::{CemConfig, CemPlanner, HistoryWindow, TokenFrame, WorldModel};
-use plan8_onnx::synthetic::{encoder_proto, set_meta, to_bytes, vi, world_model_proto};
+use plan8_onnx::synthetic::{encoder_proto, set_meta, to_bytes, vi, world_model_proto, write_temp};
 use plan8_onnx::{Encoder, ModelError, OnnxWorldModel, load_pair};
 use tract_onnx::pb::{ModelProto, tensor_proto::DataType};
 
 fn write(name: &str, bytes: &[u8]) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("plan8-onnx-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    std::fs::write(&p, bytes).unwrap();
-    p
+    write_temp("onnx-tests", name, bytes).unwrap()
 }
 
 #[test]

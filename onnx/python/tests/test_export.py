@@ -113,3 +113,18 @@ def test_int8_graphs_run_with_any_batch(tiny):
         assert lat.shape == (B, 8, 6) and np.isfinite(lat).all()
         lg = _sess(tiny["dir"] / "wm_factorized_int8.onnx").run(["logits"], _wm_inputs(rng, B))[0]
         assert lg.shape == (B, 8, 39) and np.isfinite(lg).all()
+
+
+def test_folded_embedding_equals_the_digit_sum_for_every_id_and_the_mask(tiny):
+    """The export form's two-Gather embedding (tables folded over digit groups, the id split in
+    f32) gives every id of the codebook, and the mask id, the training form's embedding."""
+    from plan8_models.world_model import TokenEmbedding
+
+    wm = tiny["wm"]["factorized"]
+    ids = torch.arange(wm.cfg.mask_id + 1).reshape(1, -1)
+    for emb in (m for m in wm.modules() if isinstance(m, TokenEmbedding)):
+        with torch.no_grad():
+            ref, got = emb(ids), emb.forward_folded(ids)
+        assert torch.abs(ref - got).max() <= 1e-6
+        low, high, p = emb.folded()
+        assert (p, low.shape[0], high.shape[0]) == (512, 512, 126)
