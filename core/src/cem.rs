@@ -12,6 +12,10 @@
 //! - [`Parametrisation::StraightLine`] (the paper's protocol): a candidate is `(u_x, u_y, φ)`;
 //!   its actions are `(u_x/H, u_y/H, 0)` for the first `H − 1` steps and `(u_x/H, u_y/H, φ)` at
 //!   the last, in the robot frame at the start of the plan.
+//! - [`Parametrisation::Arc`] (plan8's closed-loop choice): the same `(u_x, u_y, φ)`, but every
+//!   step is `(u_x/H, u_y/H, φ/H)`, a constant-curvature arc. A closed loop executes only the
+//!   first step of each plan; with the straight line that step never turns, with the arc it
+//!   carries its share of the rotation.
 //! - [`Parametrisation::PerStep`]: an `H × 3` Gaussian, one action per step, optionally warm
 //!   started from the previous plan's elite mean shifted by one step (closed-loop MPC).
 //!
@@ -34,11 +38,56 @@ use crate::world_model::WorldModel;
 pub enum Parametrisation {
     /// `(u_x, u_y, φ)`: straight translation spread evenly, rotation at the last step.
     StraightLine,
+    /// `(u_x, u_y, φ)`: translation and rotation both spread evenly over the steps.
+    Arc,
     /// One action per step.
     PerStep {
         /// Start the next plan's mean from this plan's elite mean shifted by one step.
         warm_start: bool,
     },
+}
+
+impl Parametrisation {
+    /// Every parametrisation, in the order of [`Parametrisation::name`]'s list.
+    pub const ALL: [Parametrisation; 4] = [
+        Parametrisation::StraightLine,
+        Parametrisation::Arc,
+        Parametrisation::PerStep { warm_start: false },
+        Parametrisation::PerStep { warm_start: true },
+    ];
+
+    /// The command-line name: `straight`, `arc`, `per-step` or `per-step-warm`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Parametrisation::StraightLine => "straight",
+            Parametrisation::Arc => "arc",
+            Parametrisation::PerStep { warm_start: false } => "per-step",
+            Parametrisation::PerStep { warm_start: true } => "per-step-warm",
+        }
+    }
+}
+
+/// A name that is not one of [`Parametrisation::name`]'s.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnknownParametrisation;
+
+impl core::fmt::Display for UnknownParametrisation {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("unknown parametrisation; expected straight, arc, per-step or per-step-warm")
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for UnknownParametrisation {}
+
+impl core::str::FromStr for Parametrisation {
+    type Err = UnknownParametrisation;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or(UnknownParametrisation)
+    }
 }
 
 /// Parameters of a plan.
@@ -104,10 +153,21 @@ impl CemConfig {
             * usize::from(self.maskgit.steps)
     }
 
-    /// Number of Gaussian parameter vectors: 1 for a straight line, `horizon` per step.
+    /// plan8's closed-loop MPC configuration: [`CemConfig::nwm`] with the [`Parametrisation::Arc`]
+    /// parametrisation, so that the executed first step of every plan turns, and a rotation
+    /// spread of 1.5 rad over the plan (mean (1 m, 0, 0), std (1.5 m, 1 m, 1.5 rad)). Same
+    /// number of world-model calls as the paper's protocol.
+    pub const fn closed_loop(tokens: usize) -> Self {
+        let mut c = Self::nwm(tokens);
+        c.parametrisation = Parametrisation::Arc;
+        c.init_std = Action::new(1.5, 1.0, 1.5);
+        c
+    }
+
+    /// Number of Gaussian parameter vectors: 1 for a straight line or an arc, `horizon` per step.
     fn params_len(&self) -> usize {
         match self.parametrisation {
-            Parametrisation::StraightLine => 1,
+            Parametrisation::StraightLine | Parametrisation::Arc => 1,
             Parametrisation::PerStep { .. } => self.horizon,
         }
     }
@@ -302,6 +362,10 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                 };
                 Action::new(p[0].dx_m / h, p[0].dy_m / h, yaw)
             }
+            Parametrisation::Arc => {
+                let h = self.config.horizon as f32;
+                Action::new(p[0].dx_m / h, p[0].dy_m / h, p[0].dyaw_rad / h)
+            }
             Parametrisation::PerStep { .. } => p[t],
         }
     }
@@ -315,6 +379,13 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                 ActionBounds {
                     min: Action::new(b.min.dx_m * h, b.min.dy_m * h, b.min.dyaw_rad),
                     max: Action::new(b.max.dx_m * h, b.max.dy_m * h, b.max.dyaw_rad),
+                }
+            }
+            Parametrisation::Arc => {
+                let h = self.config.horizon as f32;
+                ActionBounds {
+                    min: Action::new(b.min.dx_m * h, b.min.dy_m * h, b.min.dyaw_rad * h),
+                    max: Action::new(b.max.dx_m * h, b.max.dy_m * h, b.max.dyaw_rad * h),
                 }
             }
             Parametrisation::PerStep { .. } => b,
@@ -605,5 +676,31 @@ mod tests {
             assert_eq!(p.action_at(&params, t), Action::new(0.25, -0.1, 0.0));
         }
         assert_eq!(p.action_at(&params, 7), Action::new(0.25, -0.1, 0.4));
+    }
+
+    #[test]
+    fn arc_spreads_translation_and_rotation_over_every_step() {
+        let f = Fsq::default_levels();
+        let p = CemPlanner::<80, 8>::new(CemConfig::closed_loop(8), f).unwrap();
+        let mut params = [Action::STOP; 8];
+        params[0] = Action::new(2.0, -0.8, 1.6);
+        for t in 0..8 {
+            assert_eq!(p.action_at(&params, t), Action::new(0.25, -0.1, 0.2));
+        }
+        // The whole plan may turn up to H times one step's limit.
+        let b = p.param_bounds();
+        assert_eq!(b.max.dyaw_rad, 8.0 * ActionBounds::ROBOT.max.dyaw_rad);
+        assert_eq!(b.min.dyaw_rad, 8.0 * ActionBounds::ROBOT.min.dyaw_rad);
+    }
+
+    #[test]
+    fn parametrisation_names_round_trip() {
+        for p in Parametrisation::ALL {
+            assert_eq!(p.name().parse::<Parametrisation>(), Ok(p));
+        }
+        assert_eq!(
+            "curve".parse::<Parametrisation>(),
+            Err(UnknownParametrisation)
+        );
     }
 }
