@@ -13,8 +13,13 @@
 //!    node's `Hello` back and the node is ready.
 //! 2. `Goal` sets the goal (and forgets the planner's warm start).
 //! 3. Every `Observation` enters the history window; on every `plan_every`-th one the node
-//!    answers with an `Action` tagged with the observation's sequence number: a plan, or a stop
-//!    saying why (no goal yet, history still filling, planner error).
+//!    answers with an `Action` tagged with the observation's sequence number: a plan (its first
+//!    `reply_steps` actions), or a stop saying why (no goal yet, history still filling, planner
+//!    error). An observation whose sequence number equals the previous one's is a
+//!    retransmission (the camera lost the reply) or a duplicate on the link: it does not enter
+//!    the history again, and the node resends its reply to it unchanged, without planning —
+//!    unless the goal changed since that reply (the camera resent a lost `Goal`), in which case
+//!    it answers anew from the same history.
 //! 4. Timers: `Heartbeat` every `heartbeat_every_ms`; when the newest observation is older than
 //!    `stale_after_ms` the node sends one safe-stop `Action` (`StaleObservation`); the history
 //!    is kept (the robot stands still while it waits, so its last frames still describe where
@@ -56,11 +61,15 @@ pub struct NodeConfig {
     pub heartbeat_every_ms: u32,
     /// Period of the node's `Hello` while waiting for the camera's.
     pub hello_every_ms: u32,
+    /// Actions of each plan sent in the reply (1 to the horizon; 0 means the whole plan). A
+    /// camera that executes one action per plan needs one; each more costs 12 bytes on the
+    /// wire, and on a lossy link a longer frame is lost more often.
+    pub reply_steps: u8,
 }
 
 impl NodeConfig {
     /// Defaults for a 4 Hz camera: plan on every observation, stale after 1 s, link down after
-    /// 3 s of silence, heartbeat every 500 ms, greet every 500 ms.
+    /// 3 s of silence, heartbeat every 500 ms, greet every 500 ms, the whole plan in replies.
     pub fn new(fsq: Fsq, tokenizer_id: u64) -> Self {
         Self {
             fsq,
@@ -70,6 +79,7 @@ impl NodeConfig {
             link_timeout_ms: 3000,
             heartbeat_every_ms: 500,
             hello_every_ms: 500,
+            reply_steps: 0,
         }
     }
 }
@@ -98,6 +108,8 @@ pub struct NodeStats {
     pub observations: u32,
     /// Plans made.
     pub plans: u32,
+    /// Replies resent for a retransmitted or duplicated observation.
+    pub replays: u32,
     /// Stop replies sent (any status other than `Planned`).
     pub stops: u32,
     /// Times the link was declared down (timeout or caller).
@@ -187,6 +199,7 @@ pub struct PlannerNode<
     history: HistoryWindow<N, TAU>,
     goal: Option<(u16, TokenFrame<N>)>,
     last_obs: Option<(u16, u64)>,
+    last_reply: Option<ActionReply>,
     stale_reported: bool,
     last_heard_us: u64,
     last_hello_us: Option<u64>,
@@ -250,6 +263,7 @@ where
             history: HistoryWindow::new(),
             goal: None,
             last_obs: None,
+            last_reply: None,
             stale_reported: false,
             last_heard_us: now,
             last_hello_us: None,
@@ -327,7 +341,25 @@ where
             cost: 0.0,
             actions: heapless::Vec::new(),
         };
-        self.send(out, &Message::Action(reply))
+        if status == PlanStatus::StaleObservation {
+            // Not the answer to that observation: a retransmission of it still gets the plan.
+            return self.send(out, &Message::Action(reply));
+        }
+        self.reply(out, reply)
+    }
+
+    /// Sends `reply` and keeps it for a retransmitted observation.
+    fn reply<Wr: Write>(
+        &mut self,
+        out: &mut Wr,
+        reply: ActionReply,
+    ) -> Result<(), NodeError<Wr::Error>> {
+        let msg = Message::Action(reply);
+        self.send(out, &msg)?;
+        if let Message::Action(r) = msg {
+            self.last_reply = Some(r);
+        }
+        Ok(())
     }
 
     /// Sends the first `Hello`; call once when the link is up.
@@ -347,6 +379,7 @@ where
         self.history.clear();
         self.decoder.reset();
         self.last_obs = None;
+        self.last_reply = None;
         self.stale_reported = false;
         self.last_hello_us = None;
     }
@@ -417,6 +450,7 @@ where
             // A (re)connected camera starts a new stream: stale frames must not condition plans.
             self.history.clear();
             self.last_obs = None;
+            self.last_reply = None;
             self.stale_reported = false;
         }
         let hello = Message::Hello(self.hello());
@@ -462,16 +496,39 @@ where
             return Ok(());
         };
         let now = self.clock.now_us();
-        self.history.push(frame.tokens);
-        self.last_obs = Some((o.seq, now));
-        self.stale_reported = false;
-        self.stats.observations += 1;
-        self.obs_count = self.obs_count.wrapping_add(1);
-        if !self
-            .obs_count
-            .is_multiple_of(u32::from(self.cfg.plan_every.max(1)))
-        {
-            return Ok(());
+        if self.last_obs.map(|(seq, _)| seq) == Some(o.seq) {
+            // A retransmission or a duplicate: the frame is already in the history.
+            self.last_obs = Some((o.seq, now));
+            self.stale_reported = false;
+            let goal_now = self.goal.map(|(id, _)| id);
+            match self.last_reply.clone() {
+                // The answer already made still holds: resend it.
+                Some(r)
+                    if r.answers_seq == o.seq
+                        && (r.status == PlanStatus::NoGoal) == goal_now.is_none()
+                        && (goal_now.is_none() || Some(r.goal_id) == goal_now) =>
+                {
+                    self.stats.replays += 1;
+                    return self.send(out, &Message::Action(r));
+                }
+                // A goal arrived or changed since (the camera resent a lost Goal): answer
+                // anew below, from the same history.
+                Some(r) if r.answers_seq == o.seq => {}
+                // It was never answered (not a `plan_every` observation).
+                _ => return Ok(()),
+            }
+        } else {
+            self.history.push(frame.tokens);
+            self.last_obs = Some((o.seq, now));
+            self.stale_reported = false;
+            self.stats.observations += 1;
+            self.obs_count = self.obs_count.wrapping_add(1);
+            if !self
+                .obs_count
+                .is_multiple_of(u32::from(self.cfg.plan_every.max(1)))
+            {
+                return Ok(());
+            }
         }
         let Some((goal_id, goal)) = self.goal else {
             return self.stop(out, o.seq, PlanStatus::NoGoal);
@@ -495,7 +552,11 @@ where
             Ok(plan) => {
                 self.stats.plans += 1;
                 let mut actions = heapless::Vec::new();
-                for a in plan.actions() {
+                let steps = match usize::from(self.cfg.reply_steps) {
+                    0 => usize::MAX,
+                    k => k,
+                };
+                for a in plan.actions().iter().take(steps) {
                     // The horizon was checked against MAX_PLAN_STEPS at construction.
                     let _ = actions.push(*a);
                 }
@@ -506,7 +567,7 @@ where
                     cost: plan.cost,
                     actions,
                 };
-                self.send(out, &Message::Action(reply))
+                self.reply(out, reply)
             }
             // The model failed (shapes and tokens were checked before): stop safely.
             Err(_) => self.stop(out, o.seq, PlanStatus::PlannerError),

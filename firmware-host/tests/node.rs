@@ -38,7 +38,14 @@ type Node = PlannerNode<
 >;
 
 fn node() -> (Node, Rc<Cell<u64>>) {
+    node_with(|_| {})
+}
+
+/// A node whose configuration `edit` adjusts.
+fn node_with(edit: impl FnOnce(&mut NodeConfig)) -> (Node, Rc<Cell<u64>>) {
     let fsq = Fsq::default_levels();
+    let mut cfg = NodeConfig::new(fsq, TOKENIZER);
+    edit(&mut cfg);
     let time = Rc::new(Cell::new(1_000_000));
     let cem = CemConfig {
         population: 16,
@@ -46,7 +53,7 @@ fn node() -> (Node, Rc<Cell<u64>>) {
     };
     let model = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
     let n = Node::new(
-        NodeConfig::new(fsq, TOKENIZER),
+        cfg,
         cem,
         model,
         RolloutScratch::boxed(),
@@ -98,7 +105,10 @@ fn exchange(n: &mut Node, m: &Message) -> Vec<Message> {
 }
 
 fn ready_node() -> (Node, Rc<Cell<u64>>) {
-    let (mut n, t) = node();
+    ready(node())
+}
+
+fn ready((mut n, t): (Node, Rc<Cell<u64>>)) -> (Node, Rc<Cell<u64>>) {
     let mut out = Vec::new();
     n.start(&mut out).unwrap();
     let replies = exchange(&mut n, &camera_hello(8, TOKENIZER));
@@ -313,5 +323,87 @@ fn a_model_that_does_not_fit_the_node_is_refused_at_construction() {
     assert_eq!(
         err.to_string(),
         "world model logits per token: the node needs 39, the model has 64000"
+    );
+}
+
+#[test]
+fn a_retransmitted_observation_gets_the_same_reply_and_does_not_enter_the_history_again() {
+    let (mut n, t) = ready_node();
+    let f = Fsq::default_levels();
+    let start = selftest::start_frame(&f);
+    exchange(
+        &mut n,
+        &Message::Goal(Goal {
+            goal_id: 3,
+            tokens: Tokens::T8(TokenFrame::new(start)),
+        }),
+    );
+    let first = exchange(&mut n, &obs(1, start));
+    assert_eq!(action(&first), (1, PlanStatus::HistoryFilling, 0));
+    // The camera lost the reply and sends observation 1 again: same answer, history unchanged.
+    assert_eq!(exchange(&mut n, &obs(1, start)), first);
+    assert_eq!(n.history_len(), 1);
+    assert_eq!(n.stats().observations, 1);
+    for s in 2..=4 {
+        exchange(&mut n, &obs(s, start));
+    }
+    assert_eq!(n.stats().plans, 1);
+    let planned = exchange(&mut n, &obs(4, start));
+    assert_eq!(action(&planned), (4, PlanStatus::Planned, 8));
+    // A plan is resent, not made again; a later stale stop does not replace it.
+    assert_eq!(n.stats().plans, 1);
+    assert_eq!(n.stats().replays, 2);
+    t.set(t.get() + 1_500_000);
+    let mut out = Vec::new();
+    n.poll(&mut out).unwrap();
+    assert!(
+        decode(&out)
+            .iter()
+            .any(|m| matches!(m, Message::Action(a) if a.status == PlanStatus::StaleObservation))
+    );
+    assert_eq!(exchange(&mut n, &obs(4, start)), planned);
+    // A new sequence number is a new frame: it enters the history and is planned for.
+    assert_eq!(
+        action(&exchange(&mut n, &obs(5, start))).1,
+        PlanStatus::Planned
+    );
+    assert_eq!(n.stats().plans, 2);
+    assert_eq!(n.stats().observations, 5);
+    // The goal changes (the camera resent a Goal that was lost): a retransmission of
+    // observation 5 is planned anew, for the new goal, from the same history.
+    exchange(
+        &mut n,
+        &Message::Goal(Goal {
+            goal_id: 4,
+            tokens: Tokens::T8(TokenFrame::new(start)),
+        }),
+    );
+    let again = exchange(&mut n, &obs(5, start));
+    assert!(
+        matches!(&again[..], [Message::Action(a)] if a.answers_seq == 5 && a.goal_id == 4 && a.status == PlanStatus::Planned),
+        "{again:?}"
+    );
+    assert_eq!(n.stats().plans, 3);
+    assert_eq!(n.stats().observations, 5);
+    assert_eq!(n.history_len(), 4);
+}
+
+#[test]
+fn reply_steps_bounds_the_actions_in_each_reply() {
+    let (mut n, _) = ready(node_with(|c| c.reply_steps = 1));
+    let start = selftest::start_frame(&Fsq::default_levels());
+    exchange(
+        &mut n,
+        &Message::Goal(Goal {
+            goal_id: 1,
+            tokens: Tokens::T8(TokenFrame::new(start)),
+        }),
+    );
+    for s in 1..=3 {
+        exchange(&mut n, &obs(s, start));
+    }
+    assert_eq!(
+        action(&exchange(&mut n, &obs(4, start))),
+        (4, PlanStatus::Planned, 1)
     );
 }

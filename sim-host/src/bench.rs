@@ -47,6 +47,20 @@ pub struct BenchConfig {
     pub lanes: usize,
     /// How long the matmul peak probe runs.
     pub peak_probe: Duration,
+    /// Put every plan's history and goal tokens in the report (for peers planning the same
+    /// inputs).
+    pub with_inputs: bool,
+}
+
+/// The tokens one plan started from.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlanInput {
+    /// The history window, oldest frame first.
+    pub history: Vec<Vec<u16>>,
+    /// The goal frame.
+    pub goal: Vec<u16>,
+    /// False for a warm-up plan.
+    pub timed: bool,
 }
 
 /// The result; with `--json` it is the last line of stdout.
@@ -54,6 +68,12 @@ pub struct BenchConfig {
 pub struct BenchReport {
     /// CPU model and logical cores, from the OS.
     pub machine: String,
+    /// Every plan's inputs, warm-up first (only when asked for).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<Vec<PlanInput>>,
+    /// Every timed plan's latency in milliseconds (only with the inputs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan_times_ms: Option<Vec<f64>>,
     /// Tokens per frame.
     pub tokens: usize,
     /// `f32` or `int8`.
@@ -218,11 +238,19 @@ fn bench<const N: usize>(
     let (mut plan_ms, mut model_ms, mut rest_ms, mut encode_ms, mut cost_ms) =
         (vec![], vec![], vec![], vec![], vec![]);
     let mut calls = 0;
+    let mut inputs = Vec::new();
     let total = cfg.warmup + cfg.plans;
     for i in 0..total {
         let spec = EpisodeSpec::new(&world, i as u32, cfg.goal_steps)?;
         let mut enc_times = Vec::new();
         let (history, goal) = frames::<N>(&world, &spec, &mut renderer, encoder, &mut enc_times)?;
+        if cfg.with_inputs {
+            inputs.push(PlanInput {
+                history: history.frames().iter().map(|f| f.to_vec()).collect(),
+                goal: goal.tokens.to_vec(),
+                timed: i >= cfg.warmup,
+            });
+        }
         model.spent = Duration::ZERO;
         let t = Instant::now();
         let plan = planner
@@ -257,6 +285,8 @@ fn bench<const N: usize>(
     let peak_gflop = 2.0 * peak.gfma_per_s;
     Ok(BenchReport {
         machine: machine_description(),
+        inputs: cfg.with_inputs.then_some(inputs),
+        plan_times_ms: cfg.with_inputs.then(|| plan_ms.clone()),
         tokens: N,
         precision: info.precision.clone(),
         lanes,

@@ -78,6 +78,12 @@ pub struct CameraStats {
     pub corrupt_frames_accepted: u64,
     /// Waits for a reply that ran out.
     pub reply_timeouts: u64,
+    /// Observations sent again because their reply was late or planned for another goal
+    /// (counted in `observations_sent` too).
+    pub observation_retries: u64,
+    /// Goals sent again because the planner had none or planned for an older one (its Goal
+    /// frame was lost).
+    pub goal_resends: u64,
 }
 
 /// The camera end of a link: encodes, injects faults, paces at the baud rate, and decodes.
@@ -239,8 +245,13 @@ impl CameraLink {
 /// Options of the closed loop.
 #[derive(Clone, Copy, Debug)]
 pub struct LoopOptions {
-    /// How long to wait for the planner's answer to one observation.
+    /// How long to wait for the planner's answer to one observation before a safe stop.
     pub reply_timeout: Duration,
+    /// Within that wait, send the same observation again (same sequence number) when no reply
+    /// came for this long: the frame or its reply was lost on the link. The planner answers a
+    /// retransmission with the reply it already made, without planning again. The robot
+    /// stands still while it waits, so the observation still describes where it is.
+    pub retry_after: Duration,
     /// Actions of each plan executed before replanning (1 = MPC).
     pub execute: usize,
     /// How long to keep greeting before giving up on the handshake.
@@ -251,6 +262,7 @@ impl Default for LoopOptions {
     fn default() -> Self {
         Self {
             reply_timeout: Duration::from_secs(5),
+            retry_after: Duration::from_millis(600),
             execute: 1,
             handshake_timeout: Duration::from_secs(30),
         }
@@ -288,6 +300,7 @@ pub struct Camera<T: FrameTokenizer> {
     link: CameraLink,
     opts: LoopOptions,
     seq: u16,
+    ticks: u32,
     goal_id: u16,
     started: Instant,
     tokens: Vec<u16>,
@@ -311,6 +324,7 @@ impl<T: FrameTokenizer> Camera<T> {
             link,
             opts,
             seq: 0,
+            ticks: 0,
             goal_id: 0,
             started: Instant::now(),
             tokens: Vec::new(),
@@ -408,30 +422,68 @@ impl<T: FrameTokenizer> Camera<T> {
     fn observe(&mut self, pose: Pose, goal: &Message) -> Result<(Option<ActionReply>, f64)> {
         self.seq = self.seq.wrapping_add(1);
         let tokens = self.tokens_of(pose)?;
-        let ts = self.started.elapsed().as_millis() as u32;
+        // The simulated camera's clock: one control tick of 250 ms per observation, so that
+        // the planner's seeds (which mix in the timestamp) repeat from run to run and match
+        // between a clean and a faulty link.
+        self.ticks = self.ticks.wrapping_add(1);
+        let ts = self.ticks.wrapping_mul(250);
         let sent_at = Instant::now();
-        self.link.send(&Message::Observation(Observation {
+        let observation = Message::Observation(Observation {
             seq: self.seq,
             timestamp_ms: ts,
             tokens,
-        }))?;
+        });
+        self.link.send(&observation)?;
         let deadline = sent_at + self.opts.reply_timeout;
+        let retry_every = self.opts.retry_after.max(Duration::from_millis(1));
+        let mut retry_at = sent_at + retry_every;
         loop {
-            // Wait in slices, with a heartbeat after each quiet one, so that the planner does
-            // not take a slow reply for a dead link.
-            let left = deadline.saturating_duration_since(Instant::now());
+            // Wait in slices: resend the observation when its reply is late, and send a
+            // heartbeat after each other quiet slice, so that the planner does not take a slow
+            // reply for a dead link.
+            let now = Instant::now();
+            let left = deadline.saturating_duration_since(now);
             if left.is_zero() {
                 self.link.stats.reply_timeouts += 1;
                 return Ok((None, sent_at.elapsed().as_secs_f64() * 1e3));
             }
-            match self.link.recv(left.min(Duration::from_millis(500)))? {
-                None => {
+            if now >= retry_at {
+                self.link.stats.observation_retries += 1;
+                self.link.send(&observation)?;
+                retry_at = now + retry_every;
+                continue;
+            }
+            let slice = left
+                .min(Duration::from_millis(500))
+                .min(retry_at.saturating_duration_since(now));
+            match self.link.recv(slice)? {
+                None if Instant::now() < retry_at => {
                     let uptime_ms = self.started.elapsed().as_millis() as u32;
                     self.link
                         .send(&Message::Heartbeat(wire::Heartbeat { uptime_ms }))?;
                 }
+                None => {}
+                Some(Message::Action(a))
+                    if a.answers_seq == self.seq
+                        && a.status != PlanStatus::NoGoal
+                        && a.goal_id != self.goal_id =>
+                {
+                    // The planner plans for another goal: this episode's Goal frame was lost
+                    // and it kept the last one. Send the goal again, then the observation,
+                    // and keep waiting: that plan must not be executed.
+                    self.link.stats.goal_resends += 1;
+                    self.link.send(goal)?;
+                    self.link.stats.observation_retries += 1;
+                    self.link.send(&observation)?;
+                    retry_at = Instant::now() + retry_every;
+                }
+                // The planner saw no observation for a while and sent its safe stop; this
+                // camera is still waiting, standing still, and retrying: keep at it.
+                Some(Message::Action(a))
+                    if a.answers_seq == self.seq && a.status == PlanStatus::StaleObservation => {}
                 Some(Message::Action(a)) if a.answers_seq == self.seq => {
                     if a.status == PlanStatus::NoGoal {
+                        self.link.stats.goal_resends += 1;
                         self.link.send(goal)?;
                     }
                     return Ok((Some(a), sent_at.elapsed().as_secs_f64() * 1e3));

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, HeadKind, WorldModel};
+use plan8_core::{CemConfig, HeadKind, Parametrisation, WorldModel};
 use plan8_firmware_host::link::Link;
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
@@ -46,6 +46,8 @@ pub struct EvalConfig {
     pub link_seed: u64,
     /// Timeouts and MPC execution of the camera loop.
     pub loop_options: LoopOptions,
+    /// The planner's candidate parametrisation (the rest is [`CemConfig::closed_loop`]).
+    pub parametrisation: Parametrisation,
 }
 
 /// Median and 95th percentile.
@@ -105,6 +107,10 @@ pub struct EvalSummary {
     pub max_observation_frame_bytes: usize,
     /// Replies that never came.
     pub reply_timeouts: u64,
+    /// Observations sent again because their reply was late or planned for an older goal.
+    pub observation_retries: u64,
+    /// Goals sent again because the planner had none or an older one (its Goal frame was lost).
+    pub goal_resends: u64,
     /// The fault spec.
     pub link_faults: String,
     /// Goal distance in steps.
@@ -115,6 +121,8 @@ pub struct EvalSummary {
     pub precision: String,
     /// World seeds, `A-B`.
     pub world_seeds: String,
+    /// The planner's candidate parametrisation.
+    pub parametrisation: &'static str,
     /// Wall time, seconds.
     pub wall_s: f64,
 }
@@ -152,17 +160,18 @@ const ROLLOUT_BATCH: usize = 240;
 fn planner_thread<const N: usize>(
     wm: OnnxWorldModel,
     link: Link,
+    parametrisation: Parametrisation,
+    reply_steps: usize,
 ) -> Result<std::thread::JoinHandle<Vec<f64>>> {
+    let mut cem = CemConfig::closed_loop(N);
+    cem.parametrisation = parametrisation;
     let info = wm.info().clone();
-    let cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
-    let mut node: PlannerNode<_, _, _, N, 4, ROLLOUT_BATCH, 39, 80, 8> = PlannerNode::new(
-        cfg,
-        CemConfig::nwm(N),
-        wm,
-        RolloutScratch::boxed(),
-        StdClock::new(),
-    )
-    .map_err(|e| SimError::Model(e.to_string()))?;
+    let mut cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
+    // The camera executes this many actions of each plan: send no more.
+    cfg.reply_steps = u8::try_from(reply_steps.max(1)).unwrap_or(0);
+    let mut node: PlannerNode<_, _, _, N, 4, ROLLOUT_BATCH, 39, 80, 8> =
+        PlannerNode::new(cfg, cem, wm, RolloutScratch::boxed(), StdClock::new())
+            .map_err(|e| SimError::Model(e.to_string()))?;
     Ok(std::thread::spawn(move || {
         let mut link = Some(link);
         let mut times = Vec::new();
@@ -214,8 +223,18 @@ pub fn run_eval(
         }),
     );
     let handle = match info.tokens {
-        8 => planner_thread::<8>(wm, planner_link)?,
-        16 => planner_thread::<16>(wm, planner_link)?,
+        8 => planner_thread::<8>(
+            wm,
+            planner_link,
+            cfg.parametrisation,
+            cfg.loop_options.execute,
+        )?,
+        16 => planner_thread::<16>(
+            wm,
+            planner_link,
+            cfg.parametrisation,
+            cfg.loop_options.execute,
+        )?,
         n => {
             return Err(SimError::Model(format!(
                 "{n} tokens per frame; eval runs 8 or 16"
@@ -292,11 +311,14 @@ pub fn run_eval(
             / cam_stats.observations_sent.max(1) as f64,
         max_observation_frame_bytes: cam_stats.max_observation_frame_bytes,
         reply_timeouts: cam_stats.reply_timeouts,
+        observation_retries: cam_stats.observation_retries,
+        goal_resends: cam_stats.goal_resends,
         link_faults: cfg.link.faults.to_string(),
         goal_steps: cfg.goal_steps,
         tokens: info.tokens,
         precision: info.precision.clone(),
         world_seeds: format!("{}-{}", cfg.world_seeds.start(), cfg.world_seeds.end()),
+        parametrisation: cfg.parametrisation.name(),
         wall_s: t0.elapsed().as_secs_f64(),
     })
 }

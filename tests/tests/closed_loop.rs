@@ -28,7 +28,12 @@ fn models(tag: &str) -> (PathBuf, PathBuf) {
     (e, w)
 }
 
-fn eval(faults: &str, tag: &str, reply_timeout: Duration) -> plan8_sim_host::eval::EvalSummary {
+fn eval(
+    faults: &str,
+    tag: &str,
+    reply_timeout: Duration,
+    retry_after: Duration,
+) -> plan8_sim_host::eval::EvalSummary {
     let (encoder, world_model) = models(tag);
     let cfg = EvalConfig {
         world_seeds: 3..=3,
@@ -44,9 +49,11 @@ fn eval(faults: &str, tag: &str, reply_timeout: Duration) -> plan8_sim_host::eva
         link_seed: 11,
         loop_options: LoopOptions {
             reply_timeout,
+            retry_after,
             execute: 1,
             handshake_timeout: Duration::from_secs(20),
         },
+        parametrisation: plan8_core::Parametrisation::Arc,
     };
     let s = run_eval(&cfg, |_, _, _| {}).unwrap();
     eprintln!("{s:?}");
@@ -55,7 +62,12 @@ fn eval(faults: &str, tag: &str, reply_timeout: Duration) -> plan8_sim_host::eva
 
 #[test]
 fn closed_loop_over_a_clean_link_runs_every_episode_and_every_observation_is_answered() {
-    let s = eval("none", "clean", Duration::from_secs(10));
+    let s = eval(
+        "none",
+        "clean",
+        Duration::from_secs(10),
+        Duration::from_secs(10),
+    );
     assert_eq!(s.episodes, 1);
     assert_eq!(s.corrupt_frames_accepted, 0);
     assert_eq!(s.frames_rejected, 0);
@@ -74,15 +86,21 @@ fn closed_loop_over_a_clean_link_runs_every_episode_and_every_observation_is_ans
 
 #[test]
 fn every_fault_kind_at_high_rates_accepts_no_corrupt_frame_and_the_loop_goes_on() {
-    // A lost observation or reply costs one reply timeout: keep it short.
+    // A lost observation or reply costs a retry (or, when every retry is lost, a reply
+    // timeout): keep both short.
     let s = eval(
         "drop=0.003,flip=0.003,dup=0.05,truncate=0.05,garbage=0.05",
         "faulty",
         Duration::from_millis(1500),
+        Duration::from_millis(300),
     );
     assert_eq!(s.episodes, 1, "the loop survives the faults");
     assert_eq!(s.corrupt_frames_accepted, 0, "{s:?}");
     assert!(s.frames_rejected > 0, "faults must show: {s:?}");
+    assert!(
+        s.observation_retries > 0,
+        "lost frames are retransmitted: {s:?}"
+    );
     assert!(
         s.plan_latency_ms.n >= 5,
         "plans go on despite the faults: {s:?}"
@@ -132,6 +150,7 @@ fn camera_and_planner_talk_over_a_real_pty_pair() {
             reply_timeout: Duration::from_secs(10),
             execute: 1,
             handshake_timeout: Duration::from_secs(20),
+            ..LoopOptions::default()
         },
     );
     camera.handshake().unwrap();

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, HeadKind, WorldModel};
+use plan8_core::{CemConfig, HeadKind, Parametrisation, WorldModel};
 use plan8_firmware_host::link::{Link, LinkSpec};
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
@@ -44,6 +44,16 @@ struct Args {
     /// (default: one per core, at most 4).
     #[arg(long, default_value_t = plan8_onnx::default_lanes())]
     lanes: usize,
+    /// How a plan's candidates become actions: arc (every step turns its share; the closed-loop
+    /// default), straight (the paper's protocol: translation, then the whole turn at the last
+    /// step), per-step or per-step-warm.
+    #[arg(long, default_value = "arc")]
+    parametrisation: Parametrisation,
+    /// Actions of each plan sent in the reply (0 = the whole plan). The camera executes one
+    /// per plan; each more costs 12 bytes on the wire, and a longer frame is lost more often
+    /// on a lossy link.
+    #[arg(long, default_value_t = 1)]
+    reply_steps: u8,
     /// Exit after this many seconds (0 = run until killed).
     #[arg(long, default_value_t = 0)]
     run_seconds: u64,
@@ -80,6 +90,7 @@ fn main() {
     cfg.plan_every = args.plan_every;
     cfg.stale_after_ms = args.stale_ms;
     cfg.link_timeout_ms = args.link_timeout_ms;
+    cfg.reply_steps = args.reply_steps;
     match (info.tokens, wm.head()) {
         (8, HeadKind::Factorized) => run::<8, 240, 39>(&args, cfg, wm),
         (16, HeadKind::Factorized) => run::<16, 240, 39>(&args, cfg, wm),
@@ -105,7 +116,8 @@ fn run<const N: usize, const B: usize, const W: usize>(
             cfg.fsq.levels()
         ));
     }
-    let cem = CemConfig::nwm(N);
+    let mut cem = CemConfig::closed_loop(N);
+    cem.parametrisation = args.parametrisation;
     let scratch = RolloutScratch::<N, 4, B, W>::boxed();
     let clock = StdClock::new();
     let mut node: PlannerNode<_, _, _, N, 4, B, W, 80, 8> =

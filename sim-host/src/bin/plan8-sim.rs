@@ -107,6 +107,10 @@ struct BenchArgs {
     /// Print the report as JSON on the last line.
     #[arg(long)]
     json: bool,
+    /// Add every plan's history and goal tokens to the JSON (`inputs`), so that a peer
+    /// planner can plan from the same tokens (scripts/peers.sh).
+    #[arg(long, requires = "json")]
+    with_inputs: bool,
 }
 
 #[derive(Args, Debug)]
@@ -159,6 +163,11 @@ struct EvalArgs {
     /// Pace the link at its baud rate in real time (slower; off: bytes move at once).
     #[arg(long)]
     pace: bool,
+    /// How the planner's candidates become actions: arc (every step turns its share; default),
+    /// straight (the paper's protocol: the whole turn at the last step, which a loop that
+    /// executes one step per plan never reaches), per-step or per-step-warm.
+    #[arg(long, default_value = "arc")]
+    parametrisation: plan8_core::Parametrisation,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -565,6 +574,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         goal_steps: a.goal_steps,
         lanes: a.lanes,
         peak_probe: std::time::Duration::from_secs(2),
+        with_inputs: a.with_inputs,
     };
     eprintln!(
         "bench-plan: {} plans (+{} warm-up) on {} tokens {}, {} lane(s), world {}",
@@ -627,15 +637,17 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         pace: a.pace,
         link_seed: 0x5eed,
         loop_options: plan8_sim_host::camera::LoopOptions::default(),
+        parametrisation: a.parametrisation,
     };
     eprintln!(
-        "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}",
+        "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}, {} plans",
         a.world_seeds,
         a.episodes_per_world,
         a.goal_steps,
         a.model.tokens,
         a.model.precision,
-        faults
+        faults,
+        a.parametrisation.name()
     );
     let summary = run_eval(&cfg, |o, i, n| {
         eprintln!(
