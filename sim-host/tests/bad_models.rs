@@ -1,0 +1,80 @@
+//! `plan8-sim eval` and `bench-plan` refuse bad models before any episode or plan: the exit
+//! status is 1 and the error names the file and what is wrong (truncated file, missing file,
+//! wrong metadata, and an encoder and a world model from different tokenizers).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use plan8_onnx::synthetic::{encoder_proto, set_meta, to_bytes, world_model_proto};
+
+/// A models folder holding `encoder` and `world_model` as the 8-token f32 files.
+fn folder(tag: &str, encoder: &[u8], world_model: &[u8]) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("plan8-sim-bad-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("encoder_8tok.onnx"), encoder).unwrap();
+    std::fs::write(dir.join("world_model_8tok.onnx"), world_model).unwrap();
+    dir
+}
+
+fn refuse(sub: &[&str], models: &Path, file: &str, expect: &str) {
+    let out = Command::new(env!("CARGO_BIN_EXE_plan8-sim"))
+        .args(sub)
+        .arg("--models")
+        .arg(models)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{sub:?} {file}: {stderr}");
+    assert!(
+        stderr.contains(file) && stderr.contains(expect),
+        "{sub:?}: expected `{file}` and `{expect}` in: {stderr}"
+    );
+}
+
+#[test]
+fn bad_models_exit_with_status_1_and_a_named_error() {
+    let enc = to_bytes(&encoder_proto());
+    let wm = to_bytes(&world_model_proto());
+    let eval = ["eval", "--world-seeds", "0-0", "--episodes-per-world", "1"];
+    let bench = ["bench-plan", "--world-seed", "0", "--plans", "1"];
+
+    let truncated = folder("truncated", &enc[..enc.len() / 2], &wm);
+    for sub in [&eval[..], &bench[..]] {
+        refuse(
+            sub,
+            &truncated,
+            "encoder_8tok.onnx",
+            "not a valid ONNX model",
+        );
+    }
+
+    let missing = folder("missing", &enc, &wm);
+    std::fs::remove_file(missing.join("world_model_8tok.onnx")).unwrap();
+    refuse(
+        &eval,
+        &missing,
+        "world_model_8tok.onnx",
+        "cannot read the model file",
+    );
+
+    let mut kind = world_model_proto();
+    set_meta(&mut kind, "plan8.kind", "encoder");
+    let wrong_kind = folder("kind", &enc, &to_bytes(&kind));
+    refuse(
+        &eval,
+        &wrong_kind,
+        "world_model_8tok.onnx",
+        "metadata `plan8.kind`: expected `world_model`, found `encoder`",
+    );
+
+    let mut other = world_model_proto();
+    set_meta(&mut other, "plan8.tokenizer_id", "00000000deadbeef");
+    let mismatched = folder("tokenizer", &enc, &to_bytes(&other));
+    for sub in [&eval[..], &bench[..]] {
+        refuse(sub, &mismatched, "world_model_8tok.onnx", "tokenizer");
+    }
+    for dir in [truncated, missing, wrong_kind, mismatched] {
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}

@@ -1,0 +1,201 @@
+//! Soak: 10,000 observation frames through a faulty simulated link into the planner node, with
+//! a counting allocator. After a warm-up of 1,000 frames the heap must stay flat: the bytes
+//! alive and the peak at frame 10,000 are those at frame 1,000. The node plans on every 25th
+//! observation with the analytic world model (the node, its decoder, the CEM planner and the
+//! MaskGIT sampler are what is soaked; tract's own memory is measured by the demo's RSS).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::rc::Rc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use plan8_core::analytic::AnalyticWorldModel;
+use plan8_core::maskgit::RolloutScratch;
+use plan8_core::wire::{
+    self, FrameDecoder, Goal, Heartbeat, Hello, MAX_FRAME_LEN, Message, Observation,
+    PROTOCOL_VERSION, PlanStatus, Role, Tokens,
+};
+use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame};
+use plan8_firmware_host::{Clock, LinkState, NodeConfig, PlannerNode};
+use plan8_sim_host::link::{LinkConfig, LinkSim};
+
+/// Counts the bytes alive on the heap and their peak.
+struct Counting;
+
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: every call forwards to the system allocator with the caller's layout; the counters
+// are plain atomics.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: forwarded unchanged.
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            let now = LIVE.fetch_add(layout.size(), Ordering::SeqCst) + layout.size();
+            PEAK.fetch_max(now, Ordering::SeqCst);
+        }
+        p
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded unchanged.
+        unsafe { System.dealloc(ptr, layout) };
+        LIVE.fetch_sub(layout.size(), Ordering::SeqCst);
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+const TOKENIZER: u64 = 0x50a6_0000_0000_0001;
+
+#[derive(Clone)]
+struct TestClock(Rc<Cell<u64>>);
+
+impl Clock for TestClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.get()
+    }
+}
+
+type Node = PlannerNode<
+    AnalyticWorldModel<8, 4, 48>,
+    Box<RolloutScratch<8, 4, 48, 39>>,
+    TestClock,
+    8,
+    4,
+    48,
+    39,
+    16,
+    8,
+>;
+
+fn encode(m: &Message, buf: &mut [u8; MAX_FRAME_LEN]) -> usize {
+    wire::encode(m, buf).unwrap().len()
+}
+
+/// A valid frame that changes with `i`.
+fn tokens(i: u32) -> [u16; 8] {
+    core::array::from_fn(|k| ((i * 7919 + k as u32 * 4099) % 64_000) as u16)
+}
+
+#[test]
+fn ten_thousand_frames_over_a_faulty_link_keep_the_planner_heap_flat() {
+    let fsq = Fsq::default_levels();
+    let time = Rc::new(Cell::new(1_000_000u64));
+    let mut cfg = NodeConfig::new(fsq, TOKENIZER);
+    cfg.plan_every = 25;
+    let cem = CemConfig {
+        population: 16,
+        ..CemConfig::closed_loop(8)
+    };
+    let mut node = Node::new(
+        cfg,
+        cem,
+        AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
+        RolloutScratch::boxed(),
+        TestClock(time.clone()),
+    )
+    .unwrap();
+    let faults = "drop=0.0005,flip=0.0005,dup=0.02,truncate=0.01,garbage=0.01"
+        .parse()
+        .unwrap();
+    let mut link = LinkSim::new(
+        LinkConfig {
+            faults,
+            ..LinkConfig::DEFAULT
+        },
+        7,
+    )
+    .unwrap();
+    // Buffers of the test harness, sized once so that they never grow.
+    let mut frame = [0u8; MAX_FRAME_LEN];
+    let mut wire_bytes: Vec<u8> = Vec::with_capacity(64 * 1024);
+    let mut out: Vec<u8> = Vec::with_capacity(64 * 1024);
+    let mut replies = FrameDecoder::<MAX_FRAME_LEN>::new();
+    let (mut planned, mut stops, mut rejected_replies) = (0u32, 0u32, 0u32);
+
+    let mut send = |m: &Message,
+                    node: &mut Node,
+                    link: &mut LinkSim,
+                    wire_bytes: &mut Vec<u8>,
+                    out: &mut Vec<u8>| {
+        let n = encode(m, &mut frame);
+        wire_bytes.clear();
+        link.carry(&frame[..n], wire_bytes);
+        node.on_bytes(wire_bytes, out).unwrap();
+    };
+    let mut levels = heapless::Vec::new();
+    levels.extend_from_slice(&[8, 8, 8, 5, 5, 5]).unwrap();
+    let hello = Message::Hello(Hello {
+        protocol_version: PROTOCOL_VERSION,
+        role: Role::Camera,
+        token_count: 8,
+        levels,
+        tokenizer_id: TOKENIZER,
+    });
+    let goal = Message::Goal(Goal {
+        goal_id: 1,
+        tokens: Tokens::T8(TokenFrame::new(tokens(0))),
+    });
+
+    let mut at_warmup = None;
+    for i in 1..=10_000u32 {
+        // A camera that greets and sets the goal again whenever the node is not ready (a
+        // corrupted Hello, or a link timeout) and on a period, as the real camera does after a
+        // refusal.
+        if node.state() != LinkState::Ready || i % 200 == 1 {
+            send(&hello, &mut node, &mut link, &mut wire_bytes, &mut out);
+            send(&goal, &mut node, &mut link, &mut wire_bytes, &mut out);
+        }
+        let obs = Message::Observation(Observation {
+            seq: i as u16,
+            timestamp_ms: i * 250,
+            tokens: Tokens::T8(TokenFrame::new(tokens(i))),
+        });
+        send(&obs, &mut node, &mut link, &mut wire_bytes, &mut out);
+        if i % 4 == 0 {
+            let hb = Message::Heartbeat(Heartbeat { uptime_ms: i * 250 });
+            send(&hb, &mut node, &mut link, &mut wire_bytes, &mut out);
+        }
+        time.set(time.get() + 250_000);
+        node.poll(&mut out).unwrap();
+        for &b in &out {
+            match replies.feed(b) {
+                Some(Ok(Message::Action(a))) if a.status == PlanStatus::Planned => planned += 1,
+                Some(Ok(Message::Action(_))) => stops += 1,
+                Some(Err(_)) => rejected_replies += 1,
+                _ => {}
+            }
+        }
+        out.clear();
+        if i == 1_000 {
+            at_warmup = Some((LIVE.load(Ordering::SeqCst), PEAK.load(Ordering::SeqCst)));
+        }
+    }
+    let (live_1k, peak_1k) = at_warmup.unwrap();
+    let (live_10k, peak_10k) = (LIVE.load(Ordering::SeqCst), PEAK.load(Ordering::SeqCst));
+    let s = node.stats();
+    eprintln!(
+        "soak: heap live {live_1k} -> {live_10k} B, peak {peak_1k} -> {peak_10k} B; node {s:?}; \
+         {planned} plans and {stops} stops received; link {:?}",
+        link.stats()
+    );
+    assert_eq!(rejected_replies, 0, "the node's own replies are intact");
+    assert!(
+        s.observations >= 9_000,
+        "most observations got through: {s:?}"
+    );
+    assert!(s.frames_rejected > 0, "the faults showed: {s:?}");
+    assert!(planned >= 300, "the node went on planning: {planned} plans");
+    assert_eq!(
+        live_10k, live_1k,
+        "heap bytes alive grew between frame 1,000 and frame 10,000"
+    );
+    assert_eq!(
+        peak_10k, peak_1k,
+        "the heap's peak grew between frame 1,000 and frame 10,000"
+    );
+}
