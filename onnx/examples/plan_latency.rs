@@ -9,11 +9,12 @@
 //! whole picture with real camera frames use `plan8-sim bench-plan`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use std::time::Instant;
 
 use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, CemPlanner, HistoryWindow, Rng, TokenFrame};
-use plan8_onnx::OnnxWorldModel;
+use plan8_core::{CemConfig, CemPlanner};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -27,19 +28,13 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or_else(plan8_onnx::default_lanes);
     let t0 = Instant::now();
-    let mut wm = match OnnxWorldModel::load_with(
-        path.as_ref(),
+    let mut wm = common::load_or_exit(
+        path,
         plan8_onnx::LoadOptions {
             lanes,
             batch: std::env::var_os("PLAN8_ANY_BATCH").is_none().then_some(240),
         },
-    ) {
-        Ok(m) => m,
-        Err(e) => {
-            eprintln!("{e}");
-            std::process::exit(1);
-        }
-    };
+    );
     println!(
         "loaded {path} in {:.0} ms, {} lane(s): {:?}",
         t0.elapsed().as_secs_f64() * 1e3,
@@ -47,14 +42,7 @@ fn main() {
         wm.info()
     );
     let fsq = wm.info().fsq;
-    let mut rng = Rng::new(1);
-    let mut frame =
-        || core::array::from_fn::<u16, 8, _>(|_| rng.below(u32::from(fsq.codebook_size())) as u16);
-    let mut history = HistoryWindow::<8, 4>::new();
-    for _ in 0..4 {
-        history.push(frame());
-    }
-    let goal = TokenFrame::new(frame());
+    let (history, goal) = common::random_inputs(&fsq);
     let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
     let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
     let mut times = Vec::new();
