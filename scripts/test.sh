@@ -6,10 +6,15 @@
 #   2. the host tests of the whole workspace (tract parity on the shipped models included)
 #   2b. the Python smoke run (train -> export -> quantise -> parity on tiny data) and pytest,
 #       in a venv outside the clone (scripts/py-smoke.sh)
+#   2c. cargo fuzz on the frame decoder and the planner node's messages, 60 s per target
+#       (scripts/fuzz.sh; PLAN8_FUZZ_SECONDS changes the time, PLAN8_SKIP_FUZZ=1 skips it)
 #   3. plan8-core for Cortex-M4F (thumbv7em-none-eabihf, no_std, no alloc) and the self-test
 #      firmware under qemu-system-arm (mps2-an386)
 #   4. plan8-core's tests for aarch64 Linux under qemu-user
 #   5. the self-test plan's fingerprint must be equal on x86_64, aarch64 and Cortex-M4
+#   6. the full planner on aarch64 (tract included) under qemu-user: the parity tests against
+#      onnxruntime's fixtures, and one NWM plan on the shipped world model, whose fingerprint
+#      must equal x86_64's
 #
 # Cargo's build outputs live outside the clone, in $PLAN8_CACHE (default ~/.cache/plan8), so
 # that reruns on the same machine reuse them. Set PLAN8_SKIP_CROSS=1 to run only steps 1-2.
@@ -51,6 +56,14 @@ host_fp=$(cargo test -p plan8-core --locked --test planner selftest_plan_fingerp
 [ -n "$host_fp" ] || { echo "host self-test printed no fingerprint" >&2; exit 1; }
 step "Python models: smoke pipeline and pytest"
 PLAN8_CACHE="$CACHE" bash scripts/py-smoke.sh
+step "plan8 full planner on x86_64: plan fingerprint on the shipped world model"
+cargo build --release --locked -q -p plan8-onnx --example plan_fingerprint
+host_plan=$("$CARGO_TARGET_DIR/release/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx)
+echo "$host_plan"
+if [ "${PLAN8_SKIP_FUZZ:-0}" != 1 ]; then
+  step "cargo fuzz: frame decoder and planner-node messages"
+  PLAN8_CACHE="$CACHE" bash scripts/fuzz.sh "${PLAN8_FUZZ_SECONDS:-60}"
+fi
 
 if [ "${PLAN8_SKIP_CROSS:-0}" = 1 ]; then
   echo "PLAN8_SKIP_CROSS=1: skipping the Cortex-M4 and aarch64 steps"
@@ -84,10 +97,30 @@ fi
 grep -E '^test result|plan8-selftest' "$CACHE/aarch64-test.log" || true
 a64_fp=$(grep -o 'plan8-selftest fingerprint [0-9a-f]* cost [0-9a-f]*' "$CACHE/aarch64-test.log" | head -n1 || true)
 
-step "self-test plan fingerprints"
-printf '  x86_64     %s\n  aarch64    %s\n  cortex-m4  %s\n' "$host_fp" "$a64_fp" "$m4_fp"
+step "the full planner for aarch64-unknown-linux-gnu under qemu-user (tract included)"
+A64="$CACHE/target-aarch64"
+if ! CARGO_TARGET_DIR="$A64" $DEB_CARGO test --locked -Zbuild-std --release -p plan8-onnx \
+     --target aarch64-unknown-linux-gnu --test parity >"$CACHE/aarch64-onnx.log" 2>&1; then
+  tail -n 60 "$CACHE/aarch64-onnx.log"
+  echo "aarch64 parity tests failed (whole log: $CACHE/aarch64-onnx.log)" >&2
+  exit 1
+fi
+grep -E '^test |^test result' "$CACHE/aarch64-onnx.log" || true
+CARGO_TARGET_DIR="$A64" $DEB_CARGO build --locked -Zbuild-std --release -q -p plan8-onnx \
+  --target aarch64-unknown-linux-gnu --example plan_fingerprint
+a64_plan=$(qemu-aarch64 -L /usr/aarch64-linux-gnu \
+  "$A64/aarch64-unknown-linux-gnu/release/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx)
+
+step "fingerprints"
+printf 'self-test plan (plan8-core, analytic model):\n  x86_64     %s\n  aarch64    %s\n  cortex-m4  %s\n' "$host_fp" "$a64_fp" "$m4_fp"
 if [ -z "$a64_fp" ] || [ -z "$m4_fp" ] || [ "$host_fp" != "$a64_fp" ] || [ "$host_fp" != "$m4_fp" ]; then
   echo "fingerprints differ: the same seed must give the same plan on every target" >&2
+  exit 1
+fi
+printf 'NWM plan on the shipped world model (tract):\n  x86_64     %s\n  aarch64    %s\n' "$host_plan" "$a64_plan"
+fp() { grep -o 'fingerprint [0-9a-f]* cost [0-9a-f]*' <<<"$1"; }
+if [ -z "$(fp "$a64_plan")" ] || [ "$(fp "$host_plan")" != "$(fp "$a64_plan")" ]; then
+  echo "the tract plan differs between x86_64 and aarch64" >&2
   exit 1
 fi
 echo "all targets agree"

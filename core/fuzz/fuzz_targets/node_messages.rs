@@ -1,0 +1,114 @@
+//! Arbitrary messages into the planner node's state machine. The input is cut into pieces
+//! (a length byte, then that many bytes); each piece is framed as the link would carry it,
+//! with a valid CRC and COBS, so that it passes the frame checks and reaches postcard and the
+//! protocol: Hellos with any versions, token counts, levels and ids, goals and observations
+//! with any tokens, sequence numbers and times, in any order. Between pieces the clock moves
+//! (by the piece's first byte, in units of 50 ms) and the timers run. When the input's first
+//! byte is odd, a matching Hello and a Goal go first, so that the fuzzer starts in the ready
+//! state and reaches observations and plans at once. The node must never panic and never fail
+//! to write its replies; every reply it writes must decode.
+#![no_main]
+
+use std::cell::Cell;
+use std::rc::Rc;
+
+use libfuzzer_sys::fuzz_target;
+use plan8_core::analytic::AnalyticWorldModel;
+use plan8_core::maskgit::RolloutScratch;
+use plan8_core::wire::{
+    FRAME_CRC, FrameDecoder, Goal, Hello, MAX_FRAME_LEN, Message, PROTOCOL_VERSION, Role, Tokens,
+    encode,
+};
+use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame};
+
+const TOKENIZER: u64 = 0x0123_4567_89ab_cdef;
+use plan8_firmware_host::{Clock, NodeConfig, PlannerNode};
+
+struct FuzzClock(Rc<Cell<u64>>);
+
+impl Clock for FuzzClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.get()
+    }
+}
+
+type Node = PlannerNode<
+    AnalyticWorldModel<8, 4, 12>,
+    Box<RolloutScratch<8, 4, 12, 39>>,
+    FuzzClock,
+    8,
+    4,
+    12,
+    39,
+    4,
+    8,
+>;
+
+fuzz_target!(|data: &[u8]| {
+    let fsq = Fsq::default_levels();
+    let time = Rc::new(Cell::new(0u64));
+    let cem = CemConfig {
+        population: 4,
+        elites: 2,
+        rollouts: 3,
+        horizon: 2,
+        ..CemConfig::closed_loop(8)
+    };
+    let mut node = Node::new(
+        NodeConfig::new(fsq, TOKENIZER),
+        cem,
+        AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
+        RolloutScratch::boxed(),
+        FuzzClock(time.clone()),
+    )
+    .expect("a valid node");
+    let mut out = Vec::new();
+    node.start(&mut out).expect("writes to a Vec");
+    if data.first().is_some_and(|b| b & 1 == 1) {
+        let mut levels = heapless::Vec::new();
+        levels
+            .extend_from_slice(&[8, 8, 8, 5, 5, 5])
+            .expect("6 levels fit");
+        let hello = Message::Hello(Hello {
+            protocol_version: PROTOCOL_VERSION,
+            role: Role::Camera,
+            token_count: 8,
+            levels,
+            tokenizer_id: TOKENIZER,
+        });
+        let goal = Message::Goal(Goal {
+            goal_id: 1,
+            tokens: Tokens::T8(TokenFrame::new([7; 8])),
+        });
+        for m in [hello, goal] {
+            let mut buf = [0u8; MAX_FRAME_LEN];
+            let f = encode(&m, &mut buf).expect("fits");
+            node.on_bytes(f, &mut out).expect("writes to a Vec");
+        }
+    }
+    let mut rest = data;
+    let mut raw = Vec::new();
+    // A piece is at most 255 bytes, plus 4 of CRC.
+    let mut framed = vec![0u8; cobs::max_encoding_length(255 + 4) + 1];
+    while let Some((&len, tail)) = rest.split_first() {
+        let n = usize::from(len).min(tail.len());
+        let (piece, tail) = tail.split_at(n);
+        rest = tail;
+        raw.clear();
+        raw.extend_from_slice(piece);
+        raw.extend_from_slice(&FRAME_CRC.checksum(piece).to_le_bytes());
+        let k = cobs::encode(&raw, &mut framed);
+        framed[k] = 0;
+        node.on_bytes(&framed[..=k], &mut out)
+            .expect("writes to a Vec");
+        let dt = u64::from(piece.first().copied().unwrap_or(0)) * 50_000;
+        time.set(time.get() + dt);
+        node.poll(&mut out).expect("writes to a Vec");
+    }
+    let mut d = FrameDecoder::<MAX_FRAME_LEN>::new();
+    for &b in &out {
+        if let Some(r) = d.feed(b) {
+            r.expect("every reply the node writes decodes");
+        }
+    }
+});
