@@ -7,8 +7,12 @@ index = sum(digit_i * basis_i) with basis = [1, 8, 64, 512, 2560, 12800] (first 
 significant). The encoder exports the pre-quantisation latents; FSQ runs in plan8-core.
 """
 
+import sys
+
 import numpy as np
-import torch
+
+# torch is imported where a function needs it, so that the numpy functions (the reference
+# planner's onnxruntime path, the peers benchmark) run in a process without torch.
 
 LEVELS = (8, 8, 8, 5, 5, 5)
 EPS = 1e-3
@@ -22,7 +26,12 @@ def codebook_size(levels=LEVELS):
     return int(np.prod(levels))
 
 
+def _is_torch(x):
+    return "torch" in sys.modules and isinstance(x, sys.modules["torch"].Tensor)
+
+
 def _consts(levels, like):
+    import torch
     lv = torch.tensor(levels, dtype=torch.float32, device=like.device)
     half_l = (lv - 1) * (1 + EPS) / 2
     offset = torch.where(lv % 2 == 0, 0.5, 0.0)
@@ -32,18 +41,21 @@ def _consts(levels, like):
 
 
 def bound(z, levels=LEVELS):
+    import torch
     half_l, offset, shift, _ = _consts(levels, z)
     return torch.tanh(z + shift) * half_l - offset
 
 
 def quantize(z, levels=LEVELS):
     """z [..., D] float -> normalised codes [..., D] in [-1, 1], straight-through gradient."""
+    import torch
     b = bound(z, levels)
     q = b + (torch.round(b) - b).detach()
     return q / _consts(levels, z)[3]
 
 
 def codes_to_indices(codes, levels=LEVELS):
+    import torch
     half_w = _consts(levels, codes)[3]
     digits = torch.round(codes * half_w + half_w).long()
     return (digits * torch.as_tensor(basis(levels), device=codes.device)).sum(-1)
@@ -51,12 +63,14 @@ def codes_to_indices(codes, levels=LEVELS):
 
 def latents_to_indices(z, levels=LEVELS):
     """Pre-quantisation latents [..., D] -> token ids [...] (int64)."""
+    import torch
     return codes_to_indices(quantize(torch.as_tensor(z, dtype=torch.float32), levels), levels)
 
 
 def indices_to_digits(idx, levels=LEVELS):
     """Token ids [...] -> digits [..., D] (int64, 0..L_i-1); works on numpy or torch."""
-    if isinstance(idx, torch.Tensor):
+    if _is_torch(idx):
+        import torch
         b = torch.as_tensor(basis(levels), device=idx.device)
         lv = torch.as_tensor(levels, device=idx.device)
         return (idx.unsqueeze(-1) // b) % lv
@@ -66,7 +80,8 @@ def indices_to_digits(idx, levels=LEVELS):
 def indices_to_codes(idx, levels=LEVELS):
     """Token ids -> normalised codes [..., D] (float32), the space of the latent cost."""
     half_w = np.array([l // 2 for l in levels], dtype=np.float32)
-    if isinstance(idx, torch.Tensor):
+    if _is_torch(idx):
+        import torch
         hw = torch.as_tensor(half_w, device=idx.device)
         return (indices_to_digits(idx, levels).float() - hw) / hw
     return ((indices_to_digits(idx, levels) - half_w) / half_w).astype(np.float32)
