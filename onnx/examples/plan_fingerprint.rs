@@ -2,10 +2,12 @@
 //! actions, so that two targets (x86_64 and aarch64 under qemu-user, in scripts/test.sh) can be
 //! compared: the same fingerprint means the same plan, bit for bit.
 //!
-//! `cargo run --release -p plan8-onnx --example plan_fingerprint -- WORLD_MODEL.onnx [SEED]`
+//! `cargo run --release -p plan8-onnx --example plan_fingerprint -- WORLD_MODEL.onnx [SEED] [CANDIDATES]`
 //!
 //! The history and goal are random valid tokens from a fixed PRNG seed (as in
-//! `plan_latency`); one lane, so that nothing but the target can change the result.
+//! `plan_latency`); one lane, so that nothing but the target can change the result. The NWM
+//! configuration has 80 candidates; fewer (e.g. 8, so 24 rollouts per world-model call) keep
+//! a run under qemu-user short: one full plan takes about 7 minutes there.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
@@ -23,14 +25,23 @@ fn main() {
         std::process::exit(2);
     };
     let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(7);
+    let candidates: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(80);
+    let cem = CemConfig {
+        population: candidates,
+        elites: candidates.clamp(1, 5),
+        ..CemConfig::nwm(8)
+    };
     let options = LoadOptions {
         lanes: 1,
-        batch: Some(240),
+        batch: Some(candidates * cem.rollouts),
     };
     let mut wm = common::load_or_exit(path, options);
     let fsq = wm.info().fsq;
     let (history, goal) = common::random_inputs(&fsq);
-    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut planner = CemPlanner::<80, 8>::new(cem, fsq).unwrap_or_else(|e| {
+        eprintln!("{candidates} candidates: {e:?}");
+        std::process::exit(2);
+    });
     let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
     let t = Instant::now();
     let plan = planner
@@ -48,7 +59,7 @@ fn main() {
     }
     let first = plan.actions()[0];
     println!(
-        "plan8-plan fingerprint {h:016x} cost {:08x} ({:.6}); first action ({:.4}, {:.4}, {:.4}); {} calls in {ms:.0} ms",
+        "plan8-plan fingerprint {h:016x} cost {:08x} ({:.6}); first action ({:.4}, {:.4}, {:.4}); {candidates} candidates, {} calls in {ms:.0} ms",
         plan.cost.to_bits(),
         plan.cost,
         first.dx_m,
