@@ -19,7 +19,8 @@
 //!    retransmission (the camera lost the reply) or a duplicate on the link: it does not enter
 //!    the history again, and the node resends its reply to it unchanged, without planning —
 //!    unless the goal changed since that reply (the camera resent a lost `Goal`), in which case
-//!    it answers anew from the same history.
+//!    it answers anew from the same history. One whose sequence number is behind the last one's
+//!    (a duplicate the link delayed) is dropped; a camera's `Hello` resets the numbering.
 //! 4. Timers: `Heartbeat` every `heartbeat_every_ms`; when the newest observation is older than
 //!    `stale_after_ms` the node sends one safe-stop `Action` (`StaleObservation`); the history
 //!    is kept (the robot stands still while it waits, so its last frames still describe where
@@ -110,6 +111,8 @@ pub struct NodeStats {
     pub plans: u32,
     /// Replies resent for a retransmitted or duplicated observation.
     pub replays: u32,
+    /// Observations dropped because their sequence number was behind the last one's.
+    pub old_observations: u32,
     /// Stop replies sent (any status other than `Planned`).
     pub stops: u32,
     /// Times the link was declared down (timeout or caller).
@@ -446,11 +449,12 @@ where
         }
         let was_ready = self.state == LinkState::Ready;
         self.state = LinkState::Ready;
+        // A camera that greets may have restarted its sequence numbers: forget the last one.
+        self.last_obs = None;
+        self.last_reply = None;
         if !was_ready {
             // A (re)connected camera starts a new stream: stale frames must not condition plans.
             self.history.clear();
-            self.last_obs = None;
-            self.last_reply = None;
             self.stale_reported = false;
         }
         let hello = Message::Hello(self.hello());
@@ -496,6 +500,15 @@ where
             return Ok(());
         };
         let now = self.clock.now_us();
+        // Sequence numbers grow (wrapping): one behind the last is a duplicate that the link
+        // delayed past a newer frame, and must not enter the history as a new frame.
+        let behind = self
+            .last_obs
+            .is_some_and(|(seq, _)| (o.seq.wrapping_sub(seq) as i16) < 0);
+        if behind {
+            self.stats.old_observations += 1;
+            return Ok(());
+        }
         if self.last_obs.map(|(seq, _)| seq) == Some(o.seq) {
             // A retransmission or a duplicate: the frame is already in the history.
             self.last_obs = Some((o.seq, now));

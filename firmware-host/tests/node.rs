@@ -407,3 +407,31 @@ fn reply_steps_bounds_the_actions_in_each_reply() {
         (4, PlanStatus::Planned, 1)
     );
 }
+
+#[test]
+fn an_observation_behind_the_last_is_dropped_until_the_camera_greets_again() {
+    let (mut n, _) = ready_node();
+    let start = selftest::start_frame(&Fsq::default_levels());
+    exchange(
+        &mut n,
+        &Message::Goal(Goal {
+            goal_id: 1,
+            tokens: Tokens::T8(TokenFrame::new(start)),
+        }),
+    );
+    for s in [65_534, 65_535, 0, 1] {
+        exchange(&mut n, &obs(s, start));
+    }
+    assert_eq!(n.stats().observations, 4, "the numbering wraps");
+    // A duplicate of 0 that the link delayed past 1: no reply, not in the history.
+    assert!(exchange(&mut n, &obs(0, start)).is_empty());
+    assert_eq!(n.stats().observations, 4);
+    assert_eq!(n.stats().old_observations, 1);
+    // A restarted camera greets and counts from 1 again: its frames are taken.
+    exchange(&mut n, &camera_hello(8, TOKENIZER));
+    assert_eq!(
+        action(&exchange(&mut n, &obs(1, start))).1,
+        PlanStatus::Planned
+    );
+    assert_eq!(n.stats().observations, 5);
+}
