@@ -515,11 +515,11 @@ where
             self.stale_reported = false;
             let goal_now = self.goal.map(|(id, _)| id);
             match self.last_reply.clone() {
-                // The answer already made still holds: resend it.
+                // The answer already made, for the goal the node has now, still holds: resend
+                // it. (A NoGoal stop was made for no goal.)
                 Some(r)
                     if r.answers_seq == o.seq
-                        && (r.status == PlanStatus::NoGoal) == goal_now.is_none()
-                        && (goal_now.is_none() || Some(r.goal_id) == goal_now) =>
+                        && (r.status != PlanStatus::NoGoal).then_some(r.goal_id) == goal_now =>
                 {
                     self.stats.replays += 1;
                     return self.send(out, &Message::Action(r));

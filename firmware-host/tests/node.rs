@@ -119,6 +119,15 @@ fn ready((mut n, t): (Node, Rc<Cell<u64>>)) -> (Node, Rc<Cell<u64>>) {
     (n, t)
 }
 
+/// Sets goal `id` of `tokens`; the node answers nothing.
+fn set_goal(n: &mut Node, id: u16, tokens: [u16; 8]) {
+    let goal = Message::Goal(Goal {
+        goal_id: id,
+        tokens: Tokens::T8(TokenFrame::new(tokens)),
+    });
+    assert!(exchange(n, &goal).is_empty());
+}
+
 fn action(m: &[Message]) -> (u16, PlanStatus, usize) {
     match m {
         [Message::Action(a)] => (a.answers_seq, a.status, a.actions.len()),
@@ -208,13 +217,7 @@ fn out_of_range_and_wrong_count_tokens_are_refused_and_not_kept() {
 fn stale_observations_give_one_safe_stop_and_the_next_fresh_one_is_planned() {
     let (mut n, t) = ready_node();
     let start = selftest::start_frame(&Fsq::default_levels());
-    exchange(
-        &mut n,
-        &Message::Goal(Goal {
-            goal_id: 1,
-            tokens: Tokens::T8(TokenFrame::new(start)),
-        }),
-    );
+    set_goal(&mut n, 1, start);
     for s in 1..=4 {
         exchange(&mut n, &obs(s, start));
     }
@@ -331,13 +334,7 @@ fn a_retransmitted_observation_gets_the_same_reply_and_does_not_enter_the_histor
     let (mut n, t) = ready_node();
     let f = Fsq::default_levels();
     let start = selftest::start_frame(&f);
-    exchange(
-        &mut n,
-        &Message::Goal(Goal {
-            goal_id: 3,
-            tokens: Tokens::T8(TokenFrame::new(start)),
-        }),
-    );
+    set_goal(&mut n, 3, start);
     let first = exchange(&mut n, &obs(1, start));
     assert_eq!(action(&first), (1, PlanStatus::HistoryFilling, 0));
     // The camera lost the reply and sends observation 1 again: same answer, history unchanged.
@@ -371,13 +368,7 @@ fn a_retransmitted_observation_gets_the_same_reply_and_does_not_enter_the_histor
     assert_eq!(n.stats().observations, 5);
     // The goal changes (the camera resent a Goal that was lost): a retransmission of
     // observation 5 is planned anew, for the new goal, from the same history.
-    exchange(
-        &mut n,
-        &Message::Goal(Goal {
-            goal_id: 4,
-            tokens: Tokens::T8(TokenFrame::new(start)),
-        }),
-    );
+    set_goal(&mut n, 4, start);
     let again = exchange(&mut n, &obs(5, start));
     assert!(
         matches!(&again[..], [Message::Action(a)] if a.answers_seq == 5 && a.goal_id == 4 && a.status == PlanStatus::Planned),
@@ -392,13 +383,7 @@ fn a_retransmitted_observation_gets_the_same_reply_and_does_not_enter_the_histor
 fn reply_steps_bounds_the_actions_in_each_reply() {
     let (mut n, _) = ready(node_with(|c| c.reply_steps = 1));
     let start = selftest::start_frame(&Fsq::default_levels());
-    exchange(
-        &mut n,
-        &Message::Goal(Goal {
-            goal_id: 1,
-            tokens: Tokens::T8(TokenFrame::new(start)),
-        }),
-    );
+    set_goal(&mut n, 1, start);
     for s in 1..=3 {
         exchange(&mut n, &obs(s, start));
     }
@@ -412,13 +397,7 @@ fn reply_steps_bounds_the_actions_in_each_reply() {
 fn an_observation_behind_the_last_is_dropped_until_the_camera_greets_again() {
     let (mut n, _) = ready_node();
     let start = selftest::start_frame(&Fsq::default_levels());
-    exchange(
-        &mut n,
-        &Message::Goal(Goal {
-            goal_id: 1,
-            tokens: Tokens::T8(TokenFrame::new(start)),
-        }),
-    );
+    set_goal(&mut n, 1, start);
     for s in [65_534, 65_535, 0, 1] {
         exchange(&mut n, &obs(s, start));
     }

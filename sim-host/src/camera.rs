@@ -469,13 +469,11 @@ impl<T: FrameTokenizer> Camera<T> {
                         && a.goal_id != self.goal_id =>
                 {
                     // The planner plans for another goal: this episode's Goal frame was lost
-                    // and it kept the last one. Send the goal again, then the observation,
-                    // and keep waiting: that plan must not be executed.
+                    // and it kept the last one. Send the goal again and retry the observation
+                    // at once; that plan must not be executed.
                     self.link.stats.goal_resends += 1;
                     self.link.send(goal)?;
-                    self.link.stats.observation_retries += 1;
-                    self.link.send(&observation)?;
-                    retry_at = Instant::now() + retry_every;
+                    retry_at = Instant::now();
                 }
                 // The planner saw no observation for a while and sent its safe stop; this
                 // camera is still waiting, standing still, and retrying: keep at it.
