@@ -428,31 +428,14 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         let cfg = self.config;
         let plen = cfg.params_len();
         let bounds = self.param_bounds();
-        let mut mean = [cfg.init_mean; H];
-        if let (Parametrisation::PerStep { warm_start: true }, Some(w)) =
-            (cfg.parametrisation, self.warm_mean)
-        {
-            mean = w;
-        }
-        let mut std = [cfg.init_std; H];
+        let (mut mean, mut std) = self.initial_gaussian();
         let mut rng = Rng::new(seed);
         let mut calls: u32 = 0;
         let pop = cfg.population;
         let rollouts_total = pop * cfg.rollouts;
 
         for it in 0..cfg.iterations {
-            for j in 0..pop {
-                for k in 0..plen {
-                    let m = mean[k].to_array();
-                    let s = std[k].to_array();
-                    let mut a = [0.0f32; 3];
-                    for c in 0..3 {
-                        a[c] = m[c] + s[c] * rng.gaussian();
-                    }
-                    self.params[j][k] = bounds.clamp(Action::from_array(a));
-                }
-                self.costs[j] = 0.0;
-            }
+            self.sample_candidates(&mut rng, &mean, &std, plen, bounds);
             let mut start = 0;
             while start < rollouts_total {
                 let b = B.min(rollouts_total - start);
@@ -484,43 +467,129 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                 }
                 start += b;
             }
-            // Rank by (cost, index): a total order, identical on every target and toolchain.
-            for (j, o) in self.order[..pop].iter_mut().enumerate() {
-                *o = j as u16;
-            }
-            let costs = &self.costs;
-            self.order[..pop].sort_unstable_by(|&a, &b| {
-                costs[usize::from(a)]
-                    .total_cmp(&costs[usize::from(b)])
-                    .then(a.cmp(&b))
-            });
-            // Refit the Gaussian to the elites.
-            let k_el = cfg.elites as f32;
-            for k in 0..plen {
-                let mut mu = [0.0f32; 3];
-                for &e in &self.order[..cfg.elites] {
-                    let p = self.params[usize::from(e)][k].to_array();
-                    for c in 0..3 {
-                        mu[c] += p[c] / k_el;
-                    }
-                }
-                let mut var = [0.0f32; 3];
-                for &e in &self.order[..cfg.elites] {
-                    let p = self.params[usize::from(e)][k].to_array();
-                    for c in 0..3 {
-                        var[c] += (p[c] - mu[c]) * (p[c] - mu[c]) / k_el;
-                    }
-                }
-                let floor = cfg.min_std.to_array();
-                let mut sd = [0.0f32; 3];
-                for c in 0..3 {
-                    sd[c] = libm::sqrtf(var[c]).max(floor[c]);
-                }
-                mean[k] = Action::from_array(mu);
-                std[k] = Action::from_array(sd);
-            }
+            self.rank_and_refit(&mut mean, &mut std, plen);
         }
+        Ok(self.finish(&mean, &std, plen, calls))
+    }
 
+    /// Plans with a caller-supplied cost of each candidate's whole action sequence in place of
+    /// world-model rollouts: the same sampling, elite refit and choice as [`CemPlanner::plan`]
+    /// (so the same `seed` draws the same first-iteration candidates), but `cost` is called
+    /// once per candidate with its `horizon` actions and taken as exact (`rollouts` is not
+    /// used). This is how evaluation builds planners that replace only the world model: an
+    /// oracle that simulates and encodes each candidate's final frame, or one that scores the
+    /// true final pose. The returned plan has `model_calls` 0; an error from `cost` ends the
+    /// plan and is returned as it is.
+    pub fn plan_with_cost<E>(
+        &mut self,
+        seed: u64,
+        mut cost: impl FnMut(&[Action]) -> Result<f32, E>,
+    ) -> Result<Plan<H>, E> {
+        let cfg = self.config;
+        let plen = cfg.params_len();
+        let bounds = self.param_bounds();
+        let (mut mean, mut std) = self.initial_gaussian();
+        let mut rng = Rng::new(seed);
+        let mut actions = [Action::STOP; H];
+        for _ in 0..cfg.iterations {
+            self.sample_candidates(&mut rng, &mean, &std, plen, bounds);
+            for j in 0..cfg.population {
+                for (t, a) in actions.iter_mut().enumerate().take(cfg.horizon) {
+                    *a = self.action_at(&self.params[j], t);
+                }
+                self.costs[j] = cost(&actions[..cfg.horizon])?;
+            }
+            self.rank_and_refit(&mut mean, &mut std, plen);
+        }
+        Ok(self.finish(&mean, &std, plen, 0))
+    }
+
+    /// The Gaussian of the first iteration: the configured one, or the warm start.
+    fn initial_gaussian(&self) -> ([Action; H], [Action; H]) {
+        let cfg = &self.config;
+        let mut mean = [cfg.init_mean; H];
+        if let (Parametrisation::PerStep { warm_start: true }, Some(w)) =
+            (cfg.parametrisation, self.warm_mean)
+        {
+            mean = w;
+        }
+        (mean, [cfg.init_std; H])
+    }
+
+    /// Draws the population's parameters from `(mean, std)`, clamped to `bounds`, and zeroes
+    /// their costs.
+    fn sample_candidates(
+        &mut self,
+        rng: &mut Rng,
+        mean: &[Action; H],
+        std: &[Action; H],
+        plen: usize,
+        bounds: ActionBounds,
+    ) {
+        for j in 0..self.config.population {
+            for k in 0..plen {
+                let m = mean[k].to_array();
+                let s = std[k].to_array();
+                let mut a = [0.0f32; 3];
+                for c in 0..3 {
+                    a[c] = m[c] + s[c] * rng.gaussian();
+                }
+                self.params[j][k] = bounds.clamp(Action::from_array(a));
+            }
+            self.costs[j] = 0.0;
+        }
+    }
+
+    /// Ranks the candidates by cost and refits `(mean, std)` to the elites.
+    fn rank_and_refit(&mut self, mean: &mut [Action; H], std: &mut [Action; H], plen: usize) {
+        let cfg = self.config;
+        let pop = cfg.population;
+        // Rank by (cost, index): a total order, identical on every target and toolchain.
+        for (j, o) in self.order[..pop].iter_mut().enumerate() {
+            *o = j as u16;
+        }
+        let costs = &self.costs;
+        self.order[..pop].sort_unstable_by(|&a, &b| {
+            costs[usize::from(a)]
+                .total_cmp(&costs[usize::from(b)])
+                .then(a.cmp(&b))
+        });
+        let k_el = cfg.elites as f32;
+        for k in 0..plen {
+            let mut mu = [0.0f32; 3];
+            for &e in &self.order[..cfg.elites] {
+                let p = self.params[usize::from(e)][k].to_array();
+                for c in 0..3 {
+                    mu[c] += p[c] / k_el;
+                }
+            }
+            let mut var = [0.0f32; 3];
+            for &e in &self.order[..cfg.elites] {
+                let p = self.params[usize::from(e)][k].to_array();
+                for c in 0..3 {
+                    var[c] += (p[c] - mu[c]) * (p[c] - mu[c]) / k_el;
+                }
+            }
+            let floor = cfg.min_std.to_array();
+            let mut sd = [0.0f32; 3];
+            for c in 0..3 {
+                sd[c] = libm::sqrtf(var[c]).max(floor[c]);
+            }
+            mean[k] = Action::from_array(mu);
+            std[k] = Action::from_array(sd);
+        }
+    }
+
+    /// The cheapest candidate of the last iteration as a plan, with the elites' statistics;
+    /// keeps the warm start for the next plan.
+    fn finish(
+        &mut self,
+        mean: &[Action; H],
+        std: &[Action; H],
+        plen: usize,
+        calls: u32,
+    ) -> Plan<H> {
+        let cfg = self.config;
         let best = usize::from(self.order[0]);
         let mut actions = [Action::STOP; H];
         for (t, a) in actions.iter_mut().enumerate().take(cfg.horizon) {
@@ -536,25 +605,25 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
             csum += c;
         }
         if let Parametrisation::PerStep { warm_start: true } = cfg.parametrisation {
-            let mut w = mean;
+            let mut w = *mean;
             w.copy_within(1..cfg.horizon, 0);
             w[cfg.horizon - 1] = mean[cfg.horizon - 1];
             self.warm_mean = Some(w);
         }
-        Ok(Plan {
+        Plan {
             actions,
             steps: cfg.horizon,
             cost: self.costs[best],
             elites: EliteStats {
-                mean,
-                std,
+                mean: *mean,
+                std: *std,
                 params: plen,
                 cost_min: cmin,
                 cost_mean: csum / cfg.elites as f32,
                 cost_max: cmax,
             },
             model_calls: calls,
-        })
+        }
     }
 }
 
@@ -702,5 +771,38 @@ mod tests {
             "curve".parse::<Parametrisation>(),
             Err(UnknownParametrisation)
         );
+    }
+
+    #[test]
+    fn plan_with_cost_minimises_the_callers_cost_and_passes_its_error_on() {
+        let mut c = CemConfig::nwm(8);
+        c.iterations = 3;
+        let mut p = CemPlanner::<80, 8>::new(c, Fsq::default_levels()).unwrap();
+        // Distance of the plan's total translation (start frame) from (1.5 m, -0.5 m).
+        let dist = |acts: &[Action]| {
+            let (x, y) = acts
+                .iter()
+                .fold((0.0f32, 0.0f32), |(x, y), a| (x + a.dx_m, y + a.dy_m));
+            libm::sqrtf((x - 1.5) * (x - 1.5) + (y + 0.5) * (y + 0.5))
+        };
+        let plan = p.plan_with_cost(7, |a| Ok::<f32, ()>(dist(a))).unwrap();
+        assert_eq!(plan.model_calls, 0);
+        assert_eq!(plan.actions().len(), 8);
+        assert_eq!(plan.cost, dist(plan.actions()));
+        assert!(plan.cost < 0.1, "cost {}", plan.cost);
+        // The initial mean (1 m, 0) is 0.71 m away: the search did the work.
+        assert!(dist(&[Action::new(1.0, 0.0, 0.0)]) > 0.7);
+        assert_eq!(p.plan_with_cost(7, |a| Ok::<f32, ()>(dist(a))), Ok(plan));
+        let mut calls = 0;
+        let failed = p.plan_with_cost(7, |_| {
+            calls += 1;
+            if calls == 10 {
+                Err("simulator failed")
+            } else {
+                Ok(0.0)
+            }
+        });
+        assert_eq!(failed, Err("simulator failed"));
+        assert_eq!(calls, 10);
     }
 }

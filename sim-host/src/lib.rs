@@ -14,7 +14,7 @@
 //! - [`explore`]: smooth random exploration (cruise, turns, stops), as in RECON.
 //! - [`dataset`]: trajectories written as `.npy` files plus a versioned `manifest.json`,
 //!   readable from Python with numpy alone ([`dataset::write_dataset`]).
-//! - [`eval_split`] and [`metrics`]: the NWM evaluation protocol (history 4, horizon 8), ATE,
+//! - [`eval_split`], [`metrics`] and [`nwm_eval`]: the NWM evaluation protocol (history 4, horizon 8), ATE,
 //!   RPE and closed-loop success.
 //! - [`view`]: top-down maps with trajectories and a strip of camera frames, as PNG.
 //!
@@ -48,6 +48,7 @@ mod font;
 pub mod frame;
 pub mod link;
 pub mod metrics;
+pub mod nwm_eval;
 pub mod render;
 pub mod rng;
 pub mod robot;

@@ -69,6 +69,15 @@ enum Command {
         after_help = "Examples:\n  plan8-sim bench-plan\n  plan8-sim bench-plan --plans 50 --lanes 1 --json\n  plan8-sim bench-plan --tokens 8 --precision int8"
     )]
     BenchPlan(BenchArgs),
+    /// The open-loop NWM protocol: from exploration trajectories of worlds the models never
+    /// saw, plan 8 steps from 4 history frames to the goal frame 8 steps ahead and score the
+    /// planned poses against the true ones (ATE, RPE), for each model pair and latent cost,
+    /// beside an oracle-dynamics planner (simulator in place of the world model), a pose
+    /// oracle, zero action and random actions on the same samples.
+    #[command(
+        after_help = "Examples:\n  plan8-sim nwm-eval --json\n  plan8-sim nwm-eval --tokens 8 --precision f32 --costs l1 --world-seeds 900100-900104\n\nWith --json the last line of stdout is one JSON object: rows (planner, tokens, precision, cost, samples, ate_m, rpe_m, plan_latency_ms) and comparisons against the evaluation targets."
+    )]
+    NwmEval(NwmEvalArgs),
 }
 
 /// Which shipped models to load.
@@ -169,6 +178,47 @@ struct EvalArgs {
     #[arg(long, default_value = "arc")]
     parametrisation: plan8_core::Parametrisation,
     /// Print the summary as JSON on the last line.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args, Debug)]
+struct NwmEvalArgs {
+    /// World seeds, an inclusive range A-B: worlds the models were not trained on (the shipped
+    /// models trained on 0..500; their cards measured on 900000..900060).
+    #[arg(long, default_value = "900100-900119")]
+    world_seeds: String,
+    /// Exploration trajectories recorded per world.
+    #[arg(long, default_value_t = 1)]
+    trajectories_per_world: u32,
+    /// Frames per trajectory (at least 12: 4 history frames and 8 steps).
+    #[arg(long, default_value_t = 64)]
+    frames_per_trajectory: u32,
+    /// Samples drawn from each trajectory.
+    #[arg(long, default_value_t = 4)]
+    samples_per_trajectory: usize,
+    /// Token counts to evaluate, comma-separated (selects the shipped models).
+    #[arg(long, default_value = "8,16", value_delimiter = ',')]
+    tokens: Vec<u16>,
+    /// Precisions to evaluate, comma-separated.
+    #[arg(long, default_value = "f32,int8", value_delimiter = ',', value_parser = ["f32", "int8"])]
+    precision: Vec<String>,
+    /// Latent costs, comma-separated: l1 (the paper's), l2 (the reference code's).
+    #[arg(long, default_value = "l1,l2", value_delimiter = ',', value_parser = ["l1", "l2"])]
+    costs: Vec<String>,
+    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx).
+    #[arg(long, default_value = "onnx/models")]
+    models: PathBuf,
+    /// Candidate parametrisation: straight (the protocol's), arc, per-step or per-step-warm.
+    #[arg(long, default_value = "straight")]
+    parametrisation: plan8_core::Parametrisation,
+    /// World-model lanes: tract states splitting each batch, one thread each.
+    #[arg(long, default_value_t = plan8_onnx::default_lanes())]
+    lanes: usize,
+    /// Seed of the plans (sample i plans with SEED + i).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print the report as JSON on the last line.
     #[arg(long)]
     json: bool,
 }
@@ -305,6 +355,7 @@ fn main() -> ExitCode {
         Command::View(a) => cmd_view(&a),
         Command::Eval(a) => cmd_eval(&a),
         Command::BenchPlan(a) => cmd_bench(&a),
+        Command::NwmEval(a) => cmd_nwm_eval(&a),
         Command::Demo(a) => cmd_demo(&a),
     };
     match result {
@@ -602,6 +653,125 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         r.matmul_peak_gflop_per_s,
         r.lanes
     );
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&r).map_err(|e| SimError::InvalidConfig(e.to_string()))?
+        );
+    }
+    Ok(())
+}
+
+fn cmd_nwm_eval(a: &NwmEvalArgs) -> Result<()> {
+    use plan8_core::LatentCost;
+    use plan8_sim_host::eval::parse_seed_range;
+    use plan8_sim_host::eval_split::EvalSplitConfig;
+    use plan8_sim_host::nwm_eval::{ModelPair, NwmEvalConfig, run_nwm_eval};
+    let world_seeds = parse_seed_range(&a.world_seeds)?;
+    if let Some(t) = a.tokens.iter().find(|t| **t != 8 && **t != 16) {
+        return Err(SimError::InvalidConfig(format!(
+            "--tokens: {t}; the shipped models have 8 or 16"
+        )));
+    }
+    if a.lanes == 0 || a.trajectories_per_world == 0 || a.samples_per_trajectory == 0 {
+        return Err(SimError::InvalidConfig(
+            "--lanes, --trajectories-per-world and --samples-per-trajectory must be at least 1"
+                .into(),
+        ));
+    }
+    let mut models = Vec::new();
+    for &t in &a.tokens {
+        for p in &a.precision {
+            let (encoder, world_model) = model_paths(&a.models, t, p);
+            models.push(ModelPair {
+                encoder,
+                world_model,
+            });
+        }
+    }
+    let costs = a
+        .costs
+        .iter()
+        .map(|c| {
+            if c == "l2" {
+                LatentCost::L2
+            } else {
+                LatentCost::L1
+            }
+        })
+        .collect();
+    let cfg = NwmEvalConfig {
+        world_seeds,
+        trajectories_per_world: a.trajectories_per_world,
+        frames_per_trajectory: a.frames_per_trajectory,
+        split: EvalSplitConfig {
+            samples_per_trajectory: a.samples_per_trajectory,
+            ..EvalSplitConfig::default()
+        },
+        models,
+        costs,
+        parametrisation: a.parametrisation,
+        lanes: a.lanes,
+        plan_seed: a.seed,
+    };
+    eprintln!(
+        "nwm-eval: worlds {}, {} trajectory(ies) each, {} sample(s) per trajectory; tokens {:?}, {:?}, costs {:?}, {} parametrisation",
+        a.world_seeds,
+        a.trajectories_per_world,
+        a.samples_per_trajectory,
+        a.tokens,
+        a.precision,
+        a.costs,
+        a.parametrisation.name()
+    );
+    let mut last_stage = String::new();
+    let r = run_nwm_eval(&cfg, |stage, i, n| {
+        if stage != last_stage {
+            if !last_stage.is_empty() {
+                eprintln!();
+            }
+            last_stage = stage.to_string();
+        }
+        eprint!("\r  {stage}: sample {i}/{n}");
+    })?;
+    eprintln!();
+    println!(
+        "machine: {}\nworlds {}: {} trajectories, {} samples, history {}, horizon {} steps, {} candidates",
+        r.machine,
+        r.world_seeds,
+        r.trajectories,
+        r.samples,
+        r.history_frames,
+        r.horizon_steps,
+        r.parametrisation
+    );
+    println!(
+        "{:<16} {:>6} {:>9} {:>4} {:>8} {:>8} {:>12}",
+        "planner", "tokens", "precision", "cost", "ATE m", "RPE m", "latency ms"
+    );
+    for row in &r.rows {
+        let dash = || "-".to_string();
+        println!(
+            "{:<16} {:>6} {:>9} {:>4} {:>8.3} {:>8.3} {:>12}",
+            row.planner,
+            row.tokens.map_or_else(dash, |t| t.to_string()),
+            row.precision.clone().unwrap_or_else(dash),
+            row.cost.clone().unwrap_or_else(dash),
+            row.ate_m,
+            row.rpe_m,
+            row.plan_latency_ms
+                .map_or_else(dash, |p| format!("{:.0} (p95 {:.0})", p.median, p.p95))
+        );
+    }
+    for c in &r.comparisons {
+        println!(
+            "  {}: {:.3} (target {}): {}",
+            c.what,
+            c.ratio,
+            c.target,
+            if c.met { "met" } else { "MISSED" }
+        );
+    }
     if a.json {
         println!(
             "{}",
