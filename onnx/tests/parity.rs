@@ -55,6 +55,10 @@ fn encoder_int8_tokens_agree_with_onnxruntime_on_95_percent() {
         .zip(&want)
         .filter(|(a, b)| i64::from(**a) == **b)
         .count();
+    eprintln!(
+        "tract vs onnxruntime, int8 encoder: {same}/{} tokens agree",
+        want.len()
+    );
     assert!(
         same * 100 >= 95 * want.len(),
         "{same}/{} tokens agree",

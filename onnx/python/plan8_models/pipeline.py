@@ -58,9 +58,9 @@ PRESETS = {
                         TokenizerTrainConfig(mae_steps=1200, mae_batch=64, steps=1500, batch=64),
                         WorldModelTrainConfig(steps=2500, batch=256), variants=(8,), joint_steps=200,
                         probe_steps=2000, wm_cfg=WM_SIZE),
-    # The documented ~2-hour training (scripts/train-models.sh). Not yet run: sized from the
-    # first cut's rates on a shared 2-core machine (MAE ~0.4 s/step, resampler ~0.9 s/step,
-    # world model ~0.12 s/step, ~3.5 min per backbone pass over 64k frames): ~1.8-2 h.
+    # The shipped models' training (scripts/train-models.sh). Sized for ~2 h from the first cut's
+    # rates on a busy machine (MAE ~0.4 s/step, resampler ~0.9 s/step); run on 2026-12-14 on
+    # the 2-core machine, mostly idle, it took 45 min (MAE ~0.19 s/step, resampler ~0.26).
     "full": Preset("full", simdata.DataSpec(0, 500, 2, 64), simdata.DataSpec(900_000, 900_060, 2, 64),
                    TokenizerTrainConfig(mae_steps=2500, mae_batch=64, steps=2000, batch=64),
                    WorldModelTrainConfig(steps=4000, batch=256), variants=(8, 16), joint_steps=200,
@@ -137,14 +137,23 @@ def joint_tiny(ids, d, ev, tok_id, levels, N, steps, out, fixtures, log=print):
     return float(np.abs(got - ref).max())
 
 
-def write_fixtures(folder, enc_f32, enc_i8, wm_f32, wm_i8, frames, wm_inputs):
+# Frames in the encoder fixtures: 32 x 8 = 256 tokens, so that the int8 parity test's 95 % is
+# measured on more than the 32 tokens of 4 frames (where 2 flipped tokens already fail it).
+ENCODER_FIXTURE_FRAMES = 32
+
+
+def write_encoder_fixtures(folder, enc_f32, enc_i8, frames):
     folder.mkdir(parents=True, exist_ok=True)
-    img = frames[:4]
+    img = frames[:ENCODER_FIXTURE_FRAMES]
     np.save(folder / "encoder_image.npy", img)
     for tag, p in (("f32", enc_f32), ("int8", enc_i8)):
         lat = run_encoder(p, img)
         np.save(folder / f"encoder_latents_{tag}.npy", lat)
         np.save(folder / f"encoder_tokens_{tag}.npy", latents_to_ids(lat).astype(np.int64))
+
+
+def write_fixtures(folder, enc_f32, enc_i8, wm_f32, wm_i8, frames, wm_inputs):
+    write_encoder_fixtures(folder, enc_f32, enc_i8, frames)
     h, a, t = (x[:4] for x in wm_inputs[:3])
     np.save(folder / "wm_history.npy", h)
     np.save(folder / "wm_action.npy", a)
@@ -163,9 +172,9 @@ def _shortfalls(items):
 def card_encoder(N, pre, m, files):
     short = _shortfalls([
         (m["idm_r2_mean"] >= 0.8, f"IDM probe R^2 {m['idm_r2_mean']:.3f} < 0.8 (dx {m['idm_r2_dx']:.3f}, dy {m['idm_r2_dy']:.3f}, "
-         f"dyaw {m['idm_r2_dyaw']:.3f}). The auxiliary IDM loss was still falling when the budget ended; dy (strafing) is "
-         f"zero in ~92 % of the explorer's steps, so its R^2 is the hardest. Next: a longer resampler run, a larger IDM "
-         f"weight, and training-time noise on the latents (which would also help int8)."),
+         f"dyaw {m['idm_r2_dyaw']:.3f}). dy (strafing) is zero in ~92 % of the explorer's steps, so its R^2 is the "
+         f"hardest. Not tried yet: a longer resampler run, a larger IDM weight, training-time noise on the latents "
+         f"(which would also help int8)."),
         (m["enc_int8_token_agreement"] >= 0.95, f"int8 encoder token agreement {100 * m['enc_int8_token_agreement']:.1f} % < 95 %: "
          f"use the f32 encoder (it runs once per frame)."),
     ])
@@ -187,7 +196,7 @@ Trained by `python -m plan8_models.pipeline --preset {pre.name}` ({"a FIRST CUT 
 | training data | world seeds {pre.train.seed_start}..{pre.train.seed_end} x {pre.train.trajectories_per_world} trajectories x {pre.train.frames_per_trajectory} frames = {m['train_frames']:,} frames |
 | held-out data | world seeds {pre.heldout.seed_start}..{pre.heldout.seed_end} (never trained on), {m['heldout_frames']:,} frames |
 | steps | MAE {pre.tok.mae_steps} x {pre.tok.mae_batch} frames; resampler {pre.tok.steps} x {pre.tok.batch} frame pairs |
-| wall time | MAE {m['mae_wall_s']:.0f} s, resampler {m['tokenizer_wall_s']:.0f} s ({m['host']} of torch on a shared 2-core machine; whole pipeline {m.get('total_wall_s', 0) / 60:.0f} min) |
+| wall time | MAE {m['mae_wall_s']:.0f} s, resampler {m['tokenizer_wall_s']:.0f} s ({m['host']} of torch on a shared 2-core machine; {m.get('total_wall_s', 0) / 60:.0f} min from the pipeline's start to this model) |
 
 ## Architecture
 - Backbone: ViT, patch 8 (64 patch tokens), width {m['tok_cfg']['d']}, {m['tok_cfg']['depth']} blocks, {m['tok_cfg']['heads']} heads; pretrained as a masked
@@ -266,7 +275,7 @@ Runs only on tokens of the encoder with tokenizer_id `{m['tokenizer_id']}` (`enc
 | onnxruntime, one batch-240 call, 2 threads | f32 {m['wm_ort_ms_f32']:.1f} ms, int8 {m['wm_ort_ms_int8']:.1f} ms |
 | training data | tokens of world seeds {pre.train.seed_start}..{pre.train.seed_end}: {m['wm_train_windows']:,} windows (4 history frames, action, next frame) |
 | steps | {pre.wm.steps} x batch {pre.wm.batch}, AdamW lr {pre.wm.lr}, cosine decay |
-| wall time | {m['wm_wall_s']:.0f} s ({m['host']} of torch on a shared 2-core machine; whole pipeline {m.get('total_wall_s', 0) / 60:.0f} min) |
+| wall time | {m['wm_wall_s']:.0f} s ({m['host']} of torch on a shared 2-core machine; {m.get('total_wall_s', 0) / 60:.0f} min from the pipeline's start to this model) |
 
 ## Architecture and training
 Factorized token embedding (sum of one embedding per FSQ digit, plus a mask embedding for id 64000)
