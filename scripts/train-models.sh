@@ -3,7 +3,8 @@
 # their model cards, reconstruction PNGs and metrics, into onnx/models/, and the Rust parity
 # fixtures into onnx/tests/fixtures/.
 #
-#   scripts/train-models.sh            # preset "full": 8- and 16-token models, ~2 h on 2 cores
+#   scripts/train-models.sh            # preset "full": 8- and 16-token models (the shipped ones);
+#                                      # 45 min on the 2-core machine, budget ~2 h on a busy one
 #   scripts/train-models.sh first-cut  # the reduced budget of the first shipped models
 #
 # Everything trains into a staging folder under $PLAN8_CACHE first; onnx/models/ is replaced
