@@ -73,6 +73,20 @@ pub struct MapLayers<'a> {
     pub goal: Option<Pose>,
     /// Title printed above the legend.
     pub title: Option<String>,
+    /// More episodes drawn in the same style (e.g. a demo's earlier episodes), each numbered
+    /// at its start.
+    pub episodes: &'a [EpisodeTrack<'a>],
+}
+
+/// One closed-loop episode on the map: its executed path, start and goal.
+#[derive(Clone, Copy, Debug)]
+pub struct EpisodeTrack<'a> {
+    /// The executed poses.
+    pub executed: &'a [Pose],
+    /// Start pose.
+    pub start: Pose,
+    /// Goal pose.
+    pub goal: Pose,
 }
 
 /// One camera frame of the strip, with the pose it was taken from (marked on the map).
@@ -449,30 +463,53 @@ fn draw_map_on(cv: &mut Canvas, world: &World, layers: &MapLayers<'_>, strip: &[
             cv.text(x as i32 + 7, y as i32 + 6, &label, 2, Rgb([120, 0, 160]));
         }
     }
+    for (i, e) in layers.episodes.iter().enumerate() {
+        cv.polyline(&pose_px(e.executed), &EXECUTED_STYLE);
+        draw_start(cv, e.start);
+        draw_goal(cv, e.goal);
+        let (x, y) = to_px(e.start.x_m, e.start.y_m);
+        cv.text(
+            x as i32 - 4,
+            y as i32 + 10,
+            &format!("E{}", i + 1),
+            1,
+            Rgb([20, 20, 20]),
+        );
+    }
     let start = layers
         .start
         .or_else(|| layers.ground_truth.and_then(|g| g.first().copied()));
     if let Some(s) = start {
-        let (x, y) = to_px(s.x_m, s.y_m);
-        cv.fill_disk(x, y, 7.0, Rgb([20, 20, 20]));
-        cv.fill_disk(x, y, 5.5, Rgb([40, 200, 60]));
+        draw_start(cv, s);
     }
     if let Some(g) = layers.goal {
-        let (x, y) = to_px(g.x_m, g.y_m);
-        cv.ring(x, y, 8.0, 3.0, Rgb([220, 0, 0]));
-        cv.line(
-            (x - 5.0, y - 5.0),
-            (x + 5.0, y + 5.0),
-            2.0,
-            Rgb([220, 0, 0]),
-        );
-        cv.line(
-            (x - 5.0, y + 5.0),
-            (x + 5.0, y - 5.0),
-            2.0,
-            Rgb([220, 0, 0]),
-        );
+        draw_goal(cv, g);
     }
+}
+
+/// A start pose: a green disk.
+fn draw_start(cv: &mut Canvas, s: Pose) {
+    let (x, y) = to_px(s.x_m, s.y_m);
+    cv.fill_disk(x, y, 7.0, Rgb([20, 20, 20]));
+    cv.fill_disk(x, y, 5.5, Rgb([40, 200, 60]));
+}
+
+/// A goal pose: a red ring with a cross.
+fn draw_goal(cv: &mut Canvas, g: Pose) {
+    let (x, y) = to_px(g.x_m, g.y_m);
+    cv.ring(x, y, 8.0, 3.0, Rgb([220, 0, 0]));
+    cv.line(
+        (x - 5.0, y - 5.0),
+        (x + 5.0, y + 5.0),
+        2.0,
+        Rgb([220, 0, 0]),
+    );
+    cv.line(
+        (x - 5.0, y + 5.0),
+        (x + 5.0, y - 5.0),
+        2.0,
+        Rgb([220, 0, 0]),
+    );
 }
 
 fn draw_legend(cv: &mut Canvas, world: &World, layers: &MapLayers<'_>, has_strip: bool) {
@@ -632,6 +669,31 @@ mod tests {
             l.appearance.secondary
         };
         assert_eq!(c, expected.0);
+    }
+
+    #[test]
+    fn every_episode_is_drawn_with_its_start_and_goal() {
+        let w = World::generate(4);
+        let path = [Pose::new(3.0, 3.0, 0.0), Pose::new(4.0, 3.0, 0.0)];
+        let episodes = [EpisodeTrack {
+            executed: &path,
+            start: Pose::new(3.0, 3.0, 0.0),
+            goal: Pose::new(15.0, 15.0, 0.0),
+        }];
+        let plain = draw_map(&w, &MapLayers::default());
+        let img = draw_map(
+            &w,
+            &MapLayers {
+                episodes: &episodes,
+                ..MapLayers::default()
+            },
+        );
+        let (sx, sy) = to_px(3.0, 3.0);
+        assert_eq!(img.pixel(sx as u32, sy as u32).unwrap(), [40, 200, 60]);
+        // The goal ring's right edge, 8 px right of the goal.
+        let (gx, gy) = to_px(15.0, 15.0);
+        assert_eq!(img.pixel(gx as u32 + 8, gy as u32).unwrap(), [220, 0, 0]);
+        assert_ne!(plain.pixel(gx as u32 + 8, gy as u32).unwrap(), [220, 0, 0]);
     }
 
     #[test]

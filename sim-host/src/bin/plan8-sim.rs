@@ -58,7 +58,7 @@ enum Command {
     /// process by a pty pair at 115200 baud, runs closed-loop episodes in one world with the
     /// shipped models, prints progress and a summary, and draws plan8-demo.png.
     #[command(
-        after_help = "Examples:\n  plan8-sim demo\n  plan8-sim demo --world-seed 7 --episodes 5 --goal-steps 8 --out /tmp/demo.png\n\nThe picture shows the map with each episode's executed path and goal, the goal image and the last camera image."
+        after_help = "Examples:\n  plan8-sim demo\n  plan8-sim demo --world-seed 7 --episodes 5 --goal-steps 8 --out /tmp/demo.png\n\nThe picture shows the map with each episode's executed path and goal, and the last episode's goal image and last camera image."
     )]
     Demo(DemoArgs),
     /// Times whole plans (NWM configuration: 80 candidates x 3 rollouts x 8 steps) on the
@@ -581,6 +581,7 @@ fn cmd_view(a: &ViewArgs) -> Result<()> {
         start: truth.first().copied(),
         goal,
         title: Some(title),
+        episodes: &[],
     };
     let picture = view::draw_view(&world, &layers, &strip)?;
     picture.write_png(&a.out)?;
@@ -1000,11 +1001,20 @@ fn cmd_demo(a: &DemoArgs) -> Result<()> {
         if let Some(kb) = rss {
             println!("  planner process peak RSS {:.1} MB", kb as f64 / 1024.0);
         }
-        // The picture: the map with every episode's path, the goal image and the last view.
+        // The picture: the map with every episode's path (the earlier ones numbered E1, E2, ...),
+        // the last episode's goal image and its last view.
         let last = outcomes
             .last()
             .ok_or_else(|| SimError::InvalidConfig("--episodes must be at least 1".into()))?;
         let executed: Vec<Pose> = last.executed.clone();
+        let earlier: Vec<view::EpisodeTrack<'_>> = outcomes[..outcomes.len() - 1]
+            .iter()
+            .map(|o| view::EpisodeTrack {
+                executed: &o.executed,
+                start: o.spec.start,
+                goal: o.spec.goal,
+            })
+            .collect();
         let mut r = Renderer::new(CameraConfig::default())?;
         let goal_img = r.render(&world, last.spec.goal)?;
         let last_img = r.render(&world, last.final_pose)?;
@@ -1019,6 +1029,7 @@ fn cmd_demo(a: &DemoArgs) -> Result<()> {
                 a.world_seed,
                 outcomes.len()
             )),
+            episodes: &earlier,
         };
         let strip = [
             StripFrame {
@@ -1032,7 +1043,7 @@ fn cmd_demo(a: &DemoArgs) -> Result<()> {
         ];
         view::draw_view(&world, &layers, &strip)?.write_png(&a.out)?;
         println!(
-            "wrote {} (map: executed path in blue, goal ring in red; frames: 1 = goal image, 2 = last camera image)",
+            "wrote {} (map: executed paths in blue, goal rings in red, earlier episodes numbered E1, E2, ... at their start; frames of the last episode: 1 = goal image, 2 = last camera image)",
             a.out.display()
         );
         Ok(())
