@@ -11,11 +11,12 @@
 #
 # Environment: RESULT_SEEDS (900000-900009), RESULT_EPISODES (3 per world), RESULT_GOALS
 # ("8 16 32"), RESULT_FAULTS ("none drop=0.01,flip=0.001"), RESULT_NWM_SEEDS (900100-900119),
-# RESULT_OUT (the folder). About 1.5 h on 2 cores with the defaults.
+# RESULT_OUT (the folder). About 2 h on 2 cores with the defaults (the README's runs used
+# RESULT_EPISODES=1 for goals 16 and 32 and RESULT_NWM_SEEDS=900100-900109: about 1 h).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 case "${1:-}" in
-  -h|--help) sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+  -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
 esac
 CACHE=${PLAN8_CACHE:-$HOME/.cache/plan8}
 export CARGO_TARGET_DIR="$CACHE/target-host"

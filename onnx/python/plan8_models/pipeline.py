@@ -213,7 +213,7 @@ the tokens -> 16x16x3 patches), plus an **auxiliary inverse-dynamics loss** (wei
 the codes of frames t and t+1 to the standardised action between them. The auxiliary loss was
 added from the start (not after a failed reconstruction-only run; there was no budget to run
 both) because the planner needs tokens that move with the robot's pose, which a blurry
-reconstruction of a 64x64 frame from 128 bits rewards only weakly. The backbone stays frozen.
+reconstruction of a 64x64 frame from {16 * N} bits rewards only weakly. The backbone stays frozen.
 Both training heads are discarded; only backbone + resampler are exported.
 
 ## Metrics (held-out worlds {pre.heldout.seed_start}..{pre.heldout.seed_end})
