@@ -385,7 +385,7 @@ def finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log=pr
     if fixtures is not None and N == preset.variants[0]:
         write_fixtures(fixtures, out / f"encoder_{N}tok.onnx", out / f"encoder_{N}tok_int8.onnx",
                        out / f"world_model_{N}tok.onnx", out / f"world_model_{N}tok_int8.onnx", ho.frames[::97], ev)
-        m["fixtures"] = str(fixtures)
+        m["fixtures"] = fixtures.name  # a folder name only: metrics must not name paths of the machine
     if (preset.joint_steps or fixtures is not None) and N == preset.variants[0]:
         m["joint_parity_max_abs"] = joint_tiny(ids_tr, tr, ev, m["tokenizer_id"], wcfg.levels, N,
                                                max(preset.joint_steps, 10), out, fixtures, log)
