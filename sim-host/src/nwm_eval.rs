@@ -352,7 +352,9 @@ pub fn run_nwm_eval(
             renderer = Some((side, r));
         }
         let Some((_, r)) = renderer.as_mut() else {
-            unreachable!("the renderer was just made")
+            return Err(SimError::InvalidConfig(
+                "no renderer for the model's image size".into(),
+            ));
         };
         let tokens = wm.info().tokens;
         let label = format!("{tokens} tok {}", wm.info().precision);
