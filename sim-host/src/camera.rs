@@ -17,7 +17,7 @@ use plan8_firmware_host::link::{Incoming, Link};
 use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
 use crate::link::LinkSim;
-use crate::metrics::{closed_loop_success, yaw_error_rad};
+use crate::metrics::{closed_loop_success, position_error_m, yaw_error_rad};
 use crate::render::Renderer;
 use crate::robot::{Pose, Robot};
 use crate::world::World;
@@ -546,13 +546,11 @@ impl<T: FrameTokenizer> Camera<T> {
             on_step(steps, robot.pose(), reply.as_ref());
         }
         let final_pose = robot.pose();
-        let dx = final_pose.x_m - spec.goal.x_m;
-        let dy = final_pose.y_m - spec.goal.y_m;
         Ok(EpisodeOutcome {
             spec,
             success: closed_loop_success(final_pose, spec.goal),
             final_pose,
-            position_error_m: (dx * dx + dy * dy).sqrt(),
+            position_error_m: position_error_m(final_pose, spec.goal),
             yaw_error_rad: yaw_error_rad(final_pose, spec.goal),
             steps,
             executed,

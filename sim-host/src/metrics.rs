@@ -91,6 +91,12 @@ pub fn rpe_m(estimate: &[Position], truth: &[Position]) -> Result<f64> {
     )))
 }
 
+/// Distance between the positions of two poses, metres.
+pub fn position_error_m(a: Pose, b: Pose) -> f32 {
+    let (dx, dy) = (a.x_m - b.x_m, a.y_m - b.y_m);
+    (dx * dx + dy * dy).sqrt()
+}
+
 /// Absolute heading difference in `[0, π]`.
 pub fn yaw_error_rad(a: Pose, b: Pose) -> f32 {
     wrap_angle_rad(a.yaw_rad - b.yaw_rad).abs()
@@ -102,8 +108,7 @@ pub fn closed_loop_success(final_pose: Pose, goal: Pose) -> bool {
     if !(final_pose.is_finite() && goal.is_finite()) {
         return false;
     }
-    let (dx, dy) = (final_pose.x_m - goal.x_m, final_pose.y_m - goal.y_m);
-    (dx * dx + dy * dy).sqrt() <= SUCCESS_POSITION_M
+    position_error_m(final_pose, goal) <= SUCCESS_POSITION_M
         && yaw_error_rad(final_pose, goal) <= SUCCESS_YAW_RAD
 }
 

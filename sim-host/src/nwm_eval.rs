@@ -44,7 +44,7 @@ use crate::error::{Result, SimError};
 use crate::eval::Percentiles;
 use crate::eval_split::{EvalSample, EvalSplitConfig, TrajectoryMotion, sample_split};
 use crate::frame::Frame;
-use crate::metrics::yaw_error_rad;
+use crate::metrics::{position_error_m, yaw_error_rad};
 use crate::render::{CameraConfig, Renderer};
 use crate::robot::{Pose, Robot};
 use crate::world::World;
@@ -209,7 +209,7 @@ impl Errors {
     }
 }
 
-/// A sample with its world and the rendered history and goal frames.
+/// A sample with its rendered history and goal frames.
 struct Prepared {
     sample: EvalSample,
     history: Vec<Frame>,
@@ -310,8 +310,8 @@ pub fn run_nwm_eval(
         random.add(s, r.actions())?;
         let p = planner.plan_with_cost(seed, |a| {
             let end = simulate(world, start, a)?;
-            let d = ((end.x_m - goal.x_m).powi(2) + (end.y_m - goal.y_m).powi(2)).sqrt();
-            Ok::<f32, SimError>(d + POSE_ORACLE_M_PER_RAD * yaw_error_rad(end, goal))
+            let d = position_error_m(end, goal) + POSE_ORACLE_M_PER_RAD * yaw_error_rad(end, goal);
+            Ok::<f32, SimError>(d)
         })?;
         pose.add(s, p.actions())?;
         progress("baselines", i + 1, total);
@@ -320,42 +320,32 @@ pub fn run_nwm_eval(
     rows.push(random.row("random actions", None, None));
     rows.push(pose.row("pose oracle", None, None));
 
-    // Render every sample's frames once.
-    let mut renderer: Option<(u32, Renderer)> = None;
-    let mut prepared: Vec<Prepared> = Vec::new();
     for (pair, (mut encoder, wm)) in cfg.models.iter().zip(loaded) {
+        // Every sample's frames at this encoder's resolution (a few hundred renders: cheap).
         let (h, w) = encoder.info().image.unwrap_or((64, 64));
         let side = u32::try_from(w.max(h)).map_err(model_err)?;
-        if renderer.as_ref().is_none_or(|(s, _)| *s != side) {
-            let mut r = Renderer::new(CameraConfig::with_resolution(side, side))?;
-            prepared.clear();
-            for s in &split.samples {
-                let world = &worlds[&s.world_seed];
-                let poses = &motions
-                    .iter()
-                    .find(|(id, _, _)| *id == s.trajectory_id)
-                    .ok_or_else(|| SimError::InvalidConfig("sample without trajectory".into()))?
-                    .2
-                    .poses;
-                let history = s
-                    .history_indices
-                    .iter()
-                    .map(|&k| r.render(world, poses[k]))
-                    .collect::<Result<Vec<_>>>()?;
-                let goal = r.render(world, poses[s.goal_index])?;
-                prepared.push(Prepared {
-                    sample: s.clone(),
-                    history,
-                    goal,
-                });
-            }
-            renderer = Some((side, r));
+        let mut r = Renderer::new(CameraConfig::with_resolution(side, side))?;
+        let mut prepared = Vec::with_capacity(split.samples.len());
+        for s in &split.samples {
+            let world = &worlds[&s.world_seed];
+            let poses = &motions
+                .iter()
+                .find(|(id, _, _)| *id == s.trajectory_id)
+                .ok_or_else(|| SimError::InvalidConfig("sample without trajectory".into()))?
+                .2
+                .poses;
+            let history = s
+                .history_indices
+                .iter()
+                .map(|&k| r.render(world, poses[k]))
+                .collect::<Result<Vec<_>>>()?;
+            let goal = r.render(world, poses[s.goal_index])?;
+            prepared.push(Prepared {
+                sample: s.clone(),
+                history,
+                goal,
+            });
         }
-        let Some((_, r)) = renderer.as_mut() else {
-            return Err(SimError::InvalidConfig(
-                "no renderer for the model's image size".into(),
-            ));
-        };
         let tokens = wm.info().tokens;
         let label = format!("{tokens} tok {}", wm.info().precision);
         let ctx = Ctx {
@@ -365,8 +355,8 @@ pub fn run_nwm_eval(
             prepared: &prepared,
         };
         let new_rows = match tokens {
-            8 => ctx.model_rows::<8>(&mut encoder, wm, r, &label, &mut progress)?,
-            16 => ctx.model_rows::<16>(&mut encoder, wm, r, &label, &mut progress)?,
+            8 => ctx.model_rows::<8>(&mut encoder, wm, &mut r, &label, &mut progress)?,
+            16 => ctx.model_rows::<16>(&mut encoder, wm, &mut r, &label, &mut progress)?,
             n => {
                 return Err(SimError::Model(format!(
                     "{}: {n} tokens per frame; nwm-eval runs 8 or 16",

@@ -957,8 +957,7 @@ fn cmd_demo(a: &DemoArgs) -> Result<()> {
                     Some(r) => format!("{:?} cost {:.3}", r.status, r.cost),
                     None => "no reply".to_string(),
                 };
-                let d = ((pose.x_m - spec.goal.x_m).powi(2) + (pose.y_m - spec.goal.y_m).powi(2))
-                    .sqrt();
+                let d = plan8_sim_host::metrics::position_error_m(pose, spec.goal);
                 println!(
                     "  step {step:2}: at ({:.2}, {:.2}) {:.2} m from goal, {what}",
                     pose.x_m, pose.y_m, d
