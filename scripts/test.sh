@@ -15,6 +15,9 @@
 #   6. the full planner on aarch64 (tract included) under qemu-user: one NWM plan (8
 #      candidates) on the shipped world model, whose fingerprint must equal x86_64's bit for
 #      bit (the first aarch64 build of tract takes ~25 CPU-minutes)
+#   7. f16 arithmetic on aarch64 with FEAT_FP16 (qemu-aarch64 -cpu max): the shipped f32
+#      models translated to f16 by tract, against onnxruntime's f32 fixtures
+#      (examples/f16_parity.rs: the checks of onnx/tests/f16.rs on 8 frames)
 #
 # Cargo's build outputs live outside the clone, in $PLAN8_CACHE (default ~/.cache/plan8), so
 # that reruns on the same machine reuse them. Set PLAN8_SKIP_CROSS=1 to run only steps 1-2.
@@ -105,6 +108,24 @@ CARGO_TARGET_DIR="$A64" $DEB_CARGO build --locked -Zbuild-std --release -q -p pl
   --target aarch64-unknown-linux-gnu --example plan_fingerprint
 a64_plan=$(qemu-aarch64 -L /usr/aarch64-linux-gnu \
   "$A64/aarch64-unknown-linux-gnu/release/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8)
+
+step "f16 arithmetic on aarch64 with FEAT_FP16 (qemu-aarch64 -cpu max): tract's native f16 kernels vs onnxruntime f32"
+CARGO_TARGET_DIR="$A64" $DEB_CARGO build --locked -Zbuild-std --release -q -p plan8-onnx \
+  --target aarch64-unknown-linux-gnu --example f16_parity
+# qemu-user 7 shows the host's /proc/cpuinfo, where tract looks for the CPU: name a
+# Cortex-A55 (ARMv8.2-A with FEAT_FP16, a common edge-board core) so that tract picks its
+# native f16 kernels; -cpu max makes qemu execute them.
+if ! TRACT_CPU_AARCH64_KIND=a55 qemu-aarch64 -cpu max -L /usr/aarch64-linux-gnu \
+     "$A64/aarch64-unknown-linux-gnu/release/examples/f16_parity" 8 >"$CACHE/aarch64-f16.log" 2>&1; then
+  cat "$CACHE/aarch64-f16.log"
+  echo "aarch64 f16 parity failed" >&2
+  exit 1
+fi
+cat "$CACHE/aarch64-f16.log"
+if ! grep -q 'native f16: true, tract f16 kernels: true' "$CACHE/aarch64-f16.log"; then
+  echo "qemu's aarch64 CPU did not report FEAT_FP16: the native f16 path was not tested" >&2
+  exit 1
+fi
 
 step "fingerprints"
 printf 'self-test plan (plan8-core, analytic model):\n  x86_64     %s\n  aarch64    %s\n  cortex-m4  %s\n' "$host_fp" "$a64_fp" "$m4_fp"

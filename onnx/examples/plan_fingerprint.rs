@@ -34,6 +34,7 @@ fn main() {
     let options = LoadOptions {
         lanes: 1,
         batch: Some(candidates * cem.rollouts),
+        ..Default::default()
     };
     let mut wm = common::load_or_exit(path, options);
     let fsq = wm.info().fsq;

@@ -33,6 +33,7 @@ fn main() {
         plan8_onnx::LoadOptions {
             lanes,
             batch: std::env::var_os("PLAN8_ANY_BATCH").is_none().then_some(240),
+            ..Default::default()
         },
     );
     println!(

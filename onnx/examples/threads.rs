@@ -33,6 +33,7 @@ fn main() {
             LoadOptions {
                 lanes,
                 batch: Some(240),
+                ..Default::default()
             },
         )
     };

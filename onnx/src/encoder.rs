@@ -8,20 +8,29 @@ use tract_onnx::prelude::*;
 
 use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, graph_of, read_proto};
 use crate::error::{ModelError, Result};
-use crate::world_model::{optimise, output_f32};
+use crate::float::Arithmetic;
+use crate::world_model::{check_arithmetic, optimise, output_f32};
 
 /// A loaded, optimised encoder.
 pub struct Encoder {
     info: ModelInfo,
     name: String,
     state: TypedSimpleState,
+    arithmetic: Arithmetic,
 }
 
 impl Encoder {
     /// Loads `path`, checks it against the contract and optimises it for any batch size.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_in(path, Arithmetic::F32)
+    }
+
+    /// [`Encoder::load`], computing in `arithmetic` ([`Arithmetic::F16`] only for an f32
+    /// export; the latents come back as f32 either way).
+    pub fn load_in(path: &Path, arithmetic: Arithmetic) -> Result<Self> {
         let proto = read_proto(path)?;
         let info = ModelInfo::from_proto(path, &proto, ModelKind::Encoder)?;
+        let arithmetic = check_arithmetic(&info, arithmetic)?;
         let (h, w) = info.image.unwrap_or((0, 0));
         let graph = graph_of(path, &proto)?;
         expect_tensor(
@@ -44,7 +53,7 @@ impl Encoder {
                 Dim::Fixed(info.fsq.dims()),
             ],
         )?;
-        let plan = optimise(path, &proto, None, |b| {
+        let plan = optimise(path, &proto, None, arithmetic, |b| {
             vec![InferenceFact::dt_shape(
                 u8::datum_type(),
                 tvec![b, h.into(), w.into(), 3.into()],
@@ -59,12 +68,22 @@ impl Encoder {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        Ok(Self { info, name, state })
+        Ok(Self {
+            info,
+            name,
+            state,
+            arithmetic,
+        })
     }
 
     /// The checked metadata.
     pub fn info(&self) -> &ModelInfo {
         &self.info
+    }
+
+    /// The float type tract computes in (resolved: never [`Arithmetic::Auto`]).
+    pub fn arithmetic(&self) -> Arithmetic {
+        self.arithmetic
     }
 
     /// Bytes of one camera image (`H·W·3`).

@@ -15,6 +15,7 @@
 pub mod contract;
 pub mod encoder;
 pub mod error;
+pub mod float;
 mod lanes;
 pub mod peak;
 mod proto;
@@ -25,6 +26,7 @@ pub mod world_model;
 pub use contract::{ModelInfo, ModelKind};
 pub use encoder::Encoder;
 pub use error::{ModelError, Result};
+pub use float::Arithmetic;
 pub use world_model::{LoadOptions, OnnxWorldModel, default_lanes};
 
 use std::path::Path;
@@ -35,13 +37,14 @@ pub fn load_pair(encoder: &Path, world_model: &Path) -> Result<(Encoder, OnnxWor
     load_pair_with(encoder, world_model, LoadOptions::default())
 }
 
-/// [`load_pair`] with the world model loaded by [`OnnxWorldModel::load_with`].
+/// [`load_pair`] with the world model loaded by [`OnnxWorldModel::load_with`] (and the encoder
+/// computing in the same `options.arithmetic`).
 pub fn load_pair_with(
     encoder: &Path,
     world_model: &Path,
     options: LoadOptions,
 ) -> Result<(Encoder, OnnxWorldModel)> {
-    let enc = Encoder::load(encoder)?;
+    let enc = Encoder::load_in(encoder, options.arithmetic)?;
     let wm = OnnxWorldModel::load_with(world_model, options)?;
     check_pair(enc.info(), wm.info())?;
     Ok((enc, wm))

@@ -10,14 +10,17 @@ use tract_onnx::tract_core::internal::format_err;
 
 use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, graph_of, read_proto};
 use crate::error::{ModelError, Result};
+use crate::float::{self, Arithmetic};
 use crate::lanes::{Lanes, Plans, fma_per_run};
 
 /// Parses `proto` with tract, sets the input facts that `facts` builds from the batch
-/// dimension (symbolic `B` when `batch` is `None`), optimises it and returns the runnable plan.
+/// dimension (symbolic `B` when `batch` is `None`), translates it to `arithmetic`, optimises it
+/// and returns the runnable plan.
 pub(crate) fn optimise(
     path: &Path,
     proto: &pb::ModelProto,
     batch: Option<usize>,
+    arithmetic: Arithmetic,
     facts: impl Fn(TDim) -> Vec<InferenceFact>,
 ) -> Result<Arc<TypedSimplePlan>> {
     let tract_err = |stage: &'static str| {
@@ -37,11 +40,30 @@ pub(crate) fn optimise(
     for (i, f) in facts(batch).into_iter().enumerate() {
         model.set_input_fact(i, f).map_err(tract_err("parse"))?;
     }
-    model
+    let typed = model.into_typed().map_err(tract_err("type"))?;
+    let typed = match arithmetic {
+        Arithmetic::F32 | Arithmetic::Auto => typed,
+        Arithmetic::F16 => float::to_f16(typed).map_err(tract_err("translate to f16"))?,
+    };
+    typed
         .into_optimized()
         .map_err(tract_err("optimise"))?
         .into_runnable()
         .map_err(tract_err("plan"))
+}
+
+/// What `arithmetic` means for this export ([`Arithmetic::resolve`]); refuses f16 on an export
+/// that is not f32 (an int8 file is already quantised).
+pub(crate) fn check_arithmetic(info: &ModelInfo, arithmetic: Arithmetic) -> Result<Arithmetic> {
+    if arithmetic == Arithmetic::F16 && info.precision != "f32" {
+        return Err(ModelError::Metadata {
+            path: info.path.clone(),
+            key: "plan8.precision",
+            expected: "f32 (f16 arithmetic translates an f32 export)".into(),
+            found: info.precision.clone(),
+        });
+    }
+    Ok(arithmetic.resolve(&info.precision))
 }
 
 /// Copies the single f32 output of a run, checking its length.
@@ -51,7 +73,8 @@ pub(crate) fn output_f32(model: &str, out: &TVec<TValue>, expected: usize) -> Re
     Ok(v)
 }
 
-/// Copies the single f32 output of a run into `into`, which must be exactly its size.
+/// Copies the single f32 (or f16, converted) output of a run into `into`, which must be
+/// exactly its size.
 fn copy_output_f32(model: &str, out: &TVec<TValue>, into: &mut [f32]) -> Result<()> {
     let run = |reason: String| ModelError::Run {
         model: model.to_string(),
@@ -60,16 +83,29 @@ fn copy_output_f32(model: &str, out: &TVec<TValue>, into: &mut [f32]) -> Result<
     let t = out
         .first()
         .ok_or_else(|| run("the graph produced no output".into()))?;
+    let size_err = |len: usize, shape: &[usize]| {
+        run(format!(
+            "output has {len} values, expected {} (shape {shape:?})",
+            into.len()
+        ))
+    };
+    if t.datum_type() == f16::datum_type() {
+        let view = t
+            .to_plain_array_view::<f16>()
+            .map_err(|e| run(format!("output is not f16: {e}")))?;
+        if view.len() != into.len() {
+            return Err(size_err(view.len(), view.shape()));
+        }
+        into.iter_mut()
+            .zip(view.iter())
+            .for_each(|(d, v)| *d = half::f16::to_f32(*v));
+        return Ok(());
+    }
     let view = t
         .to_plain_array_view::<f32>()
         .map_err(|e| run(format!("output is not f32: {e}")))?;
     if view.len() != into.len() {
-        return Err(run(format!(
-            "output has {} values, expected {} (shape {:?})",
-            view.len(),
-            into.len(),
-            view.shape()
-        )));
+        return Err(size_err(view.len(), view.shape()));
     }
     match view.as_slice() {
         Some(s) => into.copy_from_slice(s),
@@ -90,6 +126,7 @@ pub struct OnnxWorldModel {
     width: usize,
     chunks: Vec<Chunk>,
     fma_per_row: Option<f64>,
+    arithmetic: Arithmetic,
 }
 
 /// One lane's share of the batch: rows `start..start + len`, and its input tensors (kept
@@ -138,6 +175,9 @@ pub struct LoadOptions {
     /// lane then also gets a plan optimised for exactly its chunk of that batch. Every other
     /// size still runs, on the plan for any batch.
     pub batch: Option<usize>,
+    /// The float type tract computes in ([`Arithmetic::F16`] only for an f32 export;
+    /// [`Arithmetic::Auto`] picks it where the CPU has native f16).
+    pub arithmetic: Arithmetic,
 }
 
 impl Default for LoadOptions {
@@ -145,6 +185,7 @@ impl Default for LoadOptions {
         Self {
             lanes: default_lanes(),
             batch: None,
+            arithmetic: Arithmetic::F32,
         }
     }
 }
@@ -161,6 +202,7 @@ impl OnnxWorldModel {
     pub fn load_with(path: &Path, options: LoadOptions) -> Result<Self> {
         let proto = read_proto(path)?;
         let info = ModelInfo::from_proto(path, &proto, ModelKind::WorldModel)?;
+        let arith = check_arithmetic(&info, options.arithmetic)?;
         let (n, tau) = (info.tokens, info.history.unwrap_or(0));
         let width = info.head.unwrap_or(HeadKind::Factorized).width(&info.fsq);
         let graph = graph_of(path, &proto)?;
@@ -220,12 +262,12 @@ impl OnnxWorldModel {
             ]
         };
         let lanes = options.lanes.max(1);
-        let any = optimise(path, &proto, None, facts)?;
+        let any = optimise(path, &proto, None, arith, facts)?;
         let fixed = match options.batch {
             Some(b) if b > 0 => {
                 // The chunk size `set_context` gives every lane but maybe the last.
                 let chunk = b.div_ceil(lanes.min(b));
-                Some((chunk, optimise(path, &proto, Some(chunk), facts)?))
+                Some((chunk, optimise(path, &proto, Some(chunk), arith, facts)?))
             }
             _ => None,
         };
@@ -249,6 +291,7 @@ impl OnnxWorldModel {
             width,
             chunks: Vec::new(),
             fma_per_row,
+            arithmetic: arith,
         })
     }
 
@@ -266,6 +309,11 @@ impl OnnxWorldModel {
     /// The checked metadata.
     pub fn info(&self) -> &ModelInfo {
         &self.info
+    }
+
+    /// The float type tract computes in (resolved: never [`Arithmetic::Auto`]).
+    pub fn arithmetic(&self) -> Arithmetic {
+        self.arithmetic
     }
 
     fn run_err(&self, reason: String) -> ModelError {
@@ -310,12 +358,16 @@ impl WorldModel for OnnxWorldModel {
             let rows = c.start..c.start + c.len;
             let h = &history[rows.start * tau * n..rows.end * tau * n];
             let a = actions[rows].iter().flat_map(|a| a.to_array());
+            let arithmetic = self.arithmetic;
             refill(
                 &mut c.history,
                 &[c.len, tau, n],
                 h.iter().map(|&t| i64::from(t)),
             )
-            .and_then(|()| refill(&mut c.actions, &[c.len, 3], a))
+            .and_then(|()| match arithmetic {
+                Arithmetic::F16 => refill(&mut c.actions, &[c.len, 3], a.map(f16::from_f32)),
+                Arithmetic::F32 | Arithmetic::Auto => refill(&mut c.actions, &[c.len, 3], a),
+            })
             .map_err(|e| ModelError::Run {
                 model: self.name.clone(),
                 reason: e.to_string(),
@@ -390,6 +442,7 @@ mod tests {
         let options = LoadOptions {
             lanes: 2,
             batch: Some(6),
+            ..Default::default()
         };
         let mut m = OnnxWorldModel::load_with(&path, options).unwrap();
         let step = |m: &mut OnnxWorldModel, t: u16| {

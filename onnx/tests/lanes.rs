@@ -50,11 +50,19 @@ fn lanes_and_fixed_batch_plans_predict_what_one_state_does() {
     let one = LoadOptions {
         lanes: 1,
         batch: None,
+        ..Default::default()
     };
     let mut reference = OnnxWorldModel::load_with(SHIPPED.as_ref(), one).unwrap();
     for (lanes, batch) in [(2, Some(240)), (3, Some(240)), (2, None)] {
-        let mut wm =
-            OnnxWorldModel::load_with(SHIPPED.as_ref(), LoadOptions { lanes, batch }).unwrap();
+        let mut wm = OnnxWorldModel::load_with(
+            SHIPPED.as_ref(),
+            LoadOptions {
+                lanes,
+                batch,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(wm.lanes(), lanes);
         for (b, seed) in [(240, 1), (1, 2), (7, 3), (241, 4)] {
             let want = predict(&mut reference, b, seed);

@@ -2,29 +2,13 @@
 //! the shipped encoder and world model, f32 and int8, and the tiny joint-head export.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::{Path, PathBuf};
+mod common;
 
-use plan8_core::{Action, WorldModel};
+use std::path::Path;
+
+use common::{argmax_agreement, fixture_logits, max_abs, npy, root};
+use plan8_core::WorldModel;
 use plan8_onnx::{Encoder, OnnxWorldModel};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
-}
-
-fn npy<T: npyz::Deserialize>(name: &str) -> (Vec<u64>, Vec<T>) {
-    let bytes = std::fs::read(root().join("tests/fixtures").join(name)).unwrap();
-    let f = npyz::NpyFile::new(&bytes[..]).unwrap();
-    let shape = f.shape().to_vec();
-    (shape, f.into_vec().unwrap())
-}
-
-fn max_abs(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
 
 #[test]
 fn encoder_f32_latents_match_onnxruntime_within_1e_4_and_tokens_exactly() {
@@ -67,21 +51,9 @@ fn encoder_int8_tokens_agree_with_onnxruntime_on_95_percent() {
 }
 
 fn run_wm(file: &Path, rows: usize) -> (Vec<f32>, usize) {
-    let (_, hist) = npy::<i64>("wm_history.npy");
-    let (_, act) = npy::<f32>("wm_action.npy");
-    let (_, targ) = npy::<i64>("wm_targets.npy");
     let mut wm = OnnxWorldModel::load(file).unwrap();
     let width = wm.head().width(&wm.info().fsq);
-    let h: Vec<u16> = hist[..rows * 32].iter().map(|&t| t as u16).collect();
-    let a: Vec<Action> = act[..rows * 3]
-        .chunks(3)
-        .map(|c| Action::new(c[0], c[1], c[2]))
-        .collect();
-    let t: Vec<u16> = targ[..rows * 8].iter().map(|&t| t as u16).collect();
-    wm.set_context(&h, &a).unwrap();
-    let mut logits = vec![0.0f32; rows * 8 * width];
-    wm.predict(&t, &mut logits).unwrap();
-    (logits, width)
+    (fixture_logits(&mut wm, rows), width)
 }
 
 #[test]
@@ -96,22 +68,7 @@ fn world_model_f32_logits_match_onnxruntime_within_1e_4() {
 fn world_model_int8_argmax_agrees_with_onnxruntime_on_95_percent() {
     let (logits, _) = run_wm(&root().join("models/world_model_8tok_int8.onnx"), 4);
     let (_, want) = npy::<f32>("wm_logits_int8.npy");
-    let levels = [8usize, 8, 8, 5, 5, 5];
-    let argmax = |v: &[f32]| {
-        v.iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map(|(i, _)| i)
-    };
-    let (mut same, mut total) = (0, 0);
-    for (g, w) in logits.chunks(39).zip(want.chunks(39)) {
-        let mut o = 0;
-        for l in levels {
-            same += usize::from(argmax(&g[o..o + l]) == argmax(&w[o..o + l]));
-            total += 1;
-            o += l;
-        }
-    }
+    let (same, total) = argmax_agreement(&logits, &want);
     assert!(
         same * 100 >= 95 * total,
         "{same}/{total} (token, dimension) argmaxes agree"

@@ -16,7 +16,7 @@ use plan8_core::{
     Action, CemConfig, CemPlanner, GoalCodes, HeadKind, HistoryWindow, LatentCost, TokenFrame,
     WorldModel,
 };
-use plan8_onnx::{Encoder, LoadOptions, OnnxWorldModel};
+use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxWorldModel};
 use serde::Serialize;
 
 use crate::episode::EpisodeSpec;
@@ -45,6 +45,8 @@ pub struct BenchConfig {
     pub goal_steps: u32,
     /// World-model lanes (tract states on their own threads).
     pub lanes: usize,
+    /// The float type tract computes in (f16 only for f32 exports; both models).
+    pub arithmetic: Arithmetic,
     /// How long the matmul peak probe runs.
     pub peak_probe: Duration,
     /// Put every plan's history and goal tokens in the report (for peers planning the same
@@ -76,8 +78,10 @@ pub struct BenchReport {
     pub plan_times_ms: Option<Vec<f64>>,
     /// Tokens per frame.
     pub tokens: usize,
-    /// `f32` or `int8`.
+    /// `f32` or `int8` (the export's).
     pub precision: String,
+    /// `f32` or `f16`: what tract computed in.
+    pub arithmetic: &'static str,
     /// World-model lanes.
     pub lanes: usize,
     /// Timed plans.
@@ -195,6 +199,7 @@ pub fn run_bench(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> R
     let options = LoadOptions {
         lanes: cfg.lanes,
         batch: Some(BATCH),
+        arithmetic: cfg.arithmetic,
     };
     let (mut encoder, wm) =
         plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options).map_err(model_err)?;
@@ -289,6 +294,7 @@ fn bench<const N: usize>(
         plan_times_ms: cfg.with_inputs.then(|| plan_ms.clone()),
         tokens: N,
         precision: info.precision.clone(),
+        arithmetic: cfg.arithmetic.name(),
         lanes,
         plans: cfg.plans,
         model_calls_per_plan: calls,

@@ -235,6 +235,7 @@ pub fn run_nwm_eval(
     let options = LoadOptions {
         lanes: cfg.lanes,
         batch: Some(BATCH),
+        ..Default::default()
     };
     let mut loaded = Vec::new();
     for pair in &cfg.models {

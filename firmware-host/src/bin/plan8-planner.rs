@@ -15,7 +15,7 @@ use plan8_core::{CemConfig, HeadKind, Parametrisation, WorldModel};
 use plan8_firmware_host::link::{Link, LinkSpec};
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
-use plan8_onnx::{LoadOptions, OnnxWorldModel};
+use plan8_onnx::{Arithmetic, LoadOptions, OnnxWorldModel};
 
 /// The planner node of plan8: plans robot actions from 128-bit token frames received over a
 /// serial link, with a masked-generative world model and the NWM cross-entropy method.
@@ -44,6 +44,11 @@ struct Args {
     /// (default: one per core, at most 4).
     #[arg(long, default_value_t = plan8_onnx::default_lanes())]
     lanes: usize,
+    /// What tract computes an f32 world model in: auto (f16 on an aarch64 CPU with FEAT_FP16,
+    /// else f32), f32, or f16 (emulated and slow on CPUs without native f16). int8 models
+    /// always run as exported.
+    #[arg(long, default_value = "auto")]
+    arithmetic: Arithmetic,
     /// How a plan's candidates become actions: arc (every step turns its share; the closed-loop
     /// default), straight (the paper's protocol: translation, then the whole turn at the last
     /// step), per-step or per-step-warm.
@@ -74,15 +79,22 @@ fn main() {
     let options = LoadOptions {
         lanes: args.lanes,
         batch: Some(240),
+        arithmetic: args.arithmetic,
     };
     let wm = OnnxWorldModel::load_with(&args.world_model, options).unwrap_or_else(|e| fail(e));
+    if wm.arithmetic() == Arithmetic::F16 && !Arithmetic::native_f16() {
+        log::warn!(
+            "f16 arithmetic on a CPU without native f16: tract emulates it, plans will be slow"
+        );
+    }
     let info = wm.info().clone();
     log::info!(
-        "world model {} ({} tokens, {:?} head, {}, tokenizer {:016x}), {} lane(s)",
+        "world model {} ({} tokens, {:?} head, {}, computed in {}, tokenizer {:016x}), {} lane(s)",
         info.path.display(),
         info.tokens,
         wm.head(),
         info.precision,
+        wm.arithmetic().name(),
         info.tokenizer_id,
         wm.lanes()
     );

@@ -113,6 +113,10 @@ struct BenchArgs {
     lanes: usize,
     #[command(flatten)]
     model: ModelArgs,
+    /// What tract computes the f32 models in: f32, f16 (native on aarch64 CPUs with FEAT_FP16,
+    /// emulated and slow elsewhere) or auto (f16 where native, else f32).
+    #[arg(long, default_value = "f32")]
+    arithmetic: plan8_onnx::Arithmetic,
     /// Print the report as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -625,12 +629,19 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         warmup: a.warmup,
         goal_steps: a.goal_steps,
         lanes: a.lanes,
+        arithmetic: a.arithmetic,
         peak_probe: std::time::Duration::from_secs(2),
         with_inputs: a.with_inputs,
     };
     eprintln!(
-        "bench-plan: {} plans (+{} warm-up) on {} tokens {}, {} lane(s), world {}",
-        a.plans, a.warmup, a.model.tokens, a.model.precision, a.lanes, a.world_seed
+        "bench-plan: {} plans (+{} warm-up) on {} tokens {} (arithmetic {}), {} lane(s), world {}",
+        a.plans,
+        a.warmup,
+        a.model.tokens,
+        a.model.precision,
+        a.arithmetic.name(),
+        a.lanes,
+        a.world_seed
     );
     let r = run_bench(&cfg, |i, n| eprint!("\r  plan {i}/{n}"))?;
     eprintln!();
