@@ -169,14 +169,34 @@ def _shortfalls(items):
     return "\n## Targets missed (reported, not hidden)\n" + "".join(f"- {t}\n" for t in bad)
 
 
+# What the IDM shortfall was traced to after the full preset shipped (onnx/models, 2026-12-14).
+IDM_FINDINGS = (
+    "dy (strafing) is zero in ~90 % of the explorer's steps (89.7 % of the training pairs, 89.2 % of the held-out "
+    "ones), so its R^2 is the hardest. Without the token bottleneck, the same probe on the frozen backbone's 64 "
+    "patch features reaches 0.729 (dx 0.947, dy 0.313, dyaw 0.926; `python -m plan8_models.diagnose idm-bound`): dy "
+    "falls short even there, and it grows with the data: probed on a quarter / half / all of the training worlds' "
+    "pairs (1,683 / 3,405 / 6,505 of them strafing), dy reaches 0.011 / 0.093 / 0.313 (`--train-fractions "
+    "0.25,0.5,1`). The mean target needs more strafing in the data, not only better tokens. Tried after "
+    "shipping (8 tokens, an exploration script, not a preset): the resampler for 4000 steps with IDM weight 4 (2x the "
+    "steps, 4x the weight) on the same backbone and data: 0.428 (dx 0.443, dy -0.002, dyaw 0.843), no gain. Not "
+    "tried: exploration data with more strafing, training-time noise on the latents (which would also help int8).")
+
+
+# What the int8 encoder shortfall was traced to (same date).
+INT8_FINDINGS = (
+    " Per layer (8 tokens, `python -m plan8_models.diagnose int8-sensitivity`): one int8 MatMul alone already costs "
+    "0.9-4.7 % of the tokens (the patch embedding 9.6 %, the projection to the FSQ dims 6.9 %: both kept f32), so "
+    "95 % leaves room for about four of the 32 weight MatMuls in int8; static per-tensor int8 cannot reach the bar on "
+    "FSQ tokens, where one latent crossing a boundary flips the token. Quantisation-aware training (noise on the "
+    "latents) is the next thing to try.")
+
+
 def card_encoder(N, pre, m, files):
     short = _shortfalls([
         (m["idm_r2_mean"] >= 0.8, f"IDM probe R^2 {m['idm_r2_mean']:.3f} < 0.8 (dx {m['idm_r2_dx']:.3f}, dy {m['idm_r2_dy']:.3f}, "
-         f"dyaw {m['idm_r2_dyaw']:.3f}). dy (strafing) is zero in ~92 % of the explorer's steps, so its R^2 is the "
-         f"hardest. Not tried yet: a longer resampler run, a larger IDM weight, training-time noise on the latents "
-         f"(which would also help int8)."),
+         f"dyaw {m['idm_r2_dyaw']:.3f}). {IDM_FINDINGS}"),
         (m["enc_int8_token_agreement"] >= 0.95, f"int8 encoder token agreement {100 * m['enc_int8_token_agreement']:.1f} % < 95 %: "
-         f"use the f32 encoder (it runs once per frame)."),
+         f"use the f32 encoder (it runs once per frame).{INT8_FINDINGS}"),
     ])
     return short_card_prefix(N, pre, m, files) + short
 

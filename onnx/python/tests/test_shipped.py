@@ -46,3 +46,13 @@ def test_fixtures_reproduce_with_onnxruntime():
     if (FIX / "world_model_joint_tiny.onnx").exists():
         one = {k: v[:1] for k, v in feed.items()}
         assert np.allclose(_run(FIX / "world_model_joint_tiny.onnx", one), np.load(FIX / "joint_logits_f32.npy"), atol=1e-4)
+
+
+def test_diagnose_cuts_the_encoder_at_the_frozen_backbone():
+    from plan8_models.diagnose import features
+    img = np.load(FIX / "encoder_image.npy")[:2]
+    f = features(MODELS / "encoder_8tok.onnx", img)
+    assert f.shape == (2, 64, 128)  # 64 patch tokens of width 128, as the resampler reads them
+    # a different pair of frames gives different features (the cut is not at a constant)
+    g = features(MODELS / "encoder_8tok.onnx", np.load(FIX / "encoder_image.npy")[2:4])
+    assert np.abs(f.astype(np.float32) - g.astype(np.float32)).max() > 0.1

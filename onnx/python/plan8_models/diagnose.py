@@ -1,0 +1,157 @@
+"""Diagnostics of the shipped models, for the shortfalls their cards report (not part of the
+pipeline; each runs in minutes on the 2-core machine):
+
+  python -m plan8_models.diagnose idm-bound          # IDM probe on the frozen backbone's
+                                                     # patch features: the R^2 the
+                                                     # tokens could reach at most
+  python -m plan8_models.diagnose idm-bound --train-fractions 0.25,0.5,1   # and its growth
+                                                     # with the training data
+  python -m plan8_models.diagnose int8-sensitivity   # per-MatMul int8 cost in same tokens
+
+Both read the shipped ONNX files (default onnx/models) and the simulator datasets of the
+full preset (made on first use, training seeds only for training, held-out for scores).
+"""
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from . import data as simdata
+from . import export
+from .pipeline import PRESETS, activation_matmuls, ort_session, run_encoder
+from .probe import r2
+from .train_tokenizer import latents_to_ids
+
+
+def backbone_output(enc_path):
+    """The encoder graph with the frozen backbone's patch tokens as its output."""
+    m = onnx.load(str(enc_path))
+    first = next(n for n in m.graph.node if n.name.startswith("/resampler/"))
+    feats = next(i for i in first.input if i.startswith("/backbone/"))
+    del m.graph.output[:]
+    m.graph.output.append(onnx.helper.make_tensor_value_info(feats, onnx.TensorProto.FLOAT, None))
+    return m, feats
+
+
+def features(enc_path, frames, batch=256):
+    m, name = backbone_output(enc_path)
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "backbone.onnx"
+        onnx.save(m, str(p))
+        s = ort_session(p)
+        return np.concatenate([s.run([name], {"image": frames[i:i + batch]})[0].astype(np.float16)
+                               for i in range(0, len(frames), batch)])
+
+
+def idm_bound(models, steps, fractions=(1.0,), log=print):
+    """The IDM probe of the cards, but from the backbone's 64 patch tokens (each projected to
+    16 dims, a learned map) instead of the N FSQ tokens: no bottleneck, same data split. With
+    `fractions` below 1, also trained on the pairs of only the first part of the training
+    worlds: how the bound grows with data (strafing pairs are ~10 % of each part)."""
+    pre = PRESETS["full"]
+    tr = simdata.load(simdata.make_dataset(pre.train))
+    ho = simdata.load(simdata.make_dataset(pre.heldout))
+    t0 = time.time()
+    ftr, fho = features(models / "encoder_8tok.onnx", tr.frames), features(models / "encoder_8tok.onnx", ho.frames)
+    log(f"backbone features {ftr.shape} in {time.time() - t0:.0f} s")
+    p_all, p_te = tr.windows(2), ho.windows(2)
+    for frac in fractions:
+        p_tr = p_all[p_all < int(frac * len(tr.frames))]  # trajectories are stored world by world
+        held, train = _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps)
+        strafe = float((np.abs(tr.actions[p_tr, 1]) > 1e-6).sum())
+        log(f"IDM R^2 from backbone features, {len(p_tr)} training pairs ({strafe:.0f} strafing): held-out "
+            f"dx/dy/dyaw {held.round(3).tolist()} mean {held.mean():.3f}; training pairs {train.round(3).tolist()}")
+
+
+def _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps):
+    a = tr.actions[p_tr]
+    mean, std = a.mean(0), a.std(0) + 1e-6
+    y = torch.from_numpy((a - mean) / std).float()
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    proj = nn.Linear(ftr.shape[-1], 16)
+    head = nn.Sequential(nn.Linear(2 * ftr.shape[1] * 16, 256), nn.GELU(), nn.Linear(256, 256), nn.GELU(),
+                         nn.Linear(256, 3))
+    opt = torch.optim.AdamW(list(proj.parameters()) + list(head.parameters()), lr=1e-3, weight_decay=1e-4)
+
+    def net(f, i):
+        x, z = (torch.from_numpy(f[j]).float() for j in (i, i + 1))
+        return head(torch.cat([proj(x).flatten(1), proj(z).flatten(1)], 1))
+
+    for step in range(steps):
+        for g in opt.param_groups:
+            g["lr"] = 1e-3 * 0.5 * (1 + np.cos(np.pi * step / steps))
+        j = rng.integers(0, len(p_tr), 256)
+        loss = F.mse_loss(net(ftr, p_tr[j]), y[j])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        pred = np.concatenate([net(fho, p_te[k:k + 1024]).numpy() for k in range(0, len(p_te), 1024)])
+        sub = p_tr[:8192]
+        pred_tr = np.concatenate([net(ftr, sub[k:k + 1024]).numpy() for k in range(0, len(sub), 1024)])
+    return r2(pred * std + mean, ho.actions[p_te]), r2(pred_tr * std + mean, tr.actions[sub])
+
+
+def int8_sensitivity(models, tokens, log=print):
+    """Token agreement with the f32 encoder when exactly one weight MatMul is int8 (static,
+    QOperator, per-tensor, MinMax, 256 calibration frames), on every 10th held-out frame."""
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+    pre = PRESETS["full"]
+    tr = simdata.load(simdata.make_dataset(pre.train))
+    ho = simdata.load(simdata.make_dataset(pre.heldout))
+    f32 = models / f"encoder_{tokens}tok.onnx"
+    test = ho.frames[::10]
+    ref = latents_to_ids(run_encoder(f32, test))
+    act = activation_matmuls(f32)
+    weights = [n for n in export.matmul_nodes(f32) if n not in act]
+    rng = np.random.default_rng(0)
+    calib = [{"image": tr.frames[rng.integers(0, len(tr.frames), 32)]} for _ in range(8)]
+    with tempfile.TemporaryDirectory() as d:
+        for name in weights:
+            class Reader(CalibrationDataReader):
+                def __init__(self):
+                    self.it = iter(calib)
+
+                def get_next(self):
+                    return next(self.it, None)
+
+            p = Path(d) / "one.onnx"
+            quantize_static(str(f32), str(p), Reader(), quant_format=QuantFormat.QOperator,
+                            op_types_to_quantize=["MatMul"], nodes_to_quantize=[name],
+                            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+            same = (latents_to_ids(run_encoder(p, test)) == ref).mean()
+            log(f"{100 * same:6.2f} % same tokens with only {name} in int8")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
+    ap.add_argument("what", choices=["idm-bound", "int8-sensitivity"])
+    ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
+    ap.add_argument("--tokens", type=int, default=8, help="int8-sensitivity: 8 or 16")
+    ap.add_argument("--steps", type=int, default=3000, help="idm-bound: probe training steps")
+    ap.add_argument("--train-fractions", default="1",
+                    help="idm-bound: comma-separated shares of the training worlds to probe with, e.g. 0.25,0.5,1")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(2)
+    ort.set_default_logger_severity(3)
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    if args.what == "idm-bound":
+        fractions = [float(f) for f in args.train_fractions.split(",")]
+        if not all(0 < f <= 1 for f in fractions):
+            raise SystemExit(f"--train-fractions: each share must lie in (0, 1], got {args.train_fractions}")
+        idm_bound(Path(args.models), args.steps, fractions, log)
+    else:
+        int8_sensitivity(Path(args.models), args.tokens, log)
+
+
+if __name__ == "__main__":
+    main()
