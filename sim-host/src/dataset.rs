@@ -38,7 +38,7 @@ use plan8_core::{Action, ActionBounds};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
-use crate::explore::Explorer;
+use crate::explore::{Explorer, ModeMix};
 use crate::render::{CameraConfig, Renderer};
 use crate::rng::{SplitMix64, mix64};
 use crate::robot::{Pose, ROBOT_RADIUS_M, Robot, STEP_DT_S};
@@ -67,6 +67,8 @@ pub struct DatasetConfig {
     pub camera: CameraConfig,
     /// Worker threads (worlds are distributed over them; output does not depend on it).
     pub threads: usize,
+    /// How often the explorer picks each mode (the default records the shipped models' data).
+    pub mode_mix: ModeMix,
 }
 
 impl DatasetConfig {
@@ -202,6 +204,10 @@ pub struct Manifest {
     pub total_frames: u64,
     /// All trajectories, sorted by world seed then index.
     pub trajectories: Vec<TrajectoryEntry>,
+    /// The explorer's mode mix (`cruise=..,turn=..,...`); absent in datasets of the default
+    /// mix, including every one written before the mix could be chosen.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub explorer_mode_mix: Option<String>,
 }
 
 /// One recorded trajectory in memory.
@@ -267,6 +273,11 @@ pub struct Motion {
 /// Simulates exploration trajectory `index` of `world` (whose seed names the random streams):
 /// a random free start, then `frames - 1` exploration steps. Cheap: nothing is rendered.
 pub fn record_motion(world: &World, index: u32, frames: u32) -> Result<Motion> {
+    record_motion_with(world, index, frames, ModeMix::default())
+}
+
+/// [`record_motion`] with an explorer that picks its modes by `mix`.
+pub fn record_motion_with(world: &World, index: u32, frames: u32, mix: ModeMix) -> Result<Motion> {
     if frames < 2 {
         return Err(SimError::InvalidConfig(format!(
             "frames per trajectory must be at least 2, got {frames}"
@@ -276,7 +287,7 @@ pub fn record_motion(world: &World, index: u32, frames: u32) -> Result<Motion> {
     let mut rng = SplitMix64::for_stream(world.seed(), stream);
     let start = world.sample_free_pose(&mut rng, ROBOT_RADIUS_M, 0.3)?;
     let mut robot = Robot::new(world, start)?;
-    let mut explorer = Explorer::new(rng.next_u64());
+    let mut explorer = Explorer::with_mix(rng.next_u64(), mix);
     let t = frames as usize;
     let mut motion = Motion {
         poses: Vec::with_capacity(t),
@@ -302,7 +313,18 @@ pub fn record_trajectory(
     index: u32,
     frames: u32,
 ) -> Result<Trajectory> {
-    let motion = record_motion(world, index, frames)?;
+    record_trajectory_with(world, renderer, index, frames, ModeMix::default())
+}
+
+/// [`record_trajectory`] with an explorer that picks its modes by `mix`.
+pub fn record_trajectory_with(
+    world: &World,
+    renderer: &mut Renderer,
+    index: u32,
+    frames: u32,
+    mix: ModeMix,
+) -> Result<Trajectory> {
+    let motion = record_motion_with(world, index, frames, mix)?;
     let cam = *renderer.config();
     let frame_bytes = cam.frame_bytes();
     let mut pixels = vec![0; frame_bytes * motion.poses.len()];
@@ -511,6 +533,7 @@ fn manifest_for(config: &DatasetConfig, trajectories: Vec<TrajectoryEntry>) -> M
         conventions: conventions(),
         total_frames: trajectories.iter().map(|t| u64::from(t.frames)).sum(),
         trajectories,
+        explorer_mode_mix: (!config.mode_mix.is_default()).then(|| config.mode_mix.to_string()),
     }
 }
 
@@ -541,8 +564,13 @@ pub fn write_dataset(
             };
             let world = World::generate(seed);
             for index in 0..config.trajectories_per_world {
-                let traj =
-                    record_trajectory(&world, &mut renderer, index, config.frames_per_trajectory)?;
+                let traj = record_trajectory_with(
+                    &world,
+                    &mut renderer,
+                    index,
+                    config.frames_per_trajectory,
+                    config.mode_mix,
+                )?;
                 let id = traj.id();
                 let path = format!("trajectories/{id}");
                 write_trajectory(&dir.join(&path), &traj)?;
@@ -614,6 +642,7 @@ mod tests {
             frames_per_trajectory: 10,
             camera: CameraConfig::default(),
             threads: 1,
+            mode_mix: ModeMix::default(),
         };
         assert!(matches!(c.validate(), Err(SimError::InvalidConfig(_))));
         c.seeds = 5..6;

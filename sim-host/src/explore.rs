@@ -24,6 +24,112 @@ pub enum Mode {
     Reverse,
 }
 
+/// How often the explorer picks each mode, in percent (they sum to 100). The default is the
+/// mix that recorded the shipped models' training data; a dataset may ask for another (e.g.
+/// more strafing) with `plan8-sim dataset --mode-mix`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ModeMix {
+    /// Percent of modes that are [`Mode::Cruise`].
+    pub cruise: u8,
+    /// Percent [`Mode::Turn`].
+    pub turn: u8,
+    /// Percent [`Mode::Stop`].
+    pub stop: u8,
+    /// Percent [`Mode::Strafe`].
+    pub strafe: u8,
+    /// Percent [`Mode::Reverse`].
+    pub reverse: u8,
+}
+
+impl Default for ModeMix {
+    fn default() -> Self {
+        Self {
+            cruise: 55,
+            turn: 20,
+            stop: 10,
+            strafe: 10,
+            reverse: 5,
+        }
+    }
+}
+
+impl ModeMix {
+    /// Whether this is the default mix.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The mode of a roll in `0..100`.
+    fn mode_of(&self, roll: u64) -> Mode {
+        let mut upper = 0u64;
+        for (share, mode) in [
+            (self.cruise, Mode::Cruise),
+            (self.turn, Mode::Turn),
+            (self.stop, Mode::Stop),
+            (self.strafe, Mode::Strafe),
+        ] {
+            upper += u64::from(share);
+            if roll < upper {
+                return mode;
+            }
+        }
+        Mode::Reverse
+    }
+}
+
+impl std::fmt::Display for ModeMix {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "cruise={},turn={},stop={},strafe={},reverse={}",
+            self.cruise, self.turn, self.stop, self.strafe, self.reverse
+        )
+    }
+}
+
+impl std::str::FromStr for ModeMix {
+    type Err = String;
+
+    /// `cruise=45,turn=20,stop=5,strafe=25,reverse=5`: every mode named once, percentages
+    /// summing to 100 (a mode left out gets 0).
+    fn from_str(s: &str) -> Result<Self, String> {
+        let mut mix = [None::<u8>; 5];
+        let names = ["cruise", "turn", "stop", "strafe", "reverse"];
+        for part in s.split(',').filter(|p| !p.trim().is_empty()) {
+            let (key, value) = part
+                .split_once('=')
+                .ok_or_else(|| format!("mode mix `{part}`: expected MODE=PERCENT"))?;
+            let i = names.iter().position(|n| *n == key.trim()).ok_or_else(|| {
+                format!("mode mix: unknown mode `{key}` (cruise, turn, stop, strafe, reverse)")
+            })?;
+            let v: u8 = value
+                .trim()
+                .parse()
+                .map_err(|_| format!("mode mix: `{value}` for {key} is not a percentage 0..100"))?;
+            if mix[i].replace(v).is_some() {
+                return Err(format!("mode mix: {key} is given twice"));
+            }
+        }
+        let [cruise, turn, stop, strafe, reverse] = mix.map(|v| v.unwrap_or(0));
+        let sum: u32 = [cruise, turn, stop, strafe, reverse]
+            .iter()
+            .map(|&v| u32::from(v))
+            .sum();
+        if sum != 100 {
+            return Err(format!(
+                "mode mix `{s}`: the percentages sum to {sum}, not 100"
+            ));
+        }
+        Ok(Self {
+            cruise,
+            turn,
+            stop,
+            strafe,
+            reverse,
+        })
+    }
+}
+
 /// A seeded random exploration policy.
 #[derive(Clone, Debug)]
 pub struct Explorer {
@@ -36,6 +142,8 @@ pub struct Explorer {
     last: Action,
     /// Turn rate of the current cruise, in radians per step.
     curvature: f32,
+    /// How often each mode is picked.
+    mix: ModeMix,
 }
 
 /// Weight of the new target in the low-pass filter of commands.
@@ -44,8 +152,13 @@ const SMOOTHING: f32 = 0.45;
 const LOOKAHEAD_MARGIN_M: f32 = 0.15;
 
 impl Explorer {
-    /// An explorer whose choices are fully determined by `seed`.
+    /// An explorer with the default [`ModeMix`] whose choices are fully determined by `seed`.
     pub fn new(seed: u64) -> Explorer {
+        Self::with_mix(seed, ModeMix::default())
+    }
+
+    /// An explorer picking its modes by `mix`, fully determined by `seed` and `mix`.
+    pub fn with_mix(seed: u64, mix: ModeMix) -> Explorer {
         let mut e = Explorer {
             rng: SplitMix64::new(seed),
             mode: Mode::Stop,
@@ -53,6 +166,7 @@ impl Explorer {
             target: Action::STOP,
             last: Action::STOP,
             curvature: 0.0,
+            mix,
         };
         e.enter(Mode::Cruise);
         e
@@ -152,13 +266,8 @@ impl Explorer {
     }
 
     fn pick_mode(&mut self) -> Mode {
-        match self.rng.below(100) {
-            0..55 => Mode::Cruise,
-            55..75 => Mode::Turn,
-            75..85 => Mode::Stop,
-            85..95 => Mode::Strafe,
-            _ => Mode::Reverse,
-        }
+        let roll = self.rng.below(100);
+        self.mix.mode_of(roll)
     }
 
     fn enter(&mut self, mode: Mode) {
@@ -240,5 +349,50 @@ mod tests {
         assert!(path > 200.0, "path {path}");
         assert!(stops > 50 && turns > 100, "stops {stops} turns {turns}");
         assert!(collisions < 100, "{collisions} collisions");
+    }
+
+    #[test]
+    fn the_default_mix_keeps_the_original_thresholds() {
+        let mix = ModeMix::default();
+        let modes: Vec<Mode> = [0, 54, 55, 74, 75, 84, 85, 94, 95, 99]
+            .iter()
+            .map(|&r| mix.mode_of(r))
+            .collect();
+        use Mode::*;
+        assert_eq!(
+            modes,
+            [
+                Cruise, Cruise, Turn, Turn, Stop, Stop, Strafe, Strafe, Reverse, Reverse
+            ]
+        );
+        assert_eq!(mix.to_string().parse::<ModeMix>(), Ok(mix));
+    }
+
+    #[test]
+    fn a_strafing_mix_strafes_more_and_bad_mixes_are_refused() {
+        let world = World::generate(11);
+        let strafing = |mix: ModeMix| {
+            let mut robot = Robot::new(&world, world.spawn_pose(ROBOT_RADIUS_M).unwrap()).unwrap();
+            let mut explorer = Explorer::with_mix(5, mix);
+            (0..2000)
+                .filter(|_| {
+                    let a = explorer.next_action(&world, robot.pose());
+                    robot.step(&world, a);
+                    a.dy_m.abs() > 1e-6
+                })
+                .count()
+        };
+        let more: ModeMix = "cruise=45,turn=20,stop=5,strafe=25,reverse=5"
+            .parse()
+            .unwrap();
+        assert!(strafing(more) > strafing(ModeMix::default()) * 3 / 2);
+        for bad in [
+            "cruise=50",
+            "cruise=55,turn=20,stop=10,strafe=10,reverse=5,cruise=0",
+            "walk=100",
+            "cruise=x",
+        ] {
+            assert!(bad.parse::<ModeMix>().is_err(), "{bad} was accepted");
+        }
     }
 }

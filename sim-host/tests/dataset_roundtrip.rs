@@ -59,6 +59,7 @@ fn written_dataset_reads_back_identically_and_has_numpy_headers() {
         frames_per_trajectory: 20,
         camera: CameraConfig::with_resolution(32, 24),
         threads: 2,
+        mode_mix: Default::default(),
     };
     let mut calls = std::sync::atomic::AtomicU64::new(0);
     let manifest = write_dataset(&config, &dir, &|n| {

@@ -45,10 +45,13 @@ class DataSpec:
     seed_end: int
     trajectories_per_world: int
     frames_per_trajectory: int
+    mode_mix: str | None = None   # plan8-sim dataset --mode-mix; None: the default mix
 
     def name(self):
+        mix = "" if self.mode_mix is None else "_mix" + "-".join(
+            kv.split("=")[1] for kv in self.mode_mix.split(","))
         return (f"s{self.seed_start}-{self.seed_end}_t{self.trajectories_per_world}"
-                f"_f{self.frames_per_trajectory}")
+                f"_f{self.frames_per_trajectory}{mix}")
 
 
 def make_dataset(spec: DataSpec, root=None):
@@ -63,6 +66,7 @@ def make_dataset(spec: DataSpec, root=None):
     subprocess.run([str(sim_binary()), "dataset", "--seeds", f"{spec.seed_start}..{spec.seed_end}",
                     "--trajectories-per-world", str(spec.trajectories_per_world),
                     "--frames-per-trajectory", str(spec.frames_per_trajectory),
+                    *(["--mode-mix", spec.mode_mix] if spec.mode_mix else []),
                     "--threads", "2", "--out", str(out)], check=True, stdout=subprocess.DEVNULL)
     return out
 

@@ -6,6 +6,7 @@ pipeline; each runs in minutes on the 2-core machine):
                                                      # tokens could reach at most
   python -m plan8_models.diagnose idm-bound --train-fractions 0.25,0.5,1   # and its growth
                                                      # with the training data
+  python -m plan8_models.diagnose idm-bound --train-mode-mix cruise=45,turn=20,stop=5,strafe=25,reverse=5
   python -m plan8_models.diagnose int8-sensitivity   # per-MatMul int8 cost in same tokens
 
 Both read the shipped ONNX files (default onnx/models) and the simulator datasets of the
@@ -15,6 +16,7 @@ full preset (made on first use, training seeds only for training, held-out for s
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -51,13 +53,16 @@ def features(enc_path, frames, batch=256):
                                for i in range(0, len(frames), batch)])
 
 
-def idm_bound(models, steps, fractions=(1.0,), log=print):
+def idm_bound(models, steps, fractions=(1.0,), mode_mix=None, log=print):
     """The IDM probe of the cards, but from the backbone's 64 patch tokens (each projected to
     16 dims, a learned map) instead of the N FSQ tokens: no bottleneck, same data split. With
     `fractions` below 1, also trained on the pairs of only the first part of the training
-    worlds: how the bound grows with data (strafing pairs are ~10 % of each part)."""
+    worlds: how the bound grows with data (strafing pairs are ~10 % of each part). With
+    `mode_mix`, the training worlds are recorded with that explorer mix (e.g. more strafing);
+    the held-out worlds keep the default mix, so the scores stay comparable."""
     pre = PRESETS["full"]
-    tr = simdata.load(simdata.make_dataset(pre.train))
+    train_spec = replace(pre.train, mode_mix=mode_mix)
+    tr = simdata.load(simdata.make_dataset(train_spec))
     ho = simdata.load(simdata.make_dataset(pre.heldout))
     t0 = time.time()
     ftr, fho = features(models / "encoder_8tok.onnx", tr.frames), features(models / "encoder_8tok.onnx", ho.frames)
@@ -138,6 +143,8 @@ def main(argv=None):
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
     ap.add_argument("--tokens", type=int, default=8, help="int8-sensitivity: 8 or 16")
     ap.add_argument("--steps", type=int, default=3000, help="idm-bound: probe training steps")
+    ap.add_argument("--train-mode-mix", help="idm-bound: record the training worlds with this explorer mix "
+                    "(plan8-sim dataset --mode-mix), e.g. cruise=45,turn=20,stop=5,strafe=25,reverse=5")
     ap.add_argument("--train-fractions", default="1",
                     help="idm-bound: comma-separated shares of the training worlds to probe with, e.g. 0.25,0.5,1")
     args = ap.parse_args(argv)
@@ -148,7 +155,7 @@ def main(argv=None):
         fractions = [float(f) for f in args.train_fractions.split(",")]
         if not all(0 < f <= 1 for f in fractions):
             raise SystemExit(f"--train-fractions: each share must lie in (0, 1], got {args.train_fractions}")
-        idm_bound(Path(args.models), args.steps, fractions, log)
+        idm_bound(Path(args.models), args.steps, fractions, args.train_mode_mix, log)
     else:
         int8_sensitivity(Path(args.models), args.tokens, log)
 

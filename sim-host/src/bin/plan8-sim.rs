@@ -287,6 +287,11 @@ struct DatasetArgs {
     /// Worker threads (the output does not depend on it).
     #[arg(long, default_value_t = default_threads())]
     threads: usize,
+    /// How often the explorer picks each mode, in percent summing to 100, e.g.
+    /// cruise=45,turn=20,stop=5,strafe=25,reverse=5 (default: the mix of the shipped models'
+    /// data, cruise=55,turn=20,stop=10,strafe=10,reverse=5). Recorded in the manifest.
+    #[arg(long, default_value_t = plan8_sim_host::explore::ModeMix::default())]
+    mode_mix: plan8_sim_host::explore::ModeMix,
     /// Output folder (created; files of the same names are overwritten).
     #[arg(long)]
     out: PathBuf,
@@ -481,6 +486,7 @@ fn cmd_dataset(a: &DatasetArgs) -> Result<()> {
         frames_per_trajectory: a.frames_per_trajectory,
         camera: CameraConfig::with_resolution(a.camera.width, a.camera.height),
         threads: a.threads,
+        mode_mix: a.mode_mix,
     };
     config.validate()?;
     let bar = indicatif::ProgressBar::new(config.total_frames());

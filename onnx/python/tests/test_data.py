@@ -1,0 +1,17 @@
+"""Dataset specs: names of cached datasets (a default-mix name must never change, or every
+cache and card that names one would point elsewhere)."""
+
+import pytest
+
+from plan8_models.data import DataSpec, make_dataset
+
+
+def test_default_mix_keeps_the_historic_name_and_a_mix_gets_its_own():
+    assert DataSpec(0, 500, 2, 64).name() == "s0-500_t2_f64"
+    mixed = DataSpec(0, 500, 2, 64, "cruise=45,turn=20,stop=5,strafe=25,reverse=5")
+    assert mixed.name() == "s0-500_t2_f64_mix45-20-5-25-5"
+
+
+def test_reserved_seeds_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="reserved"):
+        make_dataset(DataSpec(999_990, 1_000_001, 1, 10), root=tmp_path)
