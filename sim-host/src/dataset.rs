@@ -4,7 +4,8 @@
 //!
 //! ```text
 //! <dir>/manifest.json                      format name and version, world seeds, resolution,
-//!                                          dt, units, conventions, the trajectory list
+//!                                          dt, units, conventions, the trajectory list, and the
+//!                                          explorer's mode mix when it is not the default
 //! <dir>/trajectories/<id>/frames.npy       uint8   (T, H, W, 3)  RGB, row-major, top row first
 //! <dir>/trajectories/<id>/poses.npy        float32 (T, 3)        x_m, y_m, yaw_rad (world frame)
 //! <dir>/trajectories/<id>/actions.npy      float32 (T-1, 3)      dx_m, dy_m, dyaw_rad
