@@ -8,6 +8,7 @@ pipeline; each runs in minutes on the 2-core machine):
                                                      # with the training data
   python -m plan8_models.diagnose idm-bound --train-mode-mix cruise=45,turn=20,stop=5,strafe=25,reverse=5
   python -m plan8_models.diagnose int8-sensitivity   # per-MatMul int8 cost in same tokens
+  python -m plan8_models.diagnose int8-sensitivity --model world-model
 
 Both read the shipped ONNX files (default onnx/models) and the simulator datasets of the
 full preset (made on first use, training seeds only for training, held-out for scores).
@@ -28,9 +29,11 @@ import torch.nn.functional as F
 
 from . import data as simdata
 from . import export
-from .pipeline import PRESETS, activation_matmuls, ort_session, run_encoder
+from .pipeline import (PRESETS, activation_matmuls, argmax_agreement, ort_session, run_encoder, run_wm,
+                       wm_eval_inputs)
 from .probe import r2
 from .train_tokenizer import latents_to_ids
+from .world_model import WorldModelConfig
 
 
 def backbone_output(enc_path):
@@ -106,42 +109,67 @@ def _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps):
     return r2(pred * std + mean, ho.actions[p_te]), r2(pred_tr * std + mean, tr.actions[sub])
 
 
-def int8_sensitivity(models, tokens, log=print):
-    """Token agreement with the f32 encoder when exactly one weight MatMul is int8 (static,
-    QOperator, per-tensor, MinMax, 256 calibration frames), on every 10th held-out frame."""
+def _quantize_one(f32, calib, name, out):
+    """`f32` with only the MatMul `name` in int8 (static, QOperator, per-tensor, MinMax)."""
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+
+    class Reader(CalibrationDataReader):
+        def __init__(self):
+            self.it = iter(calib)
+
+        def get_next(self):
+            return next(self.it, None)
+
+    quantize_static(str(f32), str(out), Reader(), quant_format=QuantFormat.QOperator,
+                    op_types_to_quantize=["MatMul"], nodes_to_quantize=[name],
+                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+    return out
+
+
+def int8_sensitivity(models, tokens, model="encoder", log=print):
+    """Agreement with f32 when exactly one weight MatMul is int8, calibrated as the pipeline
+    does. Encoder: same tokens on every 10th held-out frame (256 calibration frames). World
+    model: same greedy token (all 6 argmaxes) on 960 held-out MaskGIT-like windows (512
+    calibration windows from the first 50 training worlds)."""
     pre = PRESETS["full"]
     tr = simdata.load(simdata.make_dataset(pre.train))
     ho = simdata.load(simdata.make_dataset(pre.heldout))
-    f32 = models / f"encoder_{tokens}tok.onnx"
-    test = ho.frames[::10]
-    ref = latents_to_ids(run_encoder(f32, test))
+    enc = models / f"encoder_{tokens}tok.onnx"
+    f32 = enc if model == "encoder" else models / f"world_model_{tokens}tok.onnx"
+    rng = np.random.default_rng(0)
+    if model == "encoder":
+        test = ho.frames[::10]
+        ref = latents_to_ids(run_encoder(f32, test))
+        calib = [{"image": tr.frames[rng.integers(0, len(tr.frames), 32)]} for _ in range(8)]
+        score = lambda p: (latents_to_ids(run_encoder(p, test)) == ref).mean()  # noqa: E731
+        what = "same tokens"
+    else:
+        wcfg = WorldModelConfig(**torch.load(str(models / f"world_model_{tokens}tok.pt"), map_location="cpu",
+                                             weights_only=False)["config"])
+        n = int(tr.start[100])  # the first 50 worlds x 2 trajectories
+        sub = simdata.Trajectories(tr.frames[:n], tr.poses[:n], tr.actions[:n], tr.start[:100], tr.length[:100])
+        ev = wm_eval_inputs(latents_to_ids(run_encoder(enc, ho.frames)), ho, wcfg, 960, seed=2)
+        ci = wm_eval_inputs(latents_to_ids(run_encoder(enc, sub.frames)), sub, wcfg, 512, seed=1)
+        calib = [{"history": ci[0][i:i + 64], "action": ci[1][i:i + 64], "targets": ci[2][i:i + 64]}
+                 for i in range(0, len(ci[0]), 64)]
+        ref = run_wm(f32, *ev[:3])
+        score = lambda p: argmax_agreement(ref, run_wm(p, *ev[:3]), wcfg, ev[3])[0]  # noqa: E731
+        what = "same greedy tokens"
     act = activation_matmuls(f32)
     weights = [n for n in export.matmul_nodes(f32) if n not in act]
-    rng = np.random.default_rng(0)
-    calib = [{"image": tr.frames[rng.integers(0, len(tr.frames), 32)]} for _ in range(8)]
     with tempfile.TemporaryDirectory() as d:
         for name in weights:
-            class Reader(CalibrationDataReader):
-                def __init__(self):
-                    self.it = iter(calib)
-
-                def get_next(self):
-                    return next(self.it, None)
-
-            p = Path(d) / "one.onnx"
-            quantize_static(str(f32), str(p), Reader(), quant_format=QuantFormat.QOperator,
-                            op_types_to_quantize=["MatMul"], nodes_to_quantize=[name],
-                            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
-            same = (latents_to_ids(run_encoder(p, test)) == ref).mean()
-            log(f"{100 * same:6.2f} % same tokens with only {name} in int8")
+            p = _quantize_one(f32, calib, name, Path(d) / "one.onnx")
+            log(f"{100 * score(p):6.2f} % {what} with only {name} in int8")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
     ap.add_argument("what", choices=["idm-bound", "int8-sensitivity"])
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
-    ap.add_argument("--tokens", type=int, default=8, help="int8-sensitivity: 8 or 16")
+    ap.add_argument("--tokens", type=int, default=8, choices=[8, 16], help="int8-sensitivity: tokens per frame")
+    ap.add_argument("--model", default="encoder", choices=["encoder", "world-model"],
+                    help="int8-sensitivity: which model to scan")
     ap.add_argument("--steps", type=int, default=3000, help="idm-bound: probe training steps")
     ap.add_argument("--train-mode-mix", help="idm-bound: record the training worlds with this explorer mix "
                     "(plan8-sim dataset --mode-mix), e.g. cruise=45,turn=20,stop=5,strafe=25,reverse=5")
@@ -157,7 +185,7 @@ def main(argv=None):
             raise SystemExit(f"--train-fractions: each share must lie in (0, 1], got {args.train_fractions}")
         idm_bound(Path(args.models), args.steps, fractions, args.train_mode_mix, log)
     else:
-        int8_sensitivity(Path(args.models), args.tokens, log)
+        int8_sensitivity(Path(args.models), args.tokens, args.model, log)
 
 
 if __name__ == "__main__":

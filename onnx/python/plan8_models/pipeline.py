@@ -193,6 +193,14 @@ INT8_FINDINGS = (
     "latents) is the next thing to try.")
 
 
+# What the int8 world-model shortfall was traced to (same date).
+WM_INT8_FINDINGS = (
+    " Per layer (8 tokens, `python -m plan8_models.diagnose int8-sensitivity --model world-model`): the head alone in "
+    "int8 costs 19 points (81.0 % same greedy tokens), each AdaLN modulation 7-10, every other weight MatMul 0.6-4. "
+    "Kept f32 in combination (8 tokens, an exploration script): the head 85.1 %, + the AdaLN MatMuls 90.5 %, + the MLPs "
+    "93.9 %; only the 8 attention projections in int8: 94.2 %. No subset with int8 in it reached 95 %.")
+
+
 def card_encoder(N, pre, m, files):
     short = _shortfalls([
         (m["idm_r2_mean"] >= 0.8, f"IDM probe R^2 {m['idm_r2_mean']:.3f} < 0.8 (dx {m['idm_r2_dx']:.3f}, dy {m['idm_r2_dy']:.3f}, "
@@ -271,7 +279,7 @@ def card_wm(N, pre, m, files, cfg):
          f"int8 vs f32 per-dimension argmax agreement below 95 % on some dimension"),
         (m["wm_int8_argmax_agreement_masked"] >= 0.95,
          f"int8 vs f32 whole-token agreement (all 6 argmaxes equal) {100 * m['wm_int8_argmax_agreement_masked']:.1f} % < 95 % "
-         f"(per dimension it is {min(m.get('wm_int8_digit_agreement_masked', [0])) * 100:.1f} % or better)"),
+         f"(per dimension it is {min(m.get('wm_int8_digit_agreement_masked', [0])) * 100:.1f} % or better).{WM_INT8_FINDINGS}"),
         (beats, f"whole-token next-frame accuracy {100 * m['wm_acc']['acc_token']:.1f} % does not beat copying the newest "
                 f"history frame ({100 * m['wm_acc']['copy_acc_token']:.1f} %)"),
     ])
