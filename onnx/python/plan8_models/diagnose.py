@@ -110,19 +110,9 @@ def _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps):
 
 
 def _quantize_one(f32, calib, name, out):
-    """`f32` with only the MatMul `name` in int8 (static, QOperator, per-tensor, MinMax)."""
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
-
-    class Reader(CalibrationDataReader):
-        def __init__(self):
-            self.it = iter(calib)
-
-        def get_next(self):
-            return next(self.it, None)
-
-    quantize_static(str(f32), str(out), Reader(), quant_format=QuantFormat.QOperator,
-                    op_types_to_quantize=["MatMul"], nodes_to_quantize=[name],
-                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+    """`f32` with only the MatMul `name` in int8, as the pipeline quantises (static,
+    QOperator, per-tensor, MinMax)."""
+    export.quantize_int8(f32, out, calib, exclude=[n for n in export.matmul_nodes(f32) if n != name])
     return out
 
 
