@@ -11,7 +11,8 @@
 //!   integers exactly only up to 2,048;
 //! - **un-normalised attention**: the world model's attention is `exp(clip(s, -60, 60))`
 //!   normalised after the value product; exp overflows f16 above 11.1, so every node from an
-//!   `Exp` up to the division that normalises it stays f32.
+//!   `Exp` up to the division that normalises it stays f32 (in a graph whose `Exp` is never
+//!   divided, everything after it stays f32: slower, never wrong).
 
 use std::collections::{HashSet, VecDeque};
 
