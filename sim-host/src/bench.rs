@@ -80,7 +80,7 @@ pub struct BenchReport {
     pub tokens: usize,
     /// `f32` or `int8` (the export's).
     pub precision: String,
-    /// `f32` or `f16`: what tract computed in.
+    /// `f32` or `f16`: what tract computed the world model in (`auto` resolved).
     pub arithmetic: &'static str,
     /// World-model lanes.
     pub lanes: usize,
@@ -232,6 +232,7 @@ fn bench<const N: usize>(
     let mut renderer = Renderer::new(CameraConfig::with_resolution(side, side))?;
     let fma_per_row = wm.fma_per_row();
     let lanes = wm.lanes();
+    let arithmetic = wm.arithmetic();
     let mut model = Timed {
         inner: wm,
         spent: Duration::ZERO,
@@ -294,7 +295,7 @@ fn bench<const N: usize>(
         plan_times_ms: cfg.with_inputs.then(|| plan_ms.clone()),
         tokens: N,
         precision: info.precision.clone(),
-        arithmetic: cfg.arithmetic.name(),
+        arithmetic: arithmetic.name(),
         lanes,
         plans: cfg.plans,
         model_calls_per_plan: calls,
