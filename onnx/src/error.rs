@@ -81,7 +81,7 @@ pub enum ModelError {
     Tract {
         /// The file.
         path: PathBuf,
-        /// What tract was doing (`parse`, `optimise`, `plan`).
+        /// What tract was doing (`parse`, `type`, `translate to f16`, `optimise`, `plan`).
         stage: &'static str,
         /// tract's message.
         reason: String,
