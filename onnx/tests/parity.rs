@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{argmax_agreement, fixture_logits, max_abs, npy, root};
+use common::{argmax_agreement, fixture_logits, max_abs, npy, root, same_tokens};
 use plan8_core::WorldModel;
 use plan8_onnx::{Encoder, OnnxWorldModel};
 
@@ -34,11 +34,7 @@ fn encoder_int8_tokens_agree_with_onnxruntime_on_95_percent() {
     let mut tokens = vec![0u16; b * 8];
     enc.encode(&image, b, &mut tokens).unwrap();
     let (_, want) = npy::<i64>("encoder_tokens_int8.npy");
-    let same = tokens
-        .iter()
-        .zip(&want)
-        .filter(|(a, b)| i64::from(**a) == **b)
-        .count();
+    let same = same_tokens(&tokens, &want);
     eprintln!(
         "tract vs onnxruntime, int8 encoder: {same}/{} tokens agree",
         want.len()

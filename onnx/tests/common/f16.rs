@@ -4,7 +4,7 @@
 
 use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxWorldModel};
 
-use super::{argmax_agreement, fixture_history, fixture_logits, max_abs, npy, root};
+use super::{argmax_agreement, fixture_history, fixture_logits, max_abs, npy, root, same_tokens};
 /// Bar on the tokens (encoder) and per-dimension argmaxes (world model) that agree with
 /// onnxruntime f32, in percent.
 pub const AGREE_PERCENT: usize = 95;
@@ -61,11 +61,7 @@ pub fn encoder(frames: usize) -> Agreement {
     let mut tokens = vec![0u16; b * 8];
     enc.encode(image, b, &mut tokens).expect("tokens");
     let (_, want_tok) = npy::<i64>("encoder_tokens_f32.npy");
-    let same = tokens
-        .iter()
-        .zip(&want_tok)
-        .filter(|(a, b)| i64::from(**a) == **b)
-        .count();
+    let same = same_tokens(&tokens, &want_tok);
     Agreement {
         max_diff,
         range: range(want),

@@ -34,6 +34,15 @@ pub fn max_abs(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
+/// How many of `tokens` equal the fixture's `want` at the same position.
+pub fn same_tokens(tokens: &[u16], want: &[i64]) -> usize {
+    tokens
+        .iter()
+        .zip(want)
+        .filter(|(a, b)| i64::from(**a) == **b)
+        .count()
+}
+
 /// (agreeing, compared) per-(token, FSQ dimension) argmaxes of two factorized-head logit sets.
 pub fn argmax_agreement(got: &[f32], want: &[f32]) -> (usize, usize) {
     let width: usize = LEVELS.iter().sum();
