@@ -8,7 +8,9 @@ pipeline; each runs in minutes on the 2-core machine):
                                                      # with the training data
   python -m plan8_models.diagnose idm-bound --train-mode-mix cruise=45,turn=20,stop=5,strafe=25,reverse=5
   python -m plan8_models.diagnose int8-sensitivity   # per-MatMul int8 cost in same tokens
-  python -m plan8_models.diagnose int8-sensitivity --model world-model
+  python -m plan8_models.diagnose int8-sensitivity --model world-model [--keep-f32 head,ada]
+  python -m plan8_models.diagnose resampler --backbone RUN/backbone_mae.pt --steps 2000 \
+      [--idm-weight 1] [--train-mode-mix ...]       # retrain the tokens' resampler, probe them
 
 Both read the shipped ONNX files (default onnx/models) and the simulator datasets of the
 full preset (made on first use, training seeds only for training, held-out for scores).
@@ -116,7 +118,7 @@ def _quantize_one(f32, calib, name, out):
     return out
 
 
-def int8_sensitivity(models, tokens, model="encoder", log=print):
+def int8_sensitivity(models, tokens, model="encoder", keep_f32=(), log=print):
     """Agreement with f32 when exactly one weight MatMul is int8, calibrated as the pipeline
     does. Encoder: same tokens on every 10th held-out frame (256 calibration frames). World
     model: same greedy token (all 6 argmaxes) on 960 held-out MaskGIT-like windows (512
@@ -148,20 +150,55 @@ def int8_sensitivity(models, tokens, model="encoder", log=print):
     act = activation_matmuls(f32)
     weights = [n for n in export.matmul_nodes(f32) if n not in act]
     with tempfile.TemporaryDirectory() as d:
+        if keep_f32:  # every weight MatMul in int8 but those whose names contain a pattern
+            keep = [n for n in weights if any(k in n for k in keep_f32)]
+            p = Path(d) / "most.onnx"
+            export.quantize_int8(f32, p, calib, exclude=act + keep)
+            log(f"{100 * score(p):6.2f} % {what} with {len(weights) - len(keep)} of {len(weights)} weight MatMuls "
+                f"in int8 ({len(keep)} kept f32: {', '.join(keep_f32)})")
+            return
         for name in weights:
             p = _quantize_one(f32, calib, name, Path(d) / "one.onnx")
             log(f"{100 * score(p):6.2f} % {what} with only {name} in int8")
 
 
+def resampler(backbone, steps, idm_weight, mode_mix=None, log=print):
+    """Trains an 8-token resampler as the pipeline does (`train_resampler`, same seed and
+    batch) on the frozen MAE backbone `backbone` (the `backbone_mae.pt` a pipeline run leaves
+    in its --out folder; it is not shipped) with `steps` and `idm_weight`, optionally on
+    training worlds recorded with `mode_mix`, and scores its tokens with the cards' IDM probe
+    on the default-mix held-out worlds."""
+    from .tokenizer import Backbone, TokenizerConfig
+    from .probe import idm_probe
+    from .train_tokenizer import TokenizerTrainConfig, encode, train_resampler
+    pre = PRESETS["full"]
+    tr = simdata.load(simdata.make_dataset(replace(pre.train, mode_mix=mode_mix)))
+    ho = simdata.load(simdata.make_dataset(pre.heldout))
+    cfg = replace(TokenizerConfig(**pre.tok_cfg), tokens=8)
+    bb = Backbone(cfg)
+    bb.load_state_dict(torch.load(str(backbone), map_location="cpu"))
+    tc = TokenizerTrainConfig(steps=steps, batch=64, idm_weight=idm_weight, log_every=500)
+    tok, _ = train_resampler(cfg, tc, bb, tr, log)
+    ids_tr, ids_ho = latents_to_ids(encode(tok.encoder, tr.frames)), latents_to_ids(encode(tok.encoder, ho.frames))
+    r = idm_probe(ids_tr, tr, ids_ho, ho, steps=pre.probe_steps)
+    log(f"IDM R^2 from the 8 tokens of a resampler of {steps} steps, IDM weight {idm_weight}, training mix "
+        f"{mode_mix or 'default'}: dx {r['idm_r2_dx']:.3f} dy {r['idm_r2_dy']:.3f} dyaw {r['idm_r2_dyaw']:.3f} "
+        f"mean {r['idm_r2_mean']:.3f}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
-    ap.add_argument("what", choices=["idm-bound", "int8-sensitivity"])
+    ap.add_argument("what", choices=["idm-bound", "int8-sensitivity", "resampler"])
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
     ap.add_argument("--tokens", type=int, default=8, choices=[8, 16], help="int8-sensitivity: tokens per frame")
     ap.add_argument("--model", default="encoder", choices=["encoder", "world-model"],
                     help="int8-sensitivity: which model to scan")
-    ap.add_argument("--steps", type=int, default=3000, help="idm-bound: probe training steps")
-    ap.add_argument("--train-mode-mix", help="idm-bound: record the training worlds with this explorer mix "
+    ap.add_argument("--keep-f32", help="int8-sensitivity: instead of one layer at a time, quantise every weight "
+                    "MatMul except those whose names contain one of these comma-separated patterns, e.g. head,ada")
+    ap.add_argument("--steps", type=int, default=3000, help="idm-bound: probe training steps; resampler: its steps")
+    ap.add_argument("--idm-weight", type=float, default=1.0, help="resampler: weight of the auxiliary IDM loss")
+    ap.add_argument("--backbone", help="resampler: the backbone_mae.pt of a pipeline run (its --out folder)")
+    ap.add_argument("--train-mode-mix", help="idm-bound, resampler: record the training worlds with this explorer mix "
                     "(plan8-sim dataset --mode-mix), e.g. cruise=45,turn=20,stop=5,strafe=25,reverse=5")
     ap.add_argument("--train-fractions", default="1",
                     help="idm-bound: comma-separated shares of the training worlds to probe with, e.g. 0.25,0.5,1")
@@ -174,8 +211,14 @@ def main(argv=None):
         if not all(0 < f <= 1 for f in fractions):
             raise SystemExit(f"--train-fractions: each share must lie in (0, 1], got {args.train_fractions}")
         idm_bound(Path(args.models), args.steps, fractions, args.train_mode_mix, log)
+    elif args.what == "resampler":
+        if not args.backbone or not Path(args.backbone).is_file():
+            raise SystemExit("resampler: --backbone must name the backbone_mae.pt of a pipeline run "
+                             "(python -m plan8_models.pipeline --preset full --out DIR leaves it in DIR)")
+        resampler(Path(args.backbone), args.steps, args.idm_weight, args.train_mode_mix, log)
     else:
-        int8_sensitivity(Path(args.models), args.tokens, args.model, log)
+        keep = [k for k in (args.keep_f32 or "").split(",") if k]
+        int8_sensitivity(Path(args.models), args.tokens, args.model, keep, log)
 
 
 if __name__ == "__main__":

@@ -199,8 +199,9 @@ INT8_FINDINGS = (
 WM_INT8_FINDINGS = (
     " Per layer (8 tokens, `python -m plan8_models.diagnose int8-sensitivity --model world-model`): the head alone in "
     "int8 costs 19 points (81.0 % same greedy tokens), each AdaLN modulation 7-10, every other weight MatMul 0.6-4. "
-    "Kept f32 in combination (8 tokens, an exploration script): the head 85.1 %, + the AdaLN MatMuls 90.5 %, + the MLPs "
-    "93.9 %; only the 8 attention projections in int8: 94.2 %. No subset with int8 in it reached 95 %.")
+    "Kept f32 in combination (`--keep-f32 head`, `head,ada`, `head,ada,mlp`, `act,ada,head,mlp`): 85.4 %, 90.5 %, "
+    "94.1 %, and 95.1 % with only the 8 attention projections in int8, at the bar but hardly an int8 model; not "
+    "shipped (the int8 tables would all need rerunning).")
 
 
 def card_encoder(N, pre, m, files):
