@@ -190,6 +190,57 @@ mod tests {
         }
     }
 
+    fn npy<T: npyz::Deserialize>(name: &str) -> Vec<T> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(name);
+        let bytes = std::fs::read(path).unwrap();
+        npyz::NpyFile::new(&bytes[..]).unwrap().into_vec().unwrap()
+    }
+
+    /// Non-finite logits of the 4 fixture rows when the whole world model is f16 (`islands`
+    /// false) or when [`to_f16`] keeps its f32 islands.
+    fn non_finite_logits(islands: bool) -> usize {
+        let mut m = typed("world_model_8tok.onnx");
+        if islands {
+            m = to_f16(m).unwrap();
+        } else {
+            FloatPrecisionTranslator::new(f32::datum_type(), f16::datum_type())
+                .transform(&mut m)
+                .unwrap();
+        }
+        for (i, shape) in [vec![4, 4, 8], vec![4, 3], vec![4, 8]]
+            .into_iter()
+            .enumerate()
+        {
+            let dt = m.input_fact(i).unwrap().datum_type;
+            m.set_input_fact(i, TypedFact::dt_shape(dt, &shape))
+                .unwrap();
+        }
+        let plan = m.into_optimized().unwrap().into_runnable().unwrap();
+        let h = Tensor::from_shape(&[4, 4, 8], &npy::<i64>("wm_history.npy")[..128]).unwrap();
+        let a: Vec<f16> = npy::<f32>("wm_action.npy")[..12]
+            .iter()
+            .map(|&x| f16::from_f32(x))
+            .collect();
+        let a = Tensor::from_shape(&[4, 3], &a).unwrap();
+        let t = Tensor::from_shape(&[4, 8], &npy::<i64>("wm_targets.npy")[..32]).unwrap();
+        let out = plan.run(tvec![h.into(), a.into(), t.into()]).unwrap();
+        let view = out[0].to_plain_array_view::<f16>().unwrap();
+        view.iter().filter(|v| !v.to_f32().is_finite()).count()
+    }
+
+    #[test]
+    fn without_the_f32_islands_the_world_model_overflows() {
+        let all = non_finite_logits(false);
+        eprintln!("everything in f16: {all} of 1248 logits not finite");
+        assert!(
+            all > 0,
+            "all-f16 stayed finite: the islands would be unneeded"
+        );
+        assert_eq!(non_finite_logits(true), 0);
+    }
+
     #[test]
     fn encoder_translates_everything_float() {
         let keep = keep_f32(&typed("encoder_8tok.onnx")).unwrap();
