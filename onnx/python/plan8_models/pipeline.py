@@ -178,12 +178,9 @@ IDM_FINDINGS = (
     "pairs (1,683 / 3,405 / 6,505 of them strafing), dy reaches 0.011 / 0.093 / 0.313 (`--train-fractions "
     "0.25,0.5,1`); with the training worlds recorded with more strafing (`--train-mode-mix cruise=45,turn=20,"
     "stop=5,strafe=25,reverse=5`: 15,173 strafing pairs) it is 0.818 on the same held-out worlds (dx 0.952, dy "
-    "0.564, dyaw 0.937), but the shipped resampler recipe trained on that data gives 0.395 from its 8 tokens "
-    "(dx 0.405, dy -0.043, dyaw 0.823; an exploration run): the data alone does not carry dy into the tokens. The mean "
-    "target needs that data and a tokenizer objective that keeps motion. Tried after "
-    "shipping (8 tokens, an exploration script, not a preset): the resampler for 4000 steps with IDM weight 4 (2x the "
-    "steps, 4x the weight) on the same backbone and data: 0.428 (dx 0.443, dy -0.002, dyaw 0.843), no gain. Not "
-    "tried: exploration data with more strafing, training-time noise on the latents (which would also help int8).")
+    "0.564, dyaw 0.937). Whether the tokens follow is what `python -m plan8_models.diagnose resampler` "
+    "(the shipped resampler recipe on a chosen backbone, data mix, steps and IDM weight) measures. Not tried: "
+    "training-time noise on the latents (which would also help int8).")
 
 
 # What the int8 encoder shortfall was traced to (same date).
