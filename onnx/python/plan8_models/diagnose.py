@@ -7,12 +7,17 @@ pipeline; each runs in minutes on the 2-core machine):
   python -m plan8_models.diagnose idm-bound --train-fractions 0.25,0.5,1   # and its growth
                                                      # with the training data
   python -m plan8_models.diagnose idm-bound --train-mode-mix cruise=45,turn=20,stop=5,strafe=25,reverse=5
+  python -m plan8_models.diagnose idm-bottleneck --dims 48,96,256 [--pool flat,attention]
+                                                     # the same through a learned code of K
+                                                     # numbers per frame (8 tokens = 48)
   python -m plan8_models.diagnose int8-sensitivity   # per-MatMul int8 cost in same tokens
   python -m plan8_models.diagnose int8-sensitivity --model world-model [--keep-f32 head,ada]
   python -m plan8_models.diagnose resampler --backbone RUN/backbone_mae.pt --steps 2000 \
-      [--idm-weight 1] [--train-mode-mix ...]       # retrain the tokens' resampler, probe them
+      [--idm-weight 1] [--train-mode-mix ...] [--margin W] [--no-rounding]
+                                                    # retrain the tokens' resampler, probe
+                                                    # them, quantise it to int8
 
-Both read the shipped ONNX files (default onnx/models) and the simulator datasets of the
+All read the shipped ONNX files (default onnx/models) and the simulator datasets of the
 full preset (made on first use, training seeds only for training, held-out for scores).
 """
 
@@ -30,11 +35,12 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from . import data as simdata
-from . import export
-from .pipeline import (PRESETS, activation_matmuls, argmax_agreement, ort_session, run_encoder, run_wm,
-                       wm_eval_inputs)
-from .probe import r2
-from .train_tokenizer import latents_to_ids
+from . import export, fsq
+from .pipeline import (PRESETS, activation_matmuls, argmax_agreement, ort_session, quantize_encoder, run_encoder,
+                       run_wm, wm_eval_inputs)
+from .probe import idm_probe, idm_probe_codes, r2
+from .tokenizer import Backbone, TokenizerConfig
+from .train_tokenizer import TokenizerTrainConfig, encode, latents_to_ids, train_resampler
 from .world_model import WorldModelConfig
 
 
@@ -58,6 +64,11 @@ def features(enc_path, frames, batch=256):
                                for i in range(0, len(frames), batch)])
 
 
+def _dims(r2s):
+    """R^2 per action dim as "dx / dy / dyaw" with three decimals."""
+    return " / ".join(f"{v:.3f}" for v in r2s)
+
+
 def idm_bound(models, steps, fractions=(1.0,), mode_mix=None, log=print):
     """The IDM probe of the cards, but from the backbone's 64 patch tokens (each projected to
     16 dims, a learned map) instead of the N FSQ tokens: no bottleneck, same data split. With
@@ -78,23 +89,66 @@ def idm_bound(models, steps, fractions=(1.0,), mode_mix=None, log=print):
         held, train = _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps)
         strafe = float((np.abs(tr.actions[p_tr, 1]) > 1e-6).sum())
         log(f"IDM R^2 from backbone features, {len(p_tr)} training pairs ({strafe:.0f} strafing): held-out "
-            f"dx/dy/dyaw {held.round(3).tolist()} mean {held.mean():.3f}; training pairs {train.round(3).tolist()}")
+            f"dx/dy/dyaw {_dims(held)} mean {held.mean():.3f}; training pairs {_dims(train)}")
 
 
-def _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps):
+class PatchCode(nn.Module):
+    """The bound's per-frame code: each of the P patch tokens projected to 16 dims, flattened
+    (P x 16 numbers; the patch order keeps where each feature was)."""
+
+    def __init__(self, d, patches):
+        super().__init__()
+        self.proj = nn.Linear(d, 16)
+        self.width = patches * 16
+
+    def forward(self, f):
+        return self.proj(f).flatten(1)
+
+
+class Bottleneck(nn.Module):
+    """A per-frame code of `dims` bounded numbers (tanh, as FSQ bounds its latents) learned on
+    the patch tokens. "flat": the bound's code, then a Linear to `dims`. "attention": dims/6
+    learned queries, one cross-attention over the patch tokens and an MLP, 6 numbers each: the
+    resampler's shape, without rounding."""
+
+    def __init__(self, d, patches, dims, pool):
+        super().__init__()
+        self.pool, self.width = pool, dims
+        if pool == "flat":
+            self.code = nn.Sequential(PatchCode(d, patches), nn.Linear(patches * 16, dims))
+        else:
+            if dims % 6:
+                raise ValueError(f"attention pooling makes 6 numbers per query: {dims} is not a multiple of 6")
+            self.queries = nn.Parameter(torch.randn(1, dims // 6, d) * 0.02)
+            self.attn = nn.MultiheadAttention(d, 4, batch_first=True)
+            self.mlp = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, 2 * d), nn.GELU(), nn.Linear(2 * d, d))
+            self.out = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, 6))
+
+    def forward(self, f):
+        if self.pool == "flat":
+            return torch.tanh(self.code(f))
+        q = self.queries.expand(len(f), -1, -1)
+        x = self.attn(q, f, f, need_weights=False)[0] + q
+        return torch.tanh(self.out(x + self.mlp(x))).flatten(1)
+
+
+def _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps, make_code=None):
+    """Trains a per-frame code (`make_code()`, built after seeding; default the bound's
+    PatchCode) jointly with an IDM head of the cards' shape on the training pairs; returns R^2
+    per action dim on the held-out pairs and on (up to 8,192) training pairs."""
     a = tr.actions[p_tr]
     mean, std = a.mean(0), a.std(0) + 1e-6
     y = torch.from_numpy((a - mean) / std).float()
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    proj = nn.Linear(ftr.shape[-1], 16)
-    head = nn.Sequential(nn.Linear(2 * ftr.shape[1] * 16, 256), nn.GELU(), nn.Linear(256, 256), nn.GELU(),
+    code = PatchCode(ftr.shape[-1], ftr.shape[1]) if make_code is None else make_code()
+    head = nn.Sequential(nn.Linear(2 * code.width, 256), nn.GELU(), nn.Linear(256, 256), nn.GELU(),
                          nn.Linear(256, 3))
-    opt = torch.optim.AdamW(list(proj.parameters()) + list(head.parameters()), lr=1e-3, weight_decay=1e-4)
+    opt = torch.optim.AdamW(list(code.parameters()) + list(head.parameters()), lr=1e-3, weight_decay=1e-4)
 
     def net(f, i):
         x, z = (torch.from_numpy(f[j]).float() for j in (i, i + 1))
-        return head(torch.cat([proj(x).flatten(1), proj(z).flatten(1)], 1))
+        return head(torch.cat([code(x), code(z)], 1))
 
     for step in range(steps):
         for g in opt.param_groups:
@@ -109,6 +163,31 @@ def _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps):
         sub = p_tr[:8192]
         pred_tr = np.concatenate([net(ftr, sub[k:k + 1024]).numpy() for k in range(0, len(sub), 1024)])
     return r2(pred * std + mean, ho.actions[p_te]), r2(pred_tr * std + mean, tr.actions[sub])
+
+
+def idm_bottleneck(models, steps, dims, pools=("flat",), mode_mix=None, log=print):
+    """The IDM probe through a learned per-frame code of K bounded continuous numbers on the
+    frozen backbone's patch features, code and head trained for the IDM alone (no
+    reconstruction, no FSQ rounding). What a frame of K numbers learned this way carries;
+    8 FSQ tokens are 48 numbers, 16 tokens 96. `mode_mix` as in `idm_bound` (training worlds
+    only; the held-out worlds keep the default mix)."""
+    pre = PRESETS["full"]
+    tr = simdata.load(simdata.make_dataset(replace(pre.train, mode_mix=mode_mix)))
+    ho = simdata.load(simdata.make_dataset(pre.heldout))
+    t0 = time.time()
+    ftr, fho = features(models / "encoder_8tok.onnx", tr.frames), features(models / "encoder_8tok.onnx", ho.frames)
+    log(f"backbone features {ftr.shape} in {time.time() - t0:.0f} s")
+    for pool, k in ((pool, k) for pool in pools for k in dims):
+        if pool == "attention" and k % 6:
+            log(f"attention code of {k} numbers skipped: not a whole number of 6-number tokens")
+            continue
+        t0 = time.time()
+        held, train = _probe_features(ftr, fho, tr, ho, tr.windows(2), ho.windows(2), steps,
+                                      lambda: Bottleneck(ftr.shape[-1], ftr.shape[1], k, pool))
+        log(f"IDM R^2 through a learned {pool} code of {k} numbers per frame (training mix {mode_mix or 'default'}): "
+            f"held-out dx/dy/dyaw "
+            f"{_dims(held)} mean {held.mean():.3f}; training pairs {_dims(train)} "
+            f"mean {train.mean():.3f} ({time.time() - t0:.0f} s)")
 
 
 def _quantize_one(f32, calib, name, out):
@@ -162,44 +241,71 @@ def int8_sensitivity(models, tokens, model="encoder", keep_f32=(), log=print):
             log(f"{100 * score(p):6.2f} % {what} with only {name} in int8")
 
 
-def resampler(backbone, steps, idm_weight, mode_mix=None, log=print):
+def resampler(backbone, steps, idm_weight, mode_mix=None, margin=0.0, rounding=True, log=print):
     """Trains an 8-token resampler as the pipeline does (`train_resampler`, same seed and
     batch) on the frozen MAE backbone `backbone` (the `backbone_mae.pt` a pipeline run leaves
     in its --out folder; it is not shipped) with `steps` and `idm_weight`, optionally on
-    training worlds recorded with `mode_mix`, and scores its tokens with the cards' IDM probe
-    on the default-mix held-out worlds."""
-    from .tokenizer import Backbone, TokenizerConfig
-    from .probe import idm_probe
-    from .train_tokenizer import TokenizerTrainConfig, encode, train_resampler
+    training worlds recorded with `mode_mix`, with the FSQ-margin loss `margin`, or without
+    rounding (`rounding` False). Scores its tokens with the cards' IDM probe on the
+    default-mix held-out worlds (and, without rounding, its unrounded latents too), and
+    quantises its encoder with the shipped int8 recipe: same tokens as f32 on the held-out
+    frames."""
     pre = PRESETS["full"]
     tr = simdata.load(simdata.make_dataset(replace(pre.train, mode_mix=mode_mix)))
     ho = simdata.load(simdata.make_dataset(pre.heldout))
     cfg = replace(TokenizerConfig(**pre.tok_cfg), tokens=8)
     bb = Backbone(cfg)
     bb.load_state_dict(torch.load(str(backbone), map_location="cpu"))
-    tc = TokenizerTrainConfig(steps=steps, batch=64, idm_weight=idm_weight, log_every=500)
+    tc = TokenizerTrainConfig(steps=steps, batch=64, idm_weight=idm_weight, margin_weight=margin,
+                              rounding=rounding, log_every=500)
     tok, _ = train_resampler(cfg, tc, bb, tr, log)
-    ids_tr, ids_ho = latents_to_ids(encode(tok.encoder, tr.frames)), latents_to_ids(encode(tok.encoder, ho.frames))
+    lat_tr, lat_ho = encode(tok.encoder, tr.frames), encode(tok.encoder, ho.frames)
+    ids_tr, ids_ho = latents_to_ids(lat_tr), latents_to_ids(lat_ho)
+    what = (f"{steps} steps, IDM weight {idm_weight}, margin weight {margin}, "
+            f"{'rounded' if rounding else 'unrounded'} in training, training mix {mode_mix or 'default'}")
     r = idm_probe(ids_tr, tr, ids_ho, ho, steps=pre.probe_steps)
-    log(f"IDM R^2 from the 8 tokens of a resampler of {steps} steps, IDM weight {idm_weight}, training mix "
-        f"{mode_mix or 'default'}: dx {r['idm_r2_dx']:.3f} dy {r['idm_r2_dy']:.3f} dyaw {r['idm_r2_dyaw']:.3f} "
-        f"mean {r['idm_r2_mean']:.3f}")
+    log(f"IDM R^2 from the 8 tokens of a resampler of {what}: dx {r['idm_r2_dx']:.3f} dy {r['idm_r2_dy']:.3f} "
+        f"dyaw {r['idm_r2_dyaw']:.3f} mean {r['idm_r2_mean']:.3f}")
+    if not rounding:
+        unrounded = lambda z: (fsq.bound(torch.from_numpy(z)) / fsq.half_width(fsq.LEVELS, torch.zeros(1))).numpy()  # noqa: E731
+        r = idm_probe_codes(unrounded(lat_tr), tr, unrounded(lat_ho), ho, steps=pre.probe_steps)
+        log(f"IDM R^2 from its unrounded latents: dx {r['idm_r2_dx']:.3f} dy {r['idm_r2_dy']:.3f} "
+            f"dyaw {r['idm_r2_dyaw']:.3f} mean {r['idm_r2_mean']:.3f}")
+    b = fsq.bound(torch.from_numpy(lat_ho)).numpy()
+    off = np.abs(b - np.round(b))
+    with tempfile.TemporaryDirectory() as d:
+        f32, i8 = Path(d) / "encoder.onnx", Path(d) / "encoder_int8.onnx"
+        export.export_encoder(tok.encoder, f32, 8, cfg.levels)
+        quantize_encoder(f32, i8, tr)
+        same = float((latents_to_ids(run_encoder(i8, ho.frames)) == latents_to_ids(run_encoder(f32, ho.frames))).mean())
+    log(f"int8 encoder (shipped recipe): {100 * same:.1f} % same tokens as f32 on {len(ho.frames)} held-out frames; "
+        f"bounded latents lie {off.mean():.3f} from their level on average, {100 * (off > 0.4).mean():.1f} % "
+        f"within 0.1 of a boundary; {len(np.unique(ids_ho))} distinct held-out tokens")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
-    ap.add_argument("what", choices=["idm-bound", "int8-sensitivity", "resampler"])
+    ap.add_argument("what", choices=["idm-bound", "idm-bottleneck", "int8-sensitivity", "resampler"])
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
     ap.add_argument("--tokens", type=int, default=8, choices=[8, 16], help="int8-sensitivity: tokens per frame")
     ap.add_argument("--model", default="encoder", choices=["encoder", "world-model"],
                     help="int8-sensitivity: which model to scan")
     ap.add_argument("--keep-f32", help="int8-sensitivity: instead of one layer at a time, quantise every weight "
                     "MatMul except those whose names contain one of these comma-separated patterns, e.g. head,ada")
-    ap.add_argument("--steps", type=int, default=3000, help="idm-bound: probe training steps; resampler: its steps")
+    ap.add_argument("--steps", type=int, default=3000, help="idm-bound, idm-bottleneck: probe training steps; resampler: its steps")
     ap.add_argument("--idm-weight", type=float, default=1.0, help="resampler: weight of the auxiliary IDM loss")
+    ap.add_argument("--margin", type=float, default=0.0,
+                    help="resampler: weight of the loss pulling bounded latents to their FSQ levels (int8 robustness)")
+    ap.add_argument("--no-rounding", action="store_true",
+                    help="resampler: train on unrounded latents (what the resampler carries without the quantiser)")
     ap.add_argument("--backbone", help="resampler: the backbone_mae.pt of a pipeline run (its --out folder)")
-    ap.add_argument("--train-mode-mix", help="idm-bound, resampler: record the training worlds with this explorer mix "
+    ap.add_argument("--train-mode-mix", help="idm-bound, idm-bottleneck, resampler: record the training worlds with this explorer mix "
                     "(plan8-sim dataset --mode-mix), e.g. cruise=45,turn=20,stop=5,strafe=25,reverse=5")
+    ap.add_argument("--dims", default="48,96,256",
+                    help="idm-bottleneck: comma-separated code sizes in numbers per frame (8 tokens = 48)")
+    ap.add_argument("--pool", default="flat",
+                    help="idm-bottleneck: how the code is pooled from the patch tokens, flat or attention "
+                    "(6 numbers per learned query) or both, comma-separated")
     ap.add_argument("--train-fractions", default="1",
                     help="idm-bound: comma-separated shares of the training worlds to probe with, e.g. 0.25,0.5,1")
     args = ap.parse_args(argv)
@@ -211,11 +317,22 @@ def main(argv=None):
         if not all(0 < f <= 1 for f in fractions):
             raise SystemExit(f"--train-fractions: each share must lie in (0, 1], got {args.train_fractions}")
         idm_bound(Path(args.models), args.steps, fractions, args.train_mode_mix, log)
+    elif args.what == "idm-bottleneck":
+        dims = [int(k) for k in args.dims.split(",") if k.strip().isdigit()]
+        pools = args.pool.split(",")
+        if len(dims) != len(args.dims.split(",")) or not all(k > 0 for k in dims):
+            raise SystemExit(f"--dims: comma-separated positive sizes, got {args.dims}")
+        if not pools or not set(pools) <= {"flat", "attention"}:
+            raise SystemExit(f"--pool: flat, attention or flat,attention, got {args.pool}")
+        if pools == ["attention"] and any(k % 6 for k in dims):
+            raise SystemExit(f"--dims: attention pooling makes 6 numbers per query, got {args.dims}")
+        idm_bottleneck(Path(args.models), args.steps, dims, pools, args.train_mode_mix, log)
     elif args.what == "resampler":
         if not args.backbone or not Path(args.backbone).is_file():
             raise SystemExit("resampler: --backbone must name the backbone_mae.pt of a pipeline run "
                              "(python -m plan8_models.pipeline --preset full --out DIR leaves it in DIR)")
-        resampler(Path(args.backbone), args.steps, args.idm_weight, args.train_mode_mix, log)
+        resampler(Path(args.backbone), args.steps, args.idm_weight, args.train_mode_mix, args.margin,
+                  not args.no_rounding, log)
     else:
         keep = [k for k in (args.keep_f32 or "").split(",") if k]
         int8_sensitivity(Path(args.models), args.tokens, args.model, keep, log)

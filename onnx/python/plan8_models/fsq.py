@@ -46,6 +46,11 @@ def bound(z, levels=LEVELS):
     return torch.tanh(z + shift) * half_l - offset
 
 
+def half_width(levels, like):
+    """L // 2 per dim as a tensor beside `like`: bounded latents / half_width are codes."""
+    return _consts(levels, like)[3]
+
+
 def quantize(z, levels=LEVELS):
     """z [..., D] float -> normalised codes [..., D] in [-1, 1], straight-through gradient."""
     import torch

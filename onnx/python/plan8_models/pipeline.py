@@ -178,9 +178,15 @@ IDM_FINDINGS = (
     "pairs (1,683 / 3,405 / 6,505 of them strafing), dy reaches 0.011 / 0.093 / 0.313 (`--train-fractions "
     "0.25,0.5,1`); with the training worlds recorded with more strafing (`--train-mode-mix cruise=45,turn=20,"
     "stop=5,strafe=25,reverse=5`: 15,173 strafing pairs) it is 0.818 on the same held-out worlds (dx 0.952, dy "
-    "0.564, dyaw 0.937). Whether the tokens follow is what `python -m plan8_models.diagnose resampler` "
-    "(the shipped resampler recipe on a chosen backbone, data mix, steps and IDM weight) measures. Not tried: "
-    "training-time noise on the latents (which would also help int8).")
+    "0.564, dyaw 0.937). The limit is the frame's size, not this tokenizer's recipe: a code of 48 bounded numbers "
+    "per frame (as many as 8 tokens hold) learned on the same features for the IDM alone, with no reconstruction "
+    "and no rounding, reaches 0.409 (dx 0.429, dy -0.076, dyaw 0.875), 96 numbers 0.439, 256 numbers 0.567 "
+    "(`python -m plan8_models.diagnose idm-bottleneck`; pooled with attention as the resampler does, 48 numbers "
+    "0.460), while on their training pairs the flat codes score "
+    "0.723 / 0.819 / 0.932: compact codes learn the training worlds' motion, not motion in new worlds. dy stays "
+    "near or below 0 on held-out worlds below the bound's 1,024 numbers: a 0.08-0.2 m strafe turns a landmark 5 m away by "
+    "0.5-1.3 pixels of this 64-pixel, 90-degree camera, as a small yaw does. With dy at 0 the mean is at most "
+    "0.667: 0.8 from 8 tokens is out of reach for this camera and probe unless dy is recovered.")
 
 
 # What the int8 encoder shortfall was traced to (same date).
@@ -188,8 +194,10 @@ INT8_FINDINGS = (
     " Per layer (8 tokens, `python -m plan8_models.diagnose int8-sensitivity`): one int8 MatMul alone already costs "
     "0.9-4.7 % of the tokens (the patch embedding 9.6 %, the projection to the FSQ dims 6.9 %: both kept f32), so "
     "95 % leaves room for about four of the 32 weight MatMuls in int8; static per-tensor int8 cannot reach the bar on "
-    "FSQ tokens, where one latent crossing a boundary flips the token. Quantisation-aware training (noise on the "
-    "latents) is the next thing to try.")
+    "FSQ tokens, where one latent crossing a boundary flips the token. A loss pulling the bounded latents to their "
+    "FSQ levels buys agreement with tokens: retrained 1,500 steps with it (`python -m plan8_models.diagnose "
+    "resampler --steps 1500 --margin 0.1`, 8 tokens), 91.3 % with 2,663 distinct held-out tokens and IDM R^2 "
+    "0.398 (the shipped 8-token encoder: 88.7 %, 4,255, 0.418). Quantisation-aware training of weights and activations is what is left to try.")
 
 
 # What the int8 world-model shortfall was traced to (same date).
@@ -360,18 +368,24 @@ def activation_matmuls(path):
     return [n.name for n in m.graph.node if n.op_type == "MatMul" and not (set(n.input) & inits)]
 
 
+def quantize_encoder(enc_f32, enc_i8, tr):
+    """The shipped int8 encoder recipe: static QOperator int8, calibrated on 8 batches of 32
+    training frames. Left in f32: attention MatMuls, the patch embedding (first) and the
+    projection to the 6 FSQ dims (last): measured on the first cut, token agreement 84.5 % ->
+    90.2 % (per-channel weights gained ~2 points more but tract's support for per-axis
+    QLinearMatMul is unproven)."""
+    rng = np.random.default_rng(0)
+    calib = [{"image": tr.frames[rng.integers(0, len(tr.frames), 32)]} for _ in range(8)]
+    weights = [n for n in export.matmul_nodes(enc_f32) if n not in activation_matmuls(enc_f32)]
+    export.quantize_int8(enc_f32, enc_i8, calib, exclude=activation_matmuls(enc_f32) + [weights[0], weights[-1]])
+
+
 def quantize_and_check(N, m, out, tr, ho, ids_tr, ids_ho, wcfg, log=print):
     """int8 encoder and world model from the f32 exports, their agreement with f32 on held-out
     data, and onnxruntime call timings. Returns the held-out world-model evaluation inputs."""
     enc_f32, enc_i8 = out / f"encoder_{N}tok.onnx", out / f"encoder_{N}tok_int8.onnx"
     wm_f32, wm_i8 = out / f"world_model_{N}tok.onnx", out / f"world_model_{N}tok_int8.onnx"
-    rng = np.random.default_rng(0)
-    calib = [{"image": tr.frames[rng.integers(0, len(tr.frames), 32)]} for _ in range(8)]
-    # Left in f32: attention MatMuls, the patch embedding (first) and the projection to the
-    # 6 FSQ dims (last): measured on the first cut, token agreement 84.5 % -> 90.2 % (per-channel
-    # weights gained ~2 points more but tract's support for per-axis QLinearMatMul is unproven).
-    weights = [n for n in export.matmul_nodes(enc_f32) if n not in activation_matmuls(enc_f32)]
-    export.quantize_int8(enc_f32, enc_i8, calib, exclude=activation_matmuls(enc_f32) + [weights[0], weights[-1]])
+    quantize_encoder(enc_f32, enc_i8, tr)
     ids_f32 = latents_to_ids(run_encoder(enc_f32, ho.frames))
     ids_i8 = latents_to_ids(run_encoder(enc_i8, ho.frames))
     m["enc_int8_token_agreement"] = float((ids_i8 == ids_f32).mean())

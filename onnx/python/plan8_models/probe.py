@@ -18,10 +18,17 @@ def r2(pred, true):
 
 def idm_probe(train_ids, train_data, test_ids, test_data, steps=3000, batch=256, hidden=256, seed=0):
     """ids: token ids [F,N] aligned with data.frames. Returns R^2 per (dx, dy, dyaw) and mean."""
+    return idm_probe_codes(fsq.indices_to_codes(train_ids), train_data, fsq.indices_to_codes(test_ids), test_data,
+                           steps, batch, hidden, seed)
+
+
+def idm_probe_codes(train_codes, train_data, test_codes, test_data, steps=3000, batch=256, hidden=256, seed=0):
+    """The probe on codes [F,N,6] in [-1,1] (normalised FSQ codes, or unrounded bounded
+    latents / (L//2) for a diagnostic) aligned with data.frames."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    codes_tr = torch.from_numpy(fsq.indices_to_codes(train_ids))
-    codes_te = torch.from_numpy(fsq.indices_to_codes(test_ids))
+    codes_tr = torch.from_numpy(np.asarray(train_codes, np.float32))
+    codes_te = torch.from_numpy(np.asarray(test_codes, np.float32))
     p_tr, p_te = train_data.windows(2), test_data.windows(2)
     a_tr = train_data.actions[p_tr]
     mean, std = a_tr.mean(0), a_tr.std(0) + 1e-6

@@ -193,15 +193,26 @@ class Tokenizer(nn.Module):
         self.decoder = PixelDecoder(cfg)
         self.idm = IDMHead(cfg.tokens, len(cfg.levels), cfg.idm_hidden)
 
-    def loss(self, feats_a, feats_b, img_a, img_b, action_std, idm_weight):
-        """Reconstruction MSE of both frames + idm_weight * IDM MSE on standardised actions.
-        feats_* are the frozen backbone's patch tokens (precomputed once, the backbone never
-        changes), img_* the uint8 frames they came from."""
+    def loss(self, feats_a, feats_b, img_a, img_b, action_std, idm_weight, margin_weight=0.0, rounding=True):
+        """Reconstruction MSE of both frames + idm_weight * IDM MSE on standardised actions
+        (+ margin_weight * the mean squared distance of the bounded latents from their FSQ
+        levels, which keeps them away from the rounding boundaries). feats_* are the frozen
+        backbone's patch tokens (precomputed once, the backbone never changes), img_* the
+        uint8 frames they came from. `rounding` False trains on the unrounded bounded latents
+        (a diagnostic: what the resampler carries without the quantiser)."""
         B = img_a.shape[0]
         feats = torch.cat([feats_a, feats_b]).float()
-        codes = fsq.quantize(self.encoder.resampler(feats), self.cfg.levels)
+        z = self.encoder.resampler(feats)
+        if rounding:
+            codes = fsq.quantize(z, self.cfg.levels)
+        else:
+            codes = fsq.bound(z, self.cfg.levels) / fsq.half_width(self.cfg.levels, z)
         recon = self.decoder(codes)
         target = torch.cat([img_a, img_b]).float() / 255
         rec = F.mse_loss(recon, target)
         idm = F.mse_loss(self.idm(codes[:B], codes[B:]), action_std)
-        return rec + idm_weight * idm, rec, idm
+        total = rec + idm_weight * idm
+        if margin_weight > 0:
+            b = fsq.bound(z, self.cfg.levels)
+            total = total + margin_weight * ((b - torch.round(b).detach()) ** 2).mean()
+        return total, rec, idm

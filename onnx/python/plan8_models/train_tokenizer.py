@@ -24,6 +24,8 @@ class TokenizerTrainConfig:
     batch: int = 64       # frame pairs per step
     lr: float = 1e-3
     idm_weight: float = 1.0
+    margin_weight: float = 0.0   # pull the bounded latents to their FSQ levels (int8 robustness); 0 = off
+    rounding: bool = True        # False: train on unrounded latents (diagnose resampler --no-rounding)
     seed: int = 0
     log_every: int = 100
 
@@ -81,7 +83,7 @@ def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, da
         act = torch.from_numpy((data.actions[i] - a_mean) / a_std).float()
         loss, rec, idm = tok.loss(torch.from_numpy(feats[i]), torch.from_numpy(feats[i + 1]),
                                   torch.from_numpy(data.frames[i]), torch.from_numpy(data.frames[i + 1]),
-                                  act, tc.idm_weight)
+                                  act, tc.idm_weight, tc.margin_weight, tc.rounding)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

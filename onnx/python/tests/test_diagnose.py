@@ -1,0 +1,51 @@
+"""The diagnostics' learned bottleneck codes, and the resampler diagnostic end to end on the
+smoke preset's data (made by the smoke pipeline that runs before pytest; built on first use)."""
+
+import re
+from dataclasses import replace
+
+import pytest
+import torch
+
+from plan8_models import diagnose
+from plan8_models.diagnose import Bottleneck, PatchCode
+from plan8_models.tokenizer import Backbone, TokenizerConfig
+
+D, P = 32, 64
+
+
+@pytest.mark.parametrize("pool,dims", [("flat", 48), ("flat", 7), ("attention", 48), ("attention", 12)])
+def test_bottleneck_codes_have_the_asked_width_and_are_bounded(pool, dims):
+    torch.manual_seed(0)
+    code = Bottleneck(D, P, dims, pool)
+    out = code(torch.randn(5, P, D) * 10)
+    assert out.shape == (5, dims) and code.width == dims
+    assert out.abs().max() <= 1
+
+
+def test_attention_bottlenecks_refuse_sizes_that_are_not_whole_tokens():
+    with pytest.raises(ValueError, match="multiple of 6"):
+        Bottleneck(D, P, 50, "attention")
+
+
+def test_the_bounds_patch_code_keeps_every_patch():
+    code = PatchCode(D, P)
+    assert code(torch.randn(3, P, D)).shape == (3, code.width) == (3, P * 16)
+
+
+def test_the_resampler_diagnostic_trains_probes_and_quantises(tmp_path, monkeypatch):
+    smoke = diagnose.PRESETS["smoke"]
+    monkeypatch.setitem(diagnose.PRESETS, "full", smoke)  # tiny data, tiny backbone, 100 probe steps
+    torch.manual_seed(0)
+    backbone = tmp_path / "backbone_mae.pt"
+    torch.save(Backbone(replace(TokenizerConfig(**smoke.tok_cfg), tokens=8)).state_dict(), backbone)
+    lines = []
+    diagnose.resampler(backbone, steps=3, idm_weight=1.0, margin=0.1, rounding=False, log=lines.append)
+    text = "\n".join(lines)
+    assert "margin weight 0.1, unrounded in training" in text
+    for what in ("IDM R\\^2 from the 8 tokens", "IDM R\\^2 from its unrounded latents"):
+        r2 = re.search(what + r".* mean (-?[0-9.]+|nan)", text)
+        assert r2, text
+    same = float(re.search(r"int8 encoder \(shipped recipe\): ([0-9.]+) % same tokens", text).group(1))
+    assert 0 <= same <= 100
+    assert re.search(r"\b[1-9][0-9]* distinct held-out tokens", text)

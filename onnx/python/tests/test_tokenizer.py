@@ -1,0 +1,65 @@
+"""The tokenizer's training-loss options: the FSQ-margin term and unrounded training."""
+
+import torch
+
+from plan8_models import fsq
+from plan8_models.tokenizer import Tokenizer, TokenizerConfig
+
+CFG = TokenizerConfig(d=32, depth=1, heads=2, resampler_depth=1, tokens=8, dec_d=32, dec_depth=1, idm_hidden=32)
+
+
+def _batch(B=4):
+    g = torch.Generator().manual_seed(0)
+    feats = torch.randn(2, B, CFG.grid ** 2, CFG.d, generator=g)
+    imgs = torch.randint(0, 256, (2, B, 64, 64, 3), generator=g, dtype=torch.uint8)
+    return feats[0], feats[1], imgs[0], imgs[1], torch.randn(B, 3, generator=g)
+
+
+def test_the_margin_term_is_the_mean_squared_distance_of_the_bounded_latents_from_their_levels():
+    torch.manual_seed(0)
+    tok = Tokenizer(CFG)
+    fa, fb, ia, ib, act = _batch()
+    base, rec, idm = tok.loss(fa, fb, ia, ib, act, 1.0)
+    with_margin, rec2, idm2 = tok.loss(fa, fb, ia, ib, act, 1.0, margin_weight=3.0)
+    b = fsq.bound(tok.encoder.resampler(torch.cat([fa, fb])), CFG.levels)
+    expected = ((b - torch.round(b)) ** 2).mean()
+    assert 0 < expected.item() <= 0.25
+    assert torch.equal(rec, rec2) and torch.equal(idm, idm2)
+    assert torch.allclose(with_margin - base, 3.0 * expected, rtol=1e-5, atol=1e-7)
+
+
+def test_gradient_steps_on_the_margin_term_move_the_latents_towards_their_levels():
+    torch.manual_seed(0)
+    tok = Tokenizer(CFG)
+    fa, fb, ia, ib, act = _batch()
+    feats = torch.cat([fa, fb])
+
+    def off():
+        with torch.no_grad():
+            b = fsq.bound(tok.encoder.resampler(feats), CFG.levels)
+            return (b - torch.round(b)).abs().mean().item()
+
+    before = off()
+    opt = torch.optim.SGD(tok.encoder.resampler.parameters(), lr=0.5)
+    for _ in range(20):
+        total, rec, idm = tok.loss(fa, fb, ia, ib, act, 0.0, margin_weight=100.0)
+        opt.zero_grad()
+        (total - rec).backward()  # the margin term alone (idm weight 0)
+        opt.step()
+    assert off() < 0.7 * before, (before, off())
+
+
+def test_unrounded_training_feeds_the_heads_off_grid_codes():
+    torch.manual_seed(0)
+    tok = Tokenizer(CFG)
+    fa, fb, ia, ib, act = _batch()
+    seen = []
+    hook = tok.decoder.register_forward_pre_hook(lambda m, a: seen.append(a[0].detach()))
+    tok.loss(fa, fb, ia, ib, act, 1.0, rounding=False)
+    tok.loss(fa, fb, ia, ib, act, 1.0)
+    hook.remove()
+    half = torch.tensor([L // 2 for L in CFG.levels], dtype=torch.float32)
+    unrounded, rounded = (c * half for c in seen)
+    assert torch.equal(rounded, torch.round(rounded))
+    assert (unrounded - torch.round(unrounded)).abs().max() > 0.1
+    assert unrounded.abs().max() <= half.max()
