@@ -184,8 +184,9 @@ IDM_FINDINGS = (
     "(`python -m plan8_models.diagnose idm-bottleneck`; pooled with attention as the resampler does, 48 numbers "
     "0.460), while on their training pairs the flat codes score "
     "0.723 / 0.819 / 0.932: compact codes learn the training worlds' motion, not motion in new worlds. dy stays "
-    "near or below 0 on held-out worlds below the bound's 1,024 numbers: a 0.08-0.2 m strafe turns a landmark 5 m away by "
-    "0.5-1.3 pixels of this 64-pixel, 90-degree camera, as a small yaw does. With dy at 0 the mean is at most "
+    "near or below 0 on held-out worlds in all these codes (the bound's 1,024 numbers: 0.313), likely because a "
+    "0.08-0.2 m strafe turns a landmark 5 m away by 0.5-1.3 pixels of this 64-pixel, 90-degree camera, as a small "
+    "yaw does. With dy at 0 the mean is at most "
     "0.667: 0.8 from 8 tokens is out of reach for this camera and probe unless dy is recovered.")
 
 
