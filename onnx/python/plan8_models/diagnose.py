@@ -267,7 +267,8 @@ def resampler(backbone, steps, idm_weight, mode_mix=None, margin=0.0, rounding=T
     log(f"IDM R^2 from the 8 tokens of a resampler of {what}: dx {r['idm_r2_dx']:.3f} dy {r['idm_r2_dy']:.3f} "
         f"dyaw {r['idm_r2_dyaw']:.3f} mean {r['idm_r2_mean']:.3f}")
     if not rounding:
-        unrounded = lambda z: (fsq.bound(torch.from_numpy(z)) / fsq.half_width(fsq.LEVELS, torch.zeros(1))).numpy()  # noqa: E731
+        half = fsq.half_width(fsq.LEVELS, torch.zeros(1))
+        unrounded = lambda z: (fsq.bound(torch.from_numpy(z)) / half).numpy()  # noqa: E731
         r = idm_probe_codes(unrounded(lat_tr), tr, unrounded(lat_ho), ho, steps=pre.probe_steps)
         log(f"IDM R^2 from its unrounded latents: dx {r['idm_r2_dx']:.3f} dy {r['idm_r2_dy']:.3f} "
             f"dyaw {r['idm_r2_dyaw']:.3f} mean {r['idm_r2_mean']:.3f}")
@@ -292,14 +293,16 @@ def main(argv=None):
                     help="int8-sensitivity: which model to scan")
     ap.add_argument("--keep-f32", help="int8-sensitivity: instead of one layer at a time, quantise every weight "
                     "MatMul except those whose names contain one of these comma-separated patterns, e.g. head,ada")
-    ap.add_argument("--steps", type=int, default=3000, help="idm-bound, idm-bottleneck: probe training steps; resampler: its steps")
+    ap.add_argument("--steps", type=int, default=3000,
+                    help="idm-bound, idm-bottleneck: probe training steps; resampler: its steps")
     ap.add_argument("--idm-weight", type=float, default=1.0, help="resampler: weight of the auxiliary IDM loss")
     ap.add_argument("--margin", type=float, default=0.0,
                     help="resampler: weight of the loss pulling bounded latents to their FSQ levels (int8 robustness)")
     ap.add_argument("--no-rounding", action="store_true",
                     help="resampler: train on unrounded latents (what the resampler carries without the quantiser)")
     ap.add_argument("--backbone", help="resampler: the backbone_mae.pt of a pipeline run (its --out folder)")
-    ap.add_argument("--train-mode-mix", help="idm-bound, idm-bottleneck, resampler: record the training worlds with this explorer mix "
+    ap.add_argument("--train-mode-mix",
+                    help="idm-bound, idm-bottleneck, resampler: record the training worlds with this explorer mix "
                     "(plan8-sim dataset --mode-mix), e.g. cruise=45,turn=20,stop=5,strafe=25,reverse=5")
     ap.add_argument("--dims", default="48,96,256",
                     help="idm-bottleneck: comma-separated code sizes in numbers per frame (8 tokens = 48)")
