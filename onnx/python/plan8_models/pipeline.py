@@ -198,7 +198,8 @@ INT8_FINDINGS = (
     "FSQ tokens, where one latent crossing a boundary flips the token. A loss pulling the bounded latents to their "
     "FSQ levels buys agreement with tokens: retrained 1,500 steps with it (`python -m plan8_models.diagnose "
     "resampler --steps 1500 --margin 0.1`, 8 tokens), 91.3 % with 2,663 distinct held-out tokens and IDM R^2 "
-    "0.398 (the shipped 8-token encoder: 88.7 %, 4,255, 0.418). Quantisation-aware training of weights and "
+    "0.398; without it (`--margin 0`) 89.0 %, 3,222, 0.404; the shipped 8-token encoder (2,000 steps) 88.7 %, "
+    "4,255, 0.418. Quantisation-aware training of weights and "
     "activations is what is left to try.")
 
 
