@@ -12,6 +12,9 @@ pipeline; each runs in minutes on the 2-core machine):
                                                      # numbers per frame (8 tokens = 48)
   python -m plan8_models.diagnose int8-sensitivity   # per-MatMul int8 cost in same tokens
   python -m plan8_models.diagnose int8-sensitivity --model world-model [--keep-f32 head,ada]
+  python -m plan8_models.diagnose int8-margins       # where the shipped int8 files disagree
+                                                     # with f32: by FSQ-boundary distance
+                                                     # (encoder), by confidence (world model)
   python -m plan8_models.diagnose resampler --backbone RUN/backbone_mae.pt --steps 2000 \
       [--idm-weight 1] [--train-mode-mix ...] [--margin W] [--no-rounding]
                                                     # retrain the tokens' resampler, probe
@@ -41,7 +44,7 @@ from .pipeline import (PRESETS, activation_matmuls, argmax_agreement, ort_sessio
 from .probe import idm_probe, idm_probe_codes, r2
 from .tokenizer import Backbone, TokenizerConfig
 from .train_tokenizer import TokenizerTrainConfig, encode, latents_to_ids, train_resampler
-from .world_model import WorldModelConfig
+from .world_model import WorldModelConfig, argmax_ids
 
 
 def backbone_output(enc_path):
@@ -241,6 +244,47 @@ def int8_sensitivity(models, tokens, model="encoder", keep_f32=(), log=print):
             log(f"{100 * score(p):6.2f} % {what} with only {name} in int8")
 
 
+def _binned(log, what, key, same, edges):
+    """One line per bin of `key`: its share of the items and the int8 agreement inside it."""
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        inside = (key >= lo) & (key < hi)
+        agree = f"{100 * same[inside].mean():5.1f} %" if inside.any() else "    -  "
+        log(f"  {what} in [{lo:.2f}, {hi:.2f}): {100 * inside.mean():5.1f} % of them, int8 agrees on {agree}")
+
+
+def int8_margins(models, tokens, log=print):
+    """Where the shipped int8 files disagree with f32, binned by how close the f32 answer is to
+    changing. Encoder: held-out tokens by the f32 latents' smallest distance to an FSQ boundary
+    (0.5 - |b - round(b)| over the 6 dims, in level units). World model: masked positions of the
+    cards' 960 held-out MaskGIT-like windows by the f32 model's probability of its greedy token
+    (the product of the 6 per-dimension maxima of the factorized head's softmaxes)."""
+    ho = simdata.load(simdata.make_dataset(PRESETS["full"].heldout))
+    enc, enc8 = models / f"encoder_{tokens}tok.onnx", models / f"encoder_{tokens}tok_int8.onnx"
+    z32 = run_encoder(enc, ho.frames)
+    ids32, ids8 = latents_to_ids(z32), latents_to_ids(run_encoder(enc8, ho.frames))
+    b = fsq.bound(torch.from_numpy(z32)).numpy()
+    gap = (0.5 - np.abs(b - np.round(b))).min(-1)
+    same = ids32 == ids8
+    log(f"encoder, {same.size} held-out tokens: int8 same token {100 * same.mean():.1f} %; "
+        f"by the f32 latents' distance to the nearest FSQ boundary:")
+    _binned(log, "distance", gap.ravel(), same.ravel(), [0, 0.01, 0.02, 0.05, 0.1, 0.5001])
+    wm = models / f"world_model_{tokens}tok.onnx"
+    wcfg = WorldModelConfig(**torch.load(str(models / f"world_model_{tokens}tok.pt"), map_location="cpu",
+                                         weights_only=False)["config"])
+    if wcfg.head != "factorized":
+        log("world model: not a factorized head; skipped")
+        return
+    ev = wm_eval_inputs(ids32, ho, wcfg, 960, seed=2)
+    l32, l8 = run_wm(wm, *ev[:3]), run_wm(models / f"world_model_{tokens}tok_int8.onnx", *ev[:3])
+    cut = np.cumsum(wcfg.levels)[:-1]
+    p_token = np.prod([torch.softmax(torch.from_numpy(p), -1).amax(-1).numpy() for p in np.split(l32, cut, -1)], 0)
+    same = (argmax_ids(torch.from_numpy(l32), wcfg) == argmax_ids(torch.from_numpy(l8), wcfg)).numpy()
+    mask = ev[3]
+    log(f"world model, {int(mask.sum())} masked positions: int8 same greedy token {100 * same[mask].mean():.1f} %; "
+        f"by the f32 model's probability of its greedy token:")
+    _binned(log, "probability", p_token[mask], same[mask], [0, 0.1, 0.25, 0.5, 0.75, 1.0001])
+
+
 def resampler(backbone, steps, idm_weight, mode_mix=None, margin=0.0, rounding=True, log=print):
     """Trains an 8-token resampler as the pipeline does (`train_resampler`, same seed and
     batch) on the frozen MAE backbone `backbone` (the `backbone_mae.pt` a pipeline run leaves
@@ -286,9 +330,9 @@ def resampler(backbone, steps, idm_weight, mode_mix=None, margin=0.0, rounding=T
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
-    ap.add_argument("what", choices=["idm-bound", "idm-bottleneck", "int8-sensitivity", "resampler"])
+    ap.add_argument("what", choices=["idm-bound", "idm-bottleneck", "int8-sensitivity", "int8-margins", "resampler"])
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
-    ap.add_argument("--tokens", type=int, default=8, choices=[8, 16], help="int8-sensitivity: tokens per frame")
+    ap.add_argument("--tokens", type=int, default=8, choices=[8, 16], help="int8-sensitivity, int8-margins: tokens per frame")
     ap.add_argument("--model", default="encoder", choices=["encoder", "world-model"],
                     help="int8-sensitivity: which model to scan")
     ap.add_argument("--keep-f32", help="int8-sensitivity: instead of one layer at a time, quantise every weight "
@@ -336,6 +380,8 @@ def main(argv=None):
                              "(python -m plan8_models.pipeline --preset full --out DIR leaves it in DIR)")
         resampler(Path(args.backbone), args.steps, args.idm_weight, args.train_mode_mix, args.margin,
                   not args.no_rounding, log)
+    elif args.what == "int8-margins":
+        int8_margins(Path(args.models), args.tokens, log)
     else:
         keep = [k for k in (args.keep_f32 or "").split(",") if k]
         int8_sensitivity(Path(args.models), args.tokens, args.model, keep, log)

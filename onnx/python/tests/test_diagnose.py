@@ -49,3 +49,22 @@ def test_the_resampler_diagnostic_trains_probes_and_quantises(tmp_path, monkeypa
     same = float(re.search(r"int8 encoder \(shipped recipe\): ([0-9.]+) % same tokens", text).group(1))
     assert 0 <= same <= 100
     assert re.search(r"\b[1-9][0-9]* distinct held-out tokens", text)
+
+
+def test_int8_margins_bins_cover_every_item_and_add_up(monkeypatch):
+    """On the shipped files and the smoke preset's held-out worlds: each model's bins hold all of
+    its items, and their agreements, weighted by their shares, give the overall agreement."""
+    monkeypatch.setitem(diagnose.PRESETS, "full", diagnose.PRESETS["smoke"])
+    lines = []
+    diagnose.int8_margins(diagnose.simdata.repo_root() / "onnx" / "models", 8, log=lines.append)
+    heads = [i for i, s in enumerate(lines) if not s.startswith("  ")]
+    assert [lines[i].split(",")[0] for i in heads] == ["encoder", "world model"], lines
+    for start, end in zip(heads, heads[1:] + [len(lines)]):
+        overall = float(re.search(r"int8 same (?:greedy )?token ([0-9.]+) %", lines[start]).group(1))
+        bins = [re.search(r": +([0-9.]+) % of them, int8 agrees on +([0-9.]+|-) ", s + " ").groups()
+                for s in lines[start + 1:end]]
+        assert len(bins) == 5
+        share = sum(float(s) for s, _ in bins)
+        assert abs(share - 100) < 0.3, lines
+        weighted = sum(float(s) * float(a) for s, a in bins if a != "-") / 100
+        assert abs(weighted - overall) < 0.3, lines
