@@ -199,8 +199,11 @@ INT8_FINDINGS = (
     "FSQ levels buys agreement with tokens: retrained 1,500 steps with it (`python -m plan8_models.diagnose "
     "resampler --steps 1500 --margin 0.1`, 8 tokens), 91.3 % with 2,663 distinct held-out tokens and IDM R^2 "
     "0.398; without it (`--margin 0`) 89.0 %, 3,222, 0.404; the shipped 8-token encoder (2,000 steps) 88.7 %, "
-    "4,255, 0.418. Quantisation-aware training of weights and "
-    "activations is what is left to try.")
+    "4,255, 0.418. Where the flips are (8 tokens, `python -m plan8_models.diagnose int8-margins`): 47.3 % of the "
+    "f32 tokens have a latent within 0.1 level of an FSQ boundary, and int8 keeps 50.9 % of those within 0.01; tokens with every "
+    "latent 0.1 or more from a boundary agree on 98.1 %. Quantisation-aware distillation of an int8 student "
+    "(simulated onnxruntime int8 in training, `python -m plan8_models.qat encoder --steps 1500 --margin 0.1 --lr "
+    "1e-5`) reaches 89.2 %, 0.5 points over the shipped 8-token file; not shipped.")
 
 
 # What the int8 world-model shortfall was traced to (same date).
@@ -209,7 +212,10 @@ WM_INT8_FINDINGS = (
     "int8 costs 19 points (81.0 % same greedy tokens), each AdaLN modulation 7-10, every other weight MatMul 0.6-4. "
     "Kept f32 in combination (`--keep-f32 head`, `head,ada`, `head,ada,mlp`, `act,ada,head,mlp`): 85.4 %, 90.5 %, "
     "94.1 %, and 95.1 % with only the 8 attention projections in int8, at the bar but hardly an int8 model; not "
-    "shipped (the int8 tables would all need rerunning).")
+    "shipped (the int8 tables would all need rerunning). Where the flips are (8 tokens, `python -m "
+    "plan8_models.diagnose int8-margins`): 68.6 % of the masked positions have an f32 greedy token of probability below 0.25, and int8 "
+    "agrees on 64.1-76.4 % of them; where f32 is at least 50 % sure (8.6 %), on 99.7-100 %: the flips are the f32 "
+    "model's own near-ties.")
 
 
 def card_encoder(N, pre, m, files):
@@ -557,6 +563,22 @@ def requantize(preset: Preset, out: Path, fixtures: Path | None, log=print):
         finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log)
 
 
+def rewrite_cards(preset, out, log=print):
+    """The model cards of `out` again from its metrics json and world-model checkpoints; the
+    same text `finish` writes, with no number measured anew."""
+    for N in preset.variants:
+        mpath, ckpt = out / f"metrics_{N}tok.json", out / f"world_model_{N}tok.pt"
+        if not mpath.is_file() or not ckpt.is_file():
+            raise SystemExit(f"--cards-only: {out} lacks {mpath.name} or {ckpt.name}; run the pipeline first")
+        m = json.loads(mpath.read_text())
+        wcfg = WorldModelConfig(**torch.load(str(ckpt), map_location="cpu", weights_only=False)["config"])
+        files_e = [f"encoder_{N}tok.onnx", f"encoder_{N}tok_int8.onnx"]
+        files_w = [f"world_model_{N}tok.onnx", f"world_model_{N}tok_int8.onnx", f"world_model_{N}tok.pt"]
+        (out / f"encoder_{N}tok.md").write_text(card_encoder(N, preset, m, files_e))
+        (out / f"world_model_{N}tok.md").write_text(card_wm(N, preset, m, files_w, wcfg))
+        log(f"  rewrote encoder_{N}tok.md and world_model_{N}tok.md from {mpath.name}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="train, export, quantise and check plan8's models")
     ap.add_argument("--preset", choices=sorted(PRESETS), default="full")
@@ -565,6 +587,9 @@ def main(argv=None):
     ap.add_argument("--fixtures", help="also write Rust parity fixtures here")
     ap.add_argument("--requantize", action="store_true",
                     help="no training: redo int8, checks, fixtures and cards from the f32 models in --out")
+    ap.add_argument("--cards-only", action="store_true",
+                    help="no training, no measuring: rewrite the model cards in --out from its metrics_<N>tok.json "
+                    "(after a change to the cards' text)")
     ap.add_argument("--world-model-only", action="store_true",
                     help="no tokenizer training: train the world models anew on the encoders in --out")
     ap.add_argument("--wm-cfg", help="world-model config override, e.g. d=32,heads=2,depth=2")
@@ -577,6 +602,8 @@ def main(argv=None):
     log = lambda s: print(s, flush=True)  # noqa: E731
     if args.requantize:
         return requantize(preset, out, fx, log)
+    if args.cards_only:
+        return rewrite_cards(preset, out, log)
     if args.world_model_only:
         wm_cfg = None
         if args.wm_cfg:

@@ -56,3 +56,18 @@ def test_diagnose_cuts_the_encoder_at_the_frozen_backbone():
     # a different pair of frames gives different features (the cut is not at a constant)
     g = features(MODELS / "encoder_8tok.onnx", np.load(FIX / "encoder_image.npy")[2:4])
     assert np.abs(f.astype(np.float32) - g.astype(np.float32)).max() > 0.1
+
+
+def test_shipped_cards_are_what_the_pipeline_writes_from_their_metrics(tmp_path):
+    """The cards' text lives in pipeline.py (findings included): the committed cards must be
+    what `pipeline --cards-only` writes from the committed metrics, so neither drifts alone."""
+    import shutil
+
+    from plan8_models.pipeline import PRESETS, rewrite_cards
+    for f in list(MODELS.glob("metrics_*tok.json")) + list(MODELS.glob("world_model_*tok.pt")):
+        shutil.copy(f, tmp_path / f.name)
+    rewrite_cards(PRESETS["full"], tmp_path, log=lambda s: None)
+    cards = sorted(p.name for p in MODELS.glob("*tok.md"))
+    assert cards == sorted(p.name for p in tmp_path.glob("*tok.md")) and len(cards) == 4
+    for name in cards:
+        assert (tmp_path / name).read_text() == (MODELS / name).read_text(), name
