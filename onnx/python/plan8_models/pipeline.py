@@ -377,14 +377,19 @@ def activation_matmuls(path):
     return [n.name for n in m.graph.node if n.op_type == "MatMul" and not (set(n.input) & inits)]
 
 
+def encoder_calibration(tr):
+    """The int8 encoder's calibration batches: 8 x 32 training frames, drawn with seed 0."""
+    rng = np.random.default_rng(0)
+    return [{"image": tr.frames[rng.integers(0, len(tr.frames), 32)]} for _ in range(8)]
+
+
 def quantize_encoder(enc_f32, enc_i8, tr):
     """The shipped int8 encoder recipe: static QOperator int8, calibrated on 8 batches of 32
     training frames. Left in f32: attention MatMuls, the patch embedding (first) and the
     projection to the 6 FSQ dims (last): measured on the first cut, token agreement 84.5 % ->
     90.2 % (per-channel weights gained ~2 points more but tract's support for per-axis
     QLinearMatMul is unproven)."""
-    rng = np.random.default_rng(0)
-    calib = [{"image": tr.frames[rng.integers(0, len(tr.frames), 32)]} for _ in range(8)]
+    calib = encoder_calibration(tr)
     weights = [n for n in export.matmul_nodes(enc_f32) if n not in activation_matmuls(enc_f32)]
     export.quantize_int8(enc_f32, enc_i8, calib, exclude=activation_matmuls(enc_f32) + [weights[0], weights[-1]])
 

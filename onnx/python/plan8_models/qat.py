@@ -108,7 +108,8 @@ def _int8_forward(self, x):
 def simulated_int8(enc):
     """Inside: `enc`'s quantised `Linear`s run simulated int8 (instance-level forward, so the
     state dict and the export are untouched). Yields a function that recalibrates their MinMax
-    ranges on a list of image batches, as onnxruntime's calibrator does on the f32 graph."""
+    ranges on a list of image batches, as onnxruntime's calibrator does on the f32 graph; call
+    it before the first simulated forward (the ranges start empty)."""
     lins = [m for _, m in quantised_linears(enc)]
     for m in lins:
         m.forward = types.MethodType(_int8_forward, m)
@@ -137,9 +138,9 @@ def simulated_int8(enc):
 
 
 def calibration_frames(tr):
-    """The shipped recipe's calibration batches (pipeline.quantize_encoder): 8 x 32 training frames."""
-    rng = np.random.default_rng(0)
-    return [tr.frames[rng.integers(0, len(tr.frames), 32)] for _ in range(8)]
+    """The shipped recipe's calibration batches (`pipeline.encoder_calibration`) as image arrays."""
+    from .pipeline import encoder_calibration
+    return [c["image"] for c in encoder_calibration(tr)]
 
 
 def cell_target(b_t, margin):
