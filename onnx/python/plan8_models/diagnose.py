@@ -40,11 +40,11 @@ import torch.nn.functional as F
 from . import data as simdata
 from . import export, fsq
 from .pipeline import (PRESETS, activation_matmuls, argmax_agreement, ort_session, quantize_encoder, run_encoder,
-                       run_wm, wm_eval_inputs)
+                       run_wm, wm_config, wm_eval_inputs)
 from .probe import idm_probe, idm_probe_codes, r2
 from .tokenizer import Backbone, TokenizerConfig
 from .train_tokenizer import TokenizerTrainConfig, encode, latents_to_ids, train_resampler
-from .world_model import WorldModelConfig, argmax_ids
+from .world_model import argmax_ids
 
 
 def backbone_output(enc_path):
@@ -218,8 +218,7 @@ def int8_sensitivity(models, tokens, model="encoder", keep_f32=(), log=print):
         score = lambda p: (latents_to_ids(run_encoder(p, test)) == ref).mean()  # noqa: E731
         what = "same tokens"
     else:
-        wcfg = WorldModelConfig(**torch.load(str(models / f"world_model_{tokens}tok.pt"), map_location="cpu",
-                                             weights_only=False)["config"])
+        wcfg = wm_config(models / f"world_model_{tokens}tok.pt")
         n = int(tr.start[100])  # the first 50 worlds x 2 trajectories
         sub = simdata.Trajectories(tr.frames[:n], tr.poses[:n], tr.actions[:n], tr.start[:100], tr.length[:100])
         ev = wm_eval_inputs(latents_to_ids(run_encoder(enc, ho.frames)), ho, wcfg, 960, seed=2)
@@ -269,8 +268,7 @@ def int8_margins(models, tokens, log=print):
         f"by the f32 latents' distance to the nearest FSQ boundary:")
     _binned(log, "distance", gap.ravel(), same.ravel(), [0, 0.01, 0.02, 0.05, 0.1, 0.5001])
     wm = models / f"world_model_{tokens}tok.onnx"
-    wcfg = WorldModelConfig(**torch.load(str(models / f"world_model_{tokens}tok.pt"), map_location="cpu",
-                                         weights_only=False)["config"])
+    wcfg = wm_config(models / f"world_model_{tokens}tok.pt")
     if wcfg.head != "factorized":
         log("world model: not a factorized head; skipped")
         return
@@ -330,9 +328,11 @@ def resampler(backbone, steps, idm_weight, mode_mix=None, margin=0.0, rounding=T
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
-    ap.add_argument("what", choices=["idm-bound", "idm-bottleneck", "int8-sensitivity", "int8-margins", "resampler"])
+    ap.add_argument("what", choices=["idm-bound", "idm-bottleneck", "int8-sensitivity", "int8-margins",
+                                     "resampler"])
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
-    ap.add_argument("--tokens", type=int, default=8, choices=[8, 16], help="int8-sensitivity, int8-margins: tokens per frame")
+    ap.add_argument("--tokens", type=int, default=8, choices=[8, 16],
+                    help="int8-sensitivity, int8-margins: tokens per frame")
     ap.add_argument("--model", default="encoder", choices=["encoder", "world-model"],
                     help="int8-sensitivity: which model to scan")
     ap.add_argument("--keep-f32", help="int8-sensitivity: instead of one layer at a time, quantise every weight "

@@ -200,8 +200,8 @@ INT8_FINDINGS = (
     "resampler --steps 1500 --margin 0.1`, 8 tokens), 91.3 % with 2,663 distinct held-out tokens and IDM R^2 "
     "0.398; without it (`--margin 0`) 89.0 %, 3,222, 0.404; the shipped 8-token encoder (2,000 steps) 88.7 %, "
     "4,255, 0.418. Where the flips are (8 tokens, `python -m plan8_models.diagnose int8-margins`): 47.3 % of the "
-    "f32 tokens have a latent within 0.1 level of an FSQ boundary, and int8 keeps 50.9 % of those within 0.01; tokens with every "
-    "latent 0.1 or more from a boundary agree on 98.1 %. Quantisation-aware distillation of an int8 student "
+    "f32 tokens have a latent within 0.1 level of an FSQ boundary, and int8 keeps 50.9 % of those within 0.01; "
+    "tokens with every latent 0.1 or more from a boundary agree on 98.1 %. Quantisation-aware distillation of an int8 student "
     "(simulated onnxruntime int8 in training, `python -m plan8_models.qat encoder --steps 1500 --margin 0.1 --lr "
     "1e-5`) reaches 89.2 %, 0.5 points over the shipped 8-token file; not shipped.")
 
@@ -213,8 +213,8 @@ WM_INT8_FINDINGS = (
     "Kept f32 in combination (`--keep-f32 head`, `head,ada`, `head,ada,mlp`, `act,ada,head,mlp`): 85.4 %, 90.5 %, "
     "94.1 %, and 95.1 % with only the 8 attention projections in int8, at the bar but hardly an int8 model; not "
     "shipped (the int8 tables would all need rerunning). Where the flips are (8 tokens, `python -m "
-    "plan8_models.diagnose int8-margins`): 68.6 % of the masked positions have an f32 greedy token of probability below 0.25, and int8 "
-    "agrees on 64.1-76.4 % of them; where f32 is at least 50 % sure (8.6 %), on 99.7-100 %: the flips are the f32 "
+    "plan8_models.diagnose int8-margins`): 68.6 % of the masked positions have an f32 greedy token of probability "
+    "below 0.25, and int8 agrees on 64.1-76.4 % of them; where f32 is at least 50 % sure (8.6 %), on 99.7-100 %: the flips are the f32 "
     "model's own near-ties.")
 
 
@@ -447,11 +447,8 @@ def finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log=pr
     if (preset.joint_steps or fixtures is not None) and N == preset.variants[0]:
         m["joint_parity_max_abs"] = joint_tiny(ids_tr, tr, ev, m["tokenizer_id"], wcfg.levels, N,
                                                max(preset.joint_steps, 10), out, fixtures, log)
-    files_e = [f"encoder_{N}tok.onnx", f"encoder_{N}tok_int8.onnx"]
-    files_w = [f"world_model_{N}tok.onnx", f"world_model_{N}tok_int8.onnx", f"world_model_{N}tok.pt"]
-    m["file_bytes"] = {f: (out / f).stat().st_size for f in files_e + files_w}
-    (out / f"encoder_{N}tok.md").write_text(card_encoder(N, preset, m, files_e))
-    (out / f"world_model_{N}tok.md").write_text(card_wm(N, preset, m, files_w, wcfg))
+    m["file_bytes"] = {f: (out / f).stat().st_size for f in sum(card_files(N), [])}
+    write_cards(preset, N, m, out, wcfg)
     (out / f"metrics_{N}tok.json").write_text(json.dumps(m, indent=1))
 
 
@@ -560,12 +557,29 @@ def requantize(preset: Preset, out: Path, fixtures: Path | None, log=print):
     ho = simdata.load(simdata.make_dataset(preset.heldout))
     for N in preset.variants:
         m = json.loads((out / f"metrics_{N}tok.json").read_text())
-        ck = torch.load(str(out / f"world_model_{N}tok.pt"), map_location="cpu", weights_only=False)
-        wcfg = WorldModelConfig(**ck["config"])
+        wcfg = wm_config(out / f"world_model_{N}tok.pt")
         enc = out / f"encoder_{N}tok.onnx"
         ids_tr, ids_ho = latents_to_ids(run_encoder(enc, tr.frames)), latents_to_ids(run_encoder(enc, ho.frames))
         ev = quantize_and_check(N, m, out, tr, ho, ids_tr, ids_ho, wcfg, log)
         finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log)
+
+
+def wm_config(ckpt):
+    """The `WorldModelConfig` saved in a world-model checkpoint (`world_model_<N>tok.pt`)."""
+    return WorldModelConfig(**torch.load(str(ckpt), map_location="cpu", weights_only=False)["config"])
+
+
+def card_files(N):
+    """The files the encoder card and the world-model card of the N-token models describe."""
+    return ([f"encoder_{N}tok.onnx", f"encoder_{N}tok_int8.onnx"],
+            [f"world_model_{N}tok.onnx", f"world_model_{N}tok_int8.onnx", f"world_model_{N}tok.pt"])
+
+
+def write_cards(preset, N, m, out, wcfg):
+    """encoder_<N>tok.md and world_model_<N>tok.md in `out` from the metrics `m`."""
+    files_e, files_w = card_files(N)
+    (out / f"encoder_{N}tok.md").write_text(card_encoder(N, preset, m, files_e))
+    (out / f"world_model_{N}tok.md").write_text(card_wm(N, preset, m, files_w, wcfg))
 
 
 def rewrite_cards(preset, out, log=print):
@@ -575,12 +589,7 @@ def rewrite_cards(preset, out, log=print):
         mpath, ckpt = out / f"metrics_{N}tok.json", out / f"world_model_{N}tok.pt"
         if not mpath.is_file() or not ckpt.is_file():
             raise SystemExit(f"--cards-only: {out} lacks {mpath.name} or {ckpt.name}; run the pipeline first")
-        m = json.loads(mpath.read_text())
-        wcfg = WorldModelConfig(**torch.load(str(ckpt), map_location="cpu", weights_only=False)["config"])
-        files_e = [f"encoder_{N}tok.onnx", f"encoder_{N}tok_int8.onnx"]
-        files_w = [f"world_model_{N}tok.onnx", f"world_model_{N}tok_int8.onnx", f"world_model_{N}tok.pt"]
-        (out / f"encoder_{N}tok.md").write_text(card_encoder(N, preset, m, files_e))
-        (out / f"world_model_{N}tok.md").write_text(card_wm(N, preset, m, files_w, wcfg))
+        write_cards(preset, N, json.loads(mpath.read_text()), out, wm_config(ckpt))
         log(f"  rewrote encoder_{N}tok.md and world_model_{N}tok.md from {mpath.name}")
 
 

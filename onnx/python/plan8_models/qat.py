@@ -41,6 +41,7 @@ from onnx import numpy_helper
 from . import data as simdata
 from . import export, fsq
 from .layers import Linear
+from .pipeline import PRESETS, encoder_calibration, quantize_encoder, run_encoder
 from .tokenizer import Encoder, TokenizerConfig
 from .train_tokenizer import encode, latents_to_ids
 
@@ -139,7 +140,6 @@ def simulated_int8(enc):
 
 def calibration_frames(tr):
     """The shipped recipe's calibration batches (`pipeline.encoder_calibration`) as image arrays."""
-    from .pipeline import encoder_calibration
     return [c["image"] for c in encoder_calibration(tr)]
 
 
@@ -183,7 +183,6 @@ def distill(teacher, tr, steps, margin, lr=1e-5, batch=64, seed=0, recalibrate_e
 def export_int8_student(student, teacher_f32, out, tr):
     """Exports the student's f32 graph, quantises it with the shipped recipe to `out`, and gives
     `out` the teacher's metadata (tokenizer id included): it emits the teacher's tokens."""
-    from .pipeline import quantize_encoder
     with tempfile.TemporaryDirectory() as d:
         f32 = Path(d) / "student.onnx"
         export.export_encoder(student, f32, student.cfg.tokens, student.cfg.levels)
@@ -196,7 +195,6 @@ def export_int8_student(student, teacher_f32, out, tr):
 
 
 def main(argv=None):
-    from .pipeline import PRESETS, run_encoder
     ap = argparse.ArgumentParser(description="quantisation-aware distillation of the int8 encoder "
                                  "(the f32 encoder unchanged; see the module docstring)")
     ap.add_argument("what", choices=["encoder"])
