@@ -20,8 +20,22 @@ pub enum LatentCost {
 }
 
 impl LatentCost {
-    /// Distance between two decoded code vectors of equal length.
-    pub fn code_distance(self, a: &[f32], b: &[f32]) -> f32 {
+    /// Distance between two decoded code vectors of equal length. Vectors of different lengths
+    /// are refused with [`FsqError::LengthMismatch`] (`expected` is `a.len()`, `found` is
+    /// `b.len()`); two empty vectors are at distance 0.
+    pub fn code_distance(self, a: &[f32], b: &[f32]) -> Result<f32, FsqError> {
+        if a.len() != b.len() {
+            return Err(FsqError::LengthMismatch {
+                expected: a.len(),
+                found: b.len(),
+            });
+        }
+        Ok(self.code_distance_same_len(a, b))
+    }
+
+    /// [`LatentCost::code_distance`] for slices the caller built with equal lengths (the hot
+    /// path of the cost); unequal lengths would be truncated to the shorter one.
+    fn code_distance_same_len(self, a: &[f32], b: &[f32]) -> f32 {
         match self {
             LatentCost::L1 => a.iter().zip(b).map(|(x, y)| libm::fabsf(x - y)).sum(),
             LatentCost::L2 => {
@@ -37,16 +51,22 @@ impl LatentCost {
         let d = fsq.dims();
         fsq.code(a, &mut ca[..d])?;
         fsq.code(b, &mut cb[..d])?;
-        Ok(self.code_distance(&ca[..d], &cb[..d]))
+        Ok(self.code_distance_same_len(&ca[..d], &cb[..d]))
     }
 
     /// Mean token distance between two frames of equal length (at least one token).
+    ///
+    /// Frames of different lengths are refused with [`FsqError::LengthMismatch`] (`expected` is
+    /// `a.len()`, `found` is `b.len()`), two empty frames with [`FsqError::EmptyFrame`].
     pub fn frame_distance(self, fsq: &Fsq, a: &[u16], b: &[u16]) -> Result<f32, FsqError> {
-        if a.len() != b.len() || a.is_empty() {
+        if a.len() != b.len() {
             return Err(FsqError::LengthMismatch {
-                expected: a.len().max(1),
+                expected: a.len(),
                 found: b.len(),
             });
+        }
+        if a.is_empty() {
+            return Err(FsqError::EmptyFrame);
         }
         let mut sum = 0.0f32;
         for (&x, &y) in a.iter().zip(b) {
@@ -65,8 +85,12 @@ pub struct GoalCodes<const N: usize> {
 }
 
 impl<const N: usize> GoalCodes<N> {
-    /// Decodes `goal` with `fsq`; an out-of-range goal token is an error.
+    /// Decodes `goal` with `fsq`; an out-of-range goal token is an error, and so is a goal of
+    /// no tokens (`N == 0`, [`FsqError::EmptyFrame`]: it has no mean token distance).
     pub fn new(fsq: &Fsq, cost: LatentCost, goal: &[u16; N]) -> Result<Self, FsqError> {
+        if N == 0 {
+            return Err(FsqError::EmptyFrame);
+        }
         let mut codes = [[0.0f32; MAX_DIMS]; N];
         let d = fsq.dims();
         for (c, &t) in codes.iter_mut().zip(goal) {
@@ -80,13 +104,14 @@ impl<const N: usize> GoalCodes<N> {
     }
 
     /// The cost of a predicted frame: the mean over its tokens of the distance to the goal's.
+    /// An out-of-range token is an error. (`N` is at least 1: [`GoalCodes::new`] refuses 0.)
     pub fn frame_cost(&self, frame: &[u16; N]) -> Result<f32, FsqError> {
         let d = self.fsq.dims();
         let mut sum = 0.0f32;
         let mut c = [0.0f32; MAX_DIMS];
         for (g, &t) in self.codes.iter().zip(frame) {
             self.fsq.code(t, &mut c[..d])?;
-            sum += self.cost.code_distance(&g[..d], &c[..d]);
+            sum += self.cost.code_distance_same_len(&g[..d], &c[..d]);
         }
         Ok(sum / N as f32)
     }
@@ -144,7 +169,122 @@ mod tests {
         assert!(LatentCost::L1.frame_distance(&f, &[1], &[1, 2]).is_err());
     }
 
+    #[test]
+    fn code_distance_refuses_different_lengths_instead_of_truncating() {
+        for cost in [LatentCost::L1, LatentCost::L2] {
+            assert_eq!(
+                cost.code_distance(&[0.0, 1.0, 0.5], &[0.0, 1.0]),
+                Err(FsqError::LengthMismatch {
+                    expected: 3,
+                    found: 2
+                })
+            );
+            assert_eq!(
+                cost.code_distance(&[], &[1.0]),
+                Err(FsqError::LengthMismatch {
+                    expected: 0,
+                    found: 1
+                })
+            );
+            assert_eq!(cost.code_distance(&[], &[]), Ok(0.0));
+        }
+        assert_eq!(
+            LatentCost::L1.code_distance(&[1.0, -1.0], &[0.5, 0.5]),
+            Ok(2.0)
+        );
+        assert_eq!(
+            LatentCost::L2.code_distance(&[3.0, 0.0], &[0.0, 4.0]),
+            Ok(5.0)
+        );
+    }
+
+    #[test]
+    fn a_goal_of_no_tokens_is_refused_at_construction() {
+        let f = Fsq::default_levels();
+        for cost in [LatentCost::L1, LatentCost::L2] {
+            assert_eq!(
+                GoalCodes::<0>::new(&f, cost, &[]),
+                Err(FsqError::EmptyFrame)
+            );
+        }
+    }
+
+    #[test]
+    fn frame_distance_errors_report_the_true_lengths() {
+        let f = Fsq::default_levels();
+        let c = LatentCost::L1;
+        assert_eq!(
+            c.frame_distance(&f, &[1], &[1, 2]),
+            Err(FsqError::LengthMismatch {
+                expected: 1,
+                found: 2
+            })
+        );
+        // An empty `a` against a non-empty `b` used to report `expected: 1`.
+        assert_eq!(
+            c.frame_distance(&f, &[], &[1, 2, 3]),
+            Err(FsqError::LengthMismatch {
+                expected: 0,
+                found: 3
+            })
+        );
+        assert_eq!(
+            c.frame_distance(&f, &[1, 2], &[]),
+            Err(FsqError::LengthMismatch {
+                expected: 2,
+                found: 0
+            })
+        );
+        assert_eq!(c.frame_distance(&f, &[], &[]), Err(FsqError::EmptyFrame));
+        assert_eq!(
+            c.frame_distance(&f, &[1, 64_000], &[1, 2]),
+            Err(FsqError::IndexOutOfRange {
+                index: 64_000,
+                codebook_size: 64_000
+            })
+        );
+    }
+
+    #[test]
+    fn frame_costs_reports_the_true_lengths_and_bad_tokens() {
+        let f = Fsq::default_levels();
+        let g = GoalCodes::<2>::new(&f, LatentCost::L1, &[1, 2]).unwrap();
+        let mut out = [0.0f32; 3];
+        assert_eq!(
+            g.frame_costs(&[[1, 2], [2, 1]], &mut out),
+            Err(FsqError::LengthMismatch {
+                expected: 2,
+                found: 3
+            })
+        );
+        assert_eq!(
+            g.frame_cost(&[1, 64_001]),
+            Err(FsqError::IndexOutOfRange {
+                index: 64_001,
+                codebook_size: 64_000
+            })
+        );
+        assert_eq!(
+            GoalCodes::<2>::new(&f, LatentCost::L1, &[u16::MAX, 0]),
+            Err(FsqError::IndexOutOfRange {
+                index: u16::MAX,
+                codebook_size: 64_000
+            })
+        );
+    }
+
     proptest! {
+        #[test]
+        fn code_distance_agrees_with_token_distance(a in token(), b in token()) {
+            let f = Fsq::default_levels();
+            let (mut ca, mut cb) = ([0.0f32; 6], [0.0f32; 6]);
+            f.code(a, &mut ca).unwrap();
+            f.code(b, &mut cb).unwrap();
+            for cost in [LatentCost::L1, LatentCost::L2] {
+                prop_assert_eq!(cost.code_distance(&ca, &cb), cost.token_distance(&f, a, b));
+            }
+        }
+
         #[test]
         fn token_distance_is_a_metric(a in token(), b in token(), c in token()) {
             let f = Fsq::default_levels();

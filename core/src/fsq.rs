@@ -23,7 +23,10 @@ pub const MAX_DIMS: usize = 8;
 /// reachable.
 const BOUND_EPS: f32 = 1e-3;
 
-/// Why an FSQ configuration or an index was refused.
+/// Why an FSQ configuration, a latent, an index, a digit vector or a frame was refused.
+///
+/// Every variant reports the true values involved: a length error gives the length the call
+/// needed and the length of the slice that did not have it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum FsqError {
@@ -60,6 +63,27 @@ pub enum FsqError {
         /// Length found.
         found: usize,
     },
+    /// A latent value was NaN or infinite. The reference would turn NaN into an arbitrary
+    /// token and ±∞ into an extreme one; plan8 refuses both, so that a broken encoder output
+    /// never reaches the planner as a valid token.
+    NonFiniteLatent {
+        /// Position of the first non-finite value in the latent slice passed to the call
+        /// (for a batch, the position in the flat `tokens × dims` slice: token
+        /// `index / dims`, dimension `index % dims`).
+        index: usize,
+    },
+    /// A digit of a digit vector was not below the level of its dimension.
+    DigitOutOfRange {
+        /// Dimension of the digit.
+        dim: usize,
+        /// The digit found.
+        digit: u8,
+        /// The level of that dimension: digits must be below it.
+        level: u8,
+    },
+    /// A frame had no tokens, so it has no mean token distance (a 0-token goal, or two empty
+    /// frames).
+    EmptyFrame,
 }
 
 impl fmt::Display for FsqError {
@@ -92,6 +116,16 @@ impl fmt::Display for FsqError {
             FsqError::LengthMismatch { expected, found } => {
                 write!(f, "expected a slice of length {expected}, found {found}")
             }
+            FsqError::NonFiniteLatent { index } => {
+                write!(f, "latent value at position {index} is NaN or infinite")
+            }
+            FsqError::DigitOutOfRange { dim, digit, level } => {
+                write!(
+                    f,
+                    "digit {digit} of dimension {dim} is out of range: the level is {level}"
+                )
+            }
+            FsqError::EmptyFrame => write!(f, "a frame must have at least one token"),
         }
     }
 }
@@ -205,17 +239,28 @@ impl Fsq {
         self.levels().iter().map(|&l| usize::from(l)).sum()
     }
 
-    /// Bounded, rounded level of one dimension: an integer in `[−⌊L/2⌋, ⌈L/2⌉ − 1]`.
+    /// Bounded, rounded level of one dimension: an integer in `[−⌊L/2⌋, ⌈L/2⌉ − 1]` for
+    /// finite `z` (the public paths refuse non-finite latents before calling this).
     fn quantize_dim(&self, dim: usize, z: f32) -> i32 {
         let bounded = libm::tanhf(z + self.shift[dim]) * self.half_l[dim] - self.offset[dim];
-        // NaN input: tanh(NaN) is NaN; map it to level 0 rather than an arbitrary cast.
-        if bounded.is_nan() {
-            return 0;
-        }
+        // Finite `z` gives a finite `bounded`, well inside `i32`; the cast cannot misbehave
+        // (and would saturate, NaN to 0, if it were ever reached with a non-finite value).
         round_half_even(bounded) as i32
     }
 
-    /// Quantizes one latent vector (length [`Fsq::dims`]) to its token index.
+    /// Token index of one latent vector whose length was checked and whose values are finite.
+    fn index_of_finite(&self, z: &[f32]) -> u16 {
+        let mut index: u32 = 0;
+        for (dim, &zd) in z.iter().enumerate() {
+            let q = self.quantize_dim(dim, zd);
+            let digit = (q + i32::from(self.half_width[dim])) as u32;
+            index += digit * u32::from(self.basis[dim]);
+        }
+        index as u16
+    }
+
+    /// Quantizes one latent vector (length [`Fsq::dims`]) to its token index. A NaN or
+    /// infinite value is refused with [`FsqError::NonFiniteLatent`] (its position in `z`).
     pub fn quantize(&self, z: &[f32]) -> Result<u16, FsqError> {
         if z.len() != self.dims {
             return Err(FsqError::LengthMismatch {
@@ -223,25 +268,25 @@ impl Fsq {
                 found: z.len(),
             });
         }
-        let mut index: u32 = 0;
-        for (dim, &zd) in z.iter().enumerate() {
-            let q = self.quantize_dim(dim, zd);
-            let digit = (q + i32::from(self.half_width[dim])) as u32;
-            index += digit * u32::from(self.basis[dim]);
-        }
-        Ok(index as u16)
+        check_finite(z)?;
+        Ok(self.index_of_finite(z))
     }
 
     /// Quantizes `latents` (`tokens × dims`, row-major) into `indices` (`tokens`).
+    ///
+    /// A NaN or infinite latent is refused with [`FsqError::NonFiniteLatent`] (its position in
+    /// `latents`); all of `latents` is checked before anything is written, so on any error
+    /// `indices` is left untouched.
     pub fn quantize_batch(&self, latents: &[f32], indices: &mut [u16]) -> Result<(), FsqError> {
-        if latents.len() != indices.len() * self.dims {
+        if indices.len().checked_mul(self.dims) != Some(latents.len()) {
             return Err(FsqError::LengthMismatch {
-                expected: indices.len() * self.dims,
+                expected: indices.len().saturating_mul(self.dims),
                 found: latents.len(),
             });
         }
+        check_finite(latents)?;
         for (z, out) in latents.chunks_exact(self.dims).zip(indices.iter_mut()) {
-            *out = self.quantize(z)?;
+            *out = self.index_of_finite(z);
         }
         Ok(())
     }
@@ -269,7 +314,8 @@ impl Fsq {
         Ok(d)
     }
 
-    /// The token index of a digit vector; a digit outside its level is an error.
+    /// The token index of a digit vector (length [`Fsq::dims`]); a digit not below the level
+    /// of its dimension is refused with [`FsqError::DigitOutOfRange`].
     pub fn index_from_digits(&self, digits: &[u8]) -> Result<u16, FsqError> {
         if digits.len() != self.dims {
             return Err(FsqError::LengthMismatch {
@@ -280,7 +326,11 @@ impl Fsq {
         let mut index: u32 = 0;
         for (dim, &d) in digits.iter().enumerate() {
             if d >= self.levels[dim] {
-                return Err(FsqError::BadLevel { dim, found: d });
+                return Err(FsqError::DigitOutOfRange {
+                    dim,
+                    digit: d,
+                    level: self.levels[dim],
+                });
             }
             index += u32::from(d) * u32::from(self.basis[dim]);
         }
@@ -311,11 +361,11 @@ impl Fsq {
     }
 
     /// Decodes `indices` into `codes` (`indices.len() × dims`, row-major). Stops at the first
-    /// out-of-range index with an error.
+    /// out-of-range index with an error (the codes of the tokens before it are written).
     pub fn code_batch(&self, indices: &[u16], codes: &mut [f32]) -> Result<(), FsqError> {
-        if codes.len() != indices.len() * self.dims {
+        if indices.len().checked_mul(self.dims) != Some(codes.len()) {
             return Err(FsqError::LengthMismatch {
-                expected: indices.len() * self.dims,
+                expected: indices.len().saturating_mul(self.dims),
                 found: codes.len(),
             });
         }
@@ -326,17 +376,36 @@ impl Fsq {
     }
 
     /// The normalised code that `z` quantizes to (the reference's `quantize`), into `code`.
+    ///
+    /// Both slices must have length [`Fsq::dims`] (`z` is checked first, then `code`). A NaN or
+    /// infinite value of `z` is refused with [`FsqError::NonFiniteLatent`]; on any error `code`
+    /// is left untouched.
     pub fn quantize_to_code(&self, z: &[f32], code: &mut [f32]) -> Result<(), FsqError> {
-        if z.len() != self.dims || code.len() != self.dims {
+        if z.len() != self.dims {
             return Err(FsqError::LengthMismatch {
                 expected: self.dims,
-                found: z.len().min(code.len()),
+                found: z.len(),
             });
         }
+        if code.len() != self.dims {
+            return Err(FsqError::LengthMismatch {
+                expected: self.dims,
+                found: code.len(),
+            });
+        }
+        check_finite(z)?;
         for (dim, (&zd, c)) in z.iter().zip(code.iter_mut()).enumerate() {
             *c = self.quantize_dim(dim, zd) as f32 / f32::from(self.half_width[dim]);
         }
         Ok(())
+    }
+}
+
+/// Refuses the first NaN or infinite value of `z`, with its position.
+fn check_finite(z: &[f32]) -> Result<(), FsqError> {
+    match z.iter().position(|x| !x.is_finite()) {
+        Some(index) => Err(FsqError::NonFiniteLatent { index }),
+        None => Ok(()),
     }
 }
 
@@ -435,12 +504,223 @@ mod tests {
     }
 
     #[test]
-    fn nan_and_infinite_latents_quantize_without_panicking() {
+    fn nan_and_infinite_latents_are_refused_with_their_position() {
         let f = Fsq::default_levels();
-        let i = f
-            .quantize(&[f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0, 1e30, -1e30])
-            .unwrap();
-        assert!(i < 64_000);
+        // All NaN used to quantize to the valid token 32036 (every digit at ⌊L/2⌋).
+        assert_eq!(
+            f.quantize(&[f32::NAN; 6]),
+            Err(FsqError::NonFiniteLatent { index: 0 })
+        );
+        assert_eq!(
+            f.quantize(&[0.0, 1e30, -1e30, f32::INFINITY, f32::NAN, 0.0]),
+            Err(FsqError::NonFiniteLatent { index: 3 })
+        );
+        assert_eq!(
+            f.quantize(&[0.0, 0.0, 0.0, 0.0, 0.0, f32::NEG_INFINITY]),
+            Err(FsqError::NonFiniteLatent { index: 5 })
+        );
+        // Huge finite latents are fine: they saturate to the extreme levels.
+        assert_eq!(f.quantize(&[1e30; 6]), Ok(63_999));
+        assert_eq!(f.quantize(&[-1e30; 6]), Ok(0));
+        assert_eq!(f.quantize(&[f32::MAX; 6]), Ok(63_999));
+        assert_eq!(f.quantize(&[f32::MIN; 6]), Ok(0));
+    }
+
+    #[test]
+    fn non_finite_latents_in_a_batch_report_their_flat_position_and_write_nothing() {
+        let f = Fsq::default_levels();
+        let mut latents = [0.25f32; 18];
+        latents[13] = f32::NAN; // token 2, dimension 1
+        latents[16] = f32::INFINITY;
+        let mut out = [7u16; 3];
+        assert_eq!(
+            f.quantize_batch(&latents, &mut out),
+            Err(FsqError::NonFiniteLatent { index: 13 })
+        );
+        assert_eq!(out, [7; 3]);
+        latents[13] = 0.25;
+        assert_eq!(
+            f.quantize_batch(&latents, &mut out),
+            Err(FsqError::NonFiniteLatent { index: 16 })
+        );
+        assert_eq!(out, [7; 3]);
+        latents[16] = 0.25;
+        f.quantize_batch(&latents, &mut out).unwrap();
+        let single = f.quantize(&[0.25; 6]).unwrap();
+        assert_eq!(out, [single; 3]);
+    }
+
+    #[test]
+    fn non_finite_latents_are_refused_by_quantize_to_code_which_writes_nothing() {
+        let f = Fsq::default_levels();
+        let mut code = [9.0f32; 6];
+        for (pos, bad) in [(0, f32::NAN), (2, f32::INFINITY), (5, f32::NEG_INFINITY)] {
+            let mut z = [0.1f32; 6];
+            z[pos] = bad;
+            assert_eq!(
+                f.quantize_to_code(&z, &mut code),
+                Err(FsqError::NonFiniteLatent { index: pos })
+            );
+            assert_eq!(code, [9.0; 6]);
+        }
+        assert_eq!(
+            f.quantize_to_code(&[-f32::NAN; 6], &mut code),
+            Err(FsqError::NonFiniteLatent { index: 0 })
+        );
+    }
+
+    #[test]
+    fn length_errors_report_the_true_expected_and_found_lengths() {
+        let f = Fsq::default_levels();
+        let (mut code6, mut code2, mut code9) = ([0.0f32; 6], [0.0f32; 2], [0.0f32; 9]);
+        // quantize_to_code: `z` is checked first, then `code`; each reports its own length.
+        assert_eq!(
+            f.quantize_to_code(&[0.0; 4], &mut code6),
+            Err(FsqError::LengthMismatch {
+                expected: 6,
+                found: 4
+            })
+        );
+        assert_eq!(
+            f.quantize_to_code(&[0.0; 6], &mut code2),
+            Err(FsqError::LengthMismatch {
+                expected: 6,
+                found: 2
+            })
+        );
+        assert_eq!(
+            f.quantize_to_code(&[0.0; 6], &mut code9),
+            Err(FsqError::LengthMismatch {
+                expected: 6,
+                found: 9
+            })
+        );
+        // Both wrong: the latent's length is reported (it used to report min(9, 2) = 2).
+        assert_eq!(
+            f.quantize_to_code(&[0.0; 9], &mut code2),
+            Err(FsqError::LengthMismatch {
+                expected: 6,
+                found: 9
+            })
+        );
+        // A wrong length is reported before a non-finite value.
+        assert_eq!(
+            f.quantize_to_code(&[f32::NAN; 5], &mut code6),
+            Err(FsqError::LengthMismatch {
+                expected: 6,
+                found: 5
+            })
+        );
+        assert_eq!(
+            f.quantize(&[0.0; 7]),
+            Err(FsqError::LengthMismatch {
+                expected: 6,
+                found: 7
+            })
+        );
+        let mut idx = [0u16; 2];
+        assert_eq!(
+            f.quantize_batch(&[0.0; 13], &mut idx),
+            Err(FsqError::LengthMismatch {
+                expected: 12,
+                found: 13
+            })
+        );
+        assert_eq!(
+            f.index_from_digits(&[0; 5]),
+            Err(FsqError::LengthMismatch {
+                expected: 6,
+                found: 5
+            })
+        );
+        assert_eq!(
+            f.code(0, &mut code2),
+            Err(FsqError::LengthMismatch {
+                expected: 6,
+                found: 2
+            })
+        );
+        let mut codes = [0.0f32; 11];
+        assert_eq!(
+            f.code_batch(&[0, 1], &mut codes),
+            Err(FsqError::LengthMismatch {
+                expected: 12,
+                found: 11
+            })
+        );
+    }
+
+    #[test]
+    fn out_of_range_digit_is_its_own_error_with_dim_digit_and_level() {
+        let f = Fsq::default_levels();
+        assert_eq!(
+            f.index_from_digits(&[0, 0, 0, 5, 0, 0]),
+            Err(FsqError::DigitOutOfRange {
+                dim: 3,
+                digit: 5,
+                level: 5
+            })
+        );
+        assert_eq!(
+            f.index_from_digits(&[8, 0, 0, 0, 0, 0]),
+            Err(FsqError::DigitOutOfRange {
+                dim: 0,
+                digit: 8,
+                level: 8
+            })
+        );
+        assert_eq!(
+            f.index_from_digits(&[7, 7, 7, 4, 4, 255]),
+            Err(FsqError::DigitOutOfRange {
+                dim: 5,
+                digit: 255,
+                level: 5
+            })
+        );
+        assert_eq!(f.index_from_digits(&[7, 7, 7, 4, 4, 4]), Ok(63_999));
+    }
+
+    #[test]
+    fn new_errors_have_a_display() {
+        assert_eq!(
+            FsqError::NonFiniteLatent { index: 3 }.to_string(),
+            "latent value at position 3 is NaN or infinite"
+        );
+        assert_eq!(
+            FsqError::DigitOutOfRange {
+                dim: 3,
+                digit: 5,
+                level: 5
+            }
+            .to_string(),
+            "digit 5 of dimension 3 is out of range: the level is 5"
+        );
+        assert_eq!(
+            FsqError::EmptyFrame.to_string(),
+            "a frame must have at least one token"
+        );
+    }
+
+    /// Any finite `f32`: normal, subnormal or zero, of either sign.
+    fn finite_f32() -> impl Strategy<Value = f32> {
+        use proptest::num::f32::{NEGATIVE, NORMAL, POSITIVE, SUBNORMAL, ZERO};
+        POSITIVE | NEGATIVE | NORMAL | SUBNORMAL | ZERO
+    }
+
+    proptest! {
+        #[test]
+        fn finite_latents_quantize_exactly_as_before(z in proptest::collection::vec(prop_oneof![-8.0f32..8.0, finite_f32()], 6)) {
+            // The quantizer before non-finite latents were refused, written out: every finite
+            // latent keeps its index bit for bit.
+            let f = Fsq::default_levels();
+            let mut want: u32 = 0;
+            for (dim, &zd) in z.iter().enumerate() {
+                let bounded = libm::tanhf(zd + f.shift[dim]) * f.half_l[dim] - f.offset[dim];
+                let q = round_half_even(bounded) as i32;
+                want += (q + i32::from(f.half_width[dim])) as u32 * u32::from(f.basis[dim]);
+            }
+            prop_assert_eq!(f.quantize(&z), Ok(want as u16));
+        }
     }
 
     fn levels_strategy() -> impl Strategy<Value = Vec<u8>> {
