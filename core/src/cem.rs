@@ -119,6 +119,16 @@ pub struct CemConfig {
     pub cost: LatentCost,
     /// MaskGIT sampler of every world-model step.
     pub maskgit: MaskGitConfig,
+    /// Closed-loop MPC warm start: each plan starts from the previous plan's refitted
+    /// Gaussian, shifted by one step (per-step plans; a straight line or an arc keeps its
+    /// parameters, which describe every step alike), so that iterations accumulate across
+    /// ticks. [`CemPlanner::reset`] forgets it. `PerStep { warm_start: true }` warm-starts
+    /// its mean whatever this says.
+    pub warm_start: bool,
+    /// Floor under a warm-started standard deviation, as a fraction of `init_std` (0..=1):
+    /// 1 keeps the initial spread and warm-starts only the mean; smaller values let the
+    /// search narrow across ticks.
+    pub warm_std_floor: f32,
 }
 
 impl CemConfig {
@@ -140,6 +150,8 @@ impl CemConfig {
             bounds: ActionBounds::ROBOT,
             cost: LatentCost::L1,
             maskgit: MaskGitConfig::paper(tokens),
+            warm_start: false,
+            warm_std_floor: 1.0,
         }
     }
 
@@ -317,7 +329,7 @@ pub struct CemPlanner<const POP: usize, const H: usize> {
     params: [[Action; H]; POP],
     costs: [f32; POP],
     order: [u16; POP],
-    warm_mean: Option<[Action; H]>,
+    warm: Option<([Action; H], [Action; H])>,
 }
 
 impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
@@ -331,7 +343,7 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
             params: [[Action::STOP; H]; POP],
             costs: [0.0; POP],
             order: [0; POP],
-            warm_mean: None,
+            warm: None,
         })
     }
 
@@ -342,7 +354,7 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
 
     /// Forgets the warm start (e.g. after a new goal).
     pub fn reset(&mut self) {
-        self.warm_mean = None;
+        self.warm = None;
     }
 
     /// Bytes of planner state (candidates, costs, order), excluding rollout buffers.
@@ -508,12 +520,22 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
     fn initial_gaussian(&self) -> ([Action; H], [Action; H]) {
         let cfg = &self.config;
         let mut mean = [cfg.init_mean; H];
-        if let (Parametrisation::PerStep { warm_start: true }, Some(w)) =
-            (cfg.parametrisation, self.warm_mean)
-        {
-            mean = w;
+        let mut std = [cfg.init_std; H];
+        let mean_only = matches!(
+            cfg.parametrisation,
+            Parametrisation::PerStep { warm_start: true }
+        ) && !cfg.warm_start;
+        if let Some((m, s)) = self.warm {
+            mean = m;
+            if !mean_only {
+                let floor = cfg.init_std.to_array().map(|x| x * cfg.warm_std_floor);
+                for (d, w) in std.iter_mut().zip(s) {
+                    let w = w.to_array();
+                    *d = Action::from_array([0, 1, 2].map(|c| w[c].max(floor[c])));
+                }
+            }
         }
-        (mean, [cfg.init_std; H])
+        (mean, std)
     }
 
     /// Draws the population's parameters from `(mean, std)`, clamped to `bounds`, and zeroes
@@ -604,11 +626,19 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
             cmax = cmax.max(c);
             csum += c;
         }
-        if let Parametrisation::PerStep { warm_start: true } = cfg.parametrisation {
-            let mut w = *mean;
-            w.copy_within(1..cfg.horizon, 0);
-            w[cfg.horizon - 1] = mean[cfg.horizon - 1];
-            self.warm_mean = Some(w);
+        let per_step_warm = matches!(
+            cfg.parametrisation,
+            Parametrisation::PerStep { warm_start: true }
+        );
+        if cfg.warm_start || per_step_warm {
+            let (mut m, mut s) = (*mean, *std);
+            if let Parametrisation::PerStep { .. } = cfg.parametrisation {
+                m.copy_within(1..cfg.horizon, 0);
+                s.copy_within(1..cfg.horizon, 0);
+                m[cfg.horizon - 1] = mean[cfg.horizon - 1];
+                s[cfg.horizon - 1] = std[cfg.horizon - 1];
+            }
+            self.warm = Some((m, s));
         }
         Plan {
             actions,
@@ -671,6 +701,7 @@ fn validate(c: &CemConfig, pop_cap: usize, h_cap: usize) -> Result<(), CemConfig
         && finite(c.bounds.min)
         && finite(c.bounds.max)
         && ordered(c.bounds)
+        && (0.0..=1.0).contains(&c.warm_std_floor)
         && c.maskgit.temperature.is_finite()
         && c.maskgit.gumbel_scale.is_finite()
         && (0.0..=1.0).contains(&c.maskgit.history_mask_ratio);

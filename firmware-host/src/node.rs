@@ -39,6 +39,12 @@ use plan8_core::wire::{
 };
 use plan8_core::{Fsq, HistoryWindow, TokenFrame, WorldModel};
 
+/// The seed of the plan that answers observation `seq` (taken at `timestamp_ms`) for goal
+/// `goal_id`: the same observation stream gives the same plans, on every target.
+pub fn plan_seed(goal_id: u16, seq: u16, timestamp_ms: u32) -> u64 {
+    (u64::from(goal_id) << 32) ^ u64::from(seq) ^ u64::from(timestamp_ms).rotate_left(16)
+}
+
 /// A monotonic clock the caller provides.
 pub trait Clock {
     /// Microseconds since an arbitrary start; must not go backwards.
@@ -549,9 +555,7 @@ where
         if !self.history.is_full() {
             return self.stop(out, o.seq, PlanStatus::HistoryFilling);
         }
-        let seed = (u64::from(goal_id) << 32)
-            ^ u64::from(o.seq)
-            ^ u64::from(o.timestamp_ms).rotate_left(16);
+        let seed = plan_seed(goal_id, o.seq, o.timestamp_ms);
         let t0 = self.clock.now_us();
         let result = self.planner.plan(
             &mut self.model,

@@ -13,6 +13,7 @@ use plan8_core::wire::{
 };
 use plan8_core::{Action, Fsq, TokenFrame};
 use plan8_firmware_host::link::{Incoming, Link};
+use plan8_firmware_host::node::plan_seed;
 
 use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
@@ -86,9 +87,66 @@ pub struct CameraStats {
     pub goal_resends: u64,
 }
 
+/// The byte stream between a camera and its planner, and the clock the camera's timers run on.
+///
+/// [`OsTransport`] is a real link (pipe, pty, serial port) on the wall clock; an evaluation in
+/// lockstep (`crate::lockstep`) drives the planner node in the caller's thread on a simulated
+/// clock that only moves while the camera waits, so results do not depend on the machine's load.
+pub trait CameraTransport {
+    /// Writes `bytes` to the planner.
+    fn write(&mut self, bytes: &[u8]) -> Result<()>;
+    /// Bytes from the planner, waiting up to `timeout` for them; `None` when nothing came.
+    fn read(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>>;
+    /// Milliseconds on this transport's clock (monotonic, from an arbitrary origin).
+    fn now_ms(&self) -> u64;
+}
+
+/// A real link on the wall clock.
+pub struct OsTransport {
+    link: Link,
+    started: Instant,
+}
+
+impl OsTransport {
+    /// Wraps `link`; its clock reads 0 now.
+    pub fn new(link: Link) -> Self {
+        Self {
+            link,
+            started: Instant::now(),
+        }
+    }
+}
+
+impl CameraTransport for OsTransport {
+    fn write(&mut self, bytes: &[u8]) -> Result<()> {
+        self.link
+            .writer
+            .write_all(bytes)
+            .map_err(|e| SimError::Link(format!("write to the planner failed: {e}")))?;
+        self.link
+            .writer
+            .flush()
+            .map_err(|e| SimError::Link(format!("flush to the planner failed: {e}")))
+    }
+
+    fn read(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>> {
+        match self.link.rx_recv(timeout) {
+            None => Ok(None),
+            Some(Incoming::Down(why)) => Err(SimError::Link(format!(
+                "link to the planner is down: {why}"
+            ))),
+            Some(Incoming::Bytes(raw)) => Ok(Some(raw)),
+        }
+    }
+
+    fn now_ms(&self) -> u64 {
+        self.started.elapsed().as_millis() as u64
+    }
+}
+
 /// The camera end of a link: encodes, injects faults, paces at the baud rate, and decodes.
 pub struct CameraLink {
-    link: Link,
+    transport: Box<dyn CameraTransport>,
     to_planner: Option<LinkSim>,
     from_planner: Option<LinkSim>,
     pace: bool,
@@ -110,8 +168,25 @@ impl CameraLink {
         pace: bool,
         oracle: Option<FrameOracle>,
     ) -> Self {
+        Self::with_transport(
+            Box::new(OsTransport::new(link)),
+            to_planner,
+            from_planner,
+            pace,
+            oracle,
+        )
+    }
+
+    /// As [`CameraLink::new`], over any transport (e.g. a lockstep planner).
+    pub fn with_transport(
+        transport: Box<dyn CameraTransport>,
+        to_planner: Option<LinkSim>,
+        from_planner: Option<LinkSim>,
+        pace: bool,
+        oracle: Option<FrameOracle>,
+    ) -> Self {
         Self {
-            link,
+            transport,
             to_planner,
             from_planner,
             pace,
@@ -175,14 +250,12 @@ impl CameraLink {
                 Some(Err(_)) => self.stats.frames_rejected_by_planner += 1,
             }
         }
-        self.link
-            .writer
-            .write_all(&bytes)
-            .map_err(|e| SimError::Link(format!("write to the planner failed: {e}")))?;
-        self.link
-            .writer
-            .flush()
-            .map_err(|e| SimError::Link(format!("flush to the planner failed: {e}")))
+        self.transport.write(&bytes)
+    }
+
+    /// Milliseconds on the transport's clock.
+    pub fn now_ms(&self) -> u64 {
+        self.transport.now_ms()
     }
 
     fn is_sent(&self, m: &Message) -> bool {
@@ -192,23 +265,18 @@ impl CameraLink {
 
     /// The next message from the planner, waiting up to `timeout`.
     pub fn recv(&mut self, timeout: Duration) -> Result<Option<Message>> {
-        let deadline = Instant::now() + timeout;
+        let deadline = self.now_ms() + timeout.as_millis() as u64;
         loop {
             if let Some(m) = self.inbox.pop_front() {
                 return Ok(Some(m));
             }
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
+            let left = deadline.saturating_sub(self.now_ms());
+            if left == 0 {
                 return Ok(None);
             }
-            match self.link.rx_recv(left) {
+            match self.transport.read(Duration::from_millis(left))? {
                 None => return Ok(None),
-                Some(Incoming::Down(why)) => {
-                    return Err(SimError::Link(format!(
-                        "link to the planner is down: {why}"
-                    )));
-                }
-                Some(Incoming::Bytes(raw)) => {
+                Some(raw) => {
                     let bytes = match &mut self.from_planner {
                         Some(sim) => {
                             let mut out = Vec::with_capacity(raw.len() + 8);
@@ -302,7 +370,6 @@ pub struct Camera<T: FrameTokenizer> {
     seq: u16,
     ticks: u32,
     goal_id: u16,
-    started: Instant,
     tokens: Vec<u16>,
     /// The last rendered frame (RGB), for pictures.
     pub last_frame: Vec<u8>,
@@ -326,7 +393,6 @@ impl<T: FrameTokenizer> Camera<T> {
             seq: 0,
             ticks: 0,
             goal_id: 0,
-            started: Instant::now(),
             tokens: Vec::new(),
             last_frame: Vec::new(),
         }
@@ -368,16 +434,14 @@ impl<T: FrameTokenizer> Camera<T> {
 
     /// Greets the planner until it greets back; a refusal is an error naming its reason.
     pub fn handshake(&mut self) -> Result<()> {
-        let deadline = Instant::now() + self.opts.handshake_timeout;
-        while Instant::now() < deadline {
+        let deadline = self.link.now_ms() + self.opts.handshake_timeout.as_millis() as u64;
+        while self.link.now_ms() < deadline {
             let hello = self.hello();
             self.link.send(&hello)?;
-            let until = Instant::now() + Duration::from_millis(500);
-            while Instant::now() < until {
-                match self
-                    .link
-                    .recv(until.saturating_duration_since(Instant::now()))?
-                {
+            let until = self.link.now_ms() + 500;
+            while self.link.now_ms() < until {
+                let left = until.saturating_sub(self.link.now_ms());
+                match self.link.recv(Duration::from_millis(left))? {
                     Some(Message::Hello(h)) if h.role == Role::Planner => return Ok(()),
                     Some(Message::Fault(f)) if f.code != FaultCode::Unexpected => {
                         return Err(SimError::Link(format!(
@@ -427,6 +491,8 @@ impl<T: FrameTokenizer> Camera<T> {
         // between a clean and a faulty link.
         self.ticks = self.ticks.wrapping_add(1);
         let ts = self.ticks.wrapping_mul(250);
+        // Latency is wall time; the protocol's timers run on the link's clock (simulated in
+        // lockstep evaluations).
         let sent_at = Instant::now();
         let observation = Message::Observation(Observation {
             seq: self.seq,
@@ -434,18 +500,21 @@ impl<T: FrameTokenizer> Camera<T> {
             tokens,
         });
         self.link.send(&observation)?;
-        let deadline = sent_at + self.opts.reply_timeout;
-        let retry_every = self.opts.retry_after.max(Duration::from_millis(1));
-        let mut retry_at = sent_at + retry_every;
+        let ms = |d: Duration| d.as_millis() as u64;
+        let sent_ms = self.link.now_ms();
+        let deadline = sent_ms + ms(self.opts.reply_timeout);
+        let retry_every = ms(self.opts.retry_after).max(1);
+        let mut retry_at = sent_ms + retry_every;
+        let elapsed = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         loop {
             // Wait in slices: resend the observation when its reply is late, and send a
             // heartbeat after each other quiet slice, so that the planner does not take a slow
             // reply for a dead link.
-            let now = Instant::now();
-            let left = deadline.saturating_duration_since(now);
-            if left.is_zero() {
+            let now = self.link.now_ms();
+            let left = deadline.saturating_sub(now);
+            if left == 0 {
                 self.link.stats.reply_timeouts += 1;
-                return Ok((None, sent_at.elapsed().as_secs_f64() * 1e3));
+                return Ok((None, elapsed(sent_at)));
             }
             if now >= retry_at {
                 self.link.stats.observation_retries += 1;
@@ -453,12 +522,10 @@ impl<T: FrameTokenizer> Camera<T> {
                 retry_at = now + retry_every;
                 continue;
             }
-            let slice = left
-                .min(Duration::from_millis(500))
-                .min(retry_at.saturating_duration_since(now));
-            match self.link.recv(slice)? {
-                None if Instant::now() < retry_at => {
-                    let uptime_ms = self.started.elapsed().as_millis() as u32;
+            let slice = left.min(500).min(retry_at.saturating_sub(now));
+            match self.link.recv(Duration::from_millis(slice))? {
+                None if self.link.now_ms() < retry_at => {
+                    let uptime_ms = self.link.now_ms() as u32;
                     self.link
                         .send(&Message::Heartbeat(wire::Heartbeat { uptime_ms }))?;
                 }
@@ -473,7 +540,7 @@ impl<T: FrameTokenizer> Camera<T> {
                     // at once; that plan must not be executed.
                     self.link.stats.goal_resends += 1;
                     self.link.send(goal)?;
-                    retry_at = Instant::now();
+                    retry_at = self.link.now_ms();
                 }
                 // The planner saw no observation for a while and sent its safe stop; this
                 // camera is still waiting, standing still, and retrying: keep at it.
@@ -484,7 +551,7 @@ impl<T: FrameTokenizer> Camera<T> {
                         self.link.stats.goal_resends += 1;
                         self.link.send(goal)?;
                     }
-                    return Ok((Some(a), sent_at.elapsed().as_secs_f64() * 1e3));
+                    return Ok((Some(a), elapsed(sent_at)));
                 }
                 Some(Message::Fault(f)) if f.code == FaultCode::Unexpected => {
                     // The planner lost our handshake (e.g. our Hello was corrupted, or it timed
@@ -492,18 +559,19 @@ impl<T: FrameTokenizer> Camera<T> {
                     // and let the caller observe anew.
                     self.handshake()?;
                     self.link.send(goal)?;
-                    return Ok((None, sent_at.elapsed().as_secs_f64() * 1e3));
+                    return Ok((None, elapsed(sent_at)));
                 }
                 Some(_) => {}
             }
         }
     }
 
-    /// Runs one closed-loop episode; `on_step` sees every step (for progress output).
+    /// Runs one closed-loop episode with the planner at the other end of the link; `on_step`
+    /// sees every step (for progress output).
     pub fn run_episode(
         &mut self,
         spec: EpisodeSpec,
-        mut on_step: impl FnMut(u32, Pose, Option<&ActionReply>),
+        on_step: impl FnMut(u32, Pose, Option<&ActionReply>),
     ) -> Result<EpisodeOutcome> {
         self.goal_id = self.goal_id.wrapping_add(1);
         let goal_tokens = self.tokens_of(spec.goal)?;
@@ -512,23 +580,69 @@ impl<T: FrameTokenizer> Camera<T> {
             tokens: goal_tokens,
         });
         self.link.send(&goal)?;
-        let mut robot = Robot::new(&self.world, spec.start)?;
+        let robot = Robot::new(&self.world, spec.start)?;
         // The robot has stood still for the history window: observations without steps.
         for _ in 0..3 {
             self.observe(robot.pose(), &goal)?;
         }
+        let execute = self.opts.execute.max(1);
+        self.episode_loop(spec, robot, on_step, |cam, pose| {
+            let (reply, ms) = cam.observe(pose, &goal)?;
+            let planned = match &reply {
+                Some(a) if a.status == PlanStatus::Planned && !a.actions.is_empty() => {
+                    Some(a.actions.iter().take(execute).copied().collect())
+                }
+                _ => None,
+            };
+            Ok((planned, ms, reply))
+        })
+    }
+
+    /// Runs one closed-loop episode with a planner in this process instead of the link (e.g.
+    /// one on oracle dynamics): each control tick, `planner` plans from the true pose and its
+    /// first `execute` actions are carried out. Sequence numbers, tick timestamps and goal ids
+    /// advance as in [`Camera::run_episode`], so the plan seeds of a tick are the same.
+    pub fn run_episode_local(
+        &mut self,
+        spec: EpisodeSpec,
+        planner: &mut dyn LocalPlanner,
+        on_step: impl FnMut(u32, Pose, Option<&ActionReply>),
+    ) -> Result<EpisodeOutcome> {
+        self.goal_id = self.goal_id.wrapping_add(1);
+        planner.set_goal(&self.world, spec.goal)?;
+        let robot = Robot::new(&self.world, spec.start)?;
+        // The history observations of `run_episode`.
+        self.seq = self.seq.wrapping_add(3);
+        self.ticks = self.ticks.wrapping_add(3);
+        let execute = self.opts.execute.max(1);
+        self.episode_loop(spec, robot, on_step, |cam, pose| {
+            cam.seq = cam.seq.wrapping_add(1);
+            cam.ticks = cam.ticks.wrapping_add(1);
+            let seed = plan_seed(cam.goal_id, cam.seq, cam.ticks.wrapping_mul(250));
+            let t = Instant::now();
+            let actions = planner.plan(&cam.world, pose, seed)?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            Ok((Some(actions.into_iter().take(execute).collect()), ms, None))
+        })
+    }
+
+    /// The episode loop shared by both planners: `decide` gives the actions to carry out at a
+    /// pose (`None`: stop for a tick), the decision's latency and the reply it came from.
+    fn episode_loop(
+        &mut self,
+        spec: EpisodeSpec,
+        mut robot: Robot,
+        mut on_step: impl FnMut(u32, Pose, Option<&ActionReply>),
+        mut decide: impl FnMut(&mut Self, Pose) -> Result<Decision>,
+    ) -> Result<EpisodeOutcome> {
         let mut executed = vec![robot.pose()];
         let (mut reply_ms, mut stops, mut steps) = (Vec::new(), 0u32, 0u32);
         while steps < spec.step_budget() && !closed_loop_success(robot.pose(), spec.goal) {
-            let (reply, ms) = self.observe(robot.pose(), &goal)?;
-            let planned: Vec<Action> = match &reply {
-                Some(a) if a.status == PlanStatus::Planned && !a.actions.is_empty() => {
+            let (planned, ms, reply) = decide(self, robot.pose())?;
+            let planned: Vec<Action> = match planned {
+                Some(p) if !p.is_empty() => {
                     reply_ms.push(ms);
-                    a.actions
-                        .iter()
-                        .take(self.opts.execute.max(1))
-                        .copied()
-                        .collect()
+                    p
                 }
                 _ => {
                     stops += 1;
@@ -558,4 +672,16 @@ impl<T: FrameTokenizer> Camera<T> {
             stops,
         })
     }
+}
+
+/// What one control tick decided: actions to execute (`None`: stop), the decision's latency in
+/// milliseconds, and the planner's reply when it came over the link.
+type Decision = (Option<Vec<Action>>, f64, Option<ActionReply>);
+
+/// A planner that runs beside the camera and sees the true world (for evaluation).
+pub trait LocalPlanner {
+    /// A new episode's goal pose in `world`; forgets any warm start.
+    fn set_goal(&mut self, world: &World, goal: Pose) -> Result<()>;
+    /// The actions to take from `pose`, planned with `seed`.
+    fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>>;
 }

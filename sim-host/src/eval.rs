@@ -1,7 +1,17 @@
-//! Closed-loop evaluation in one process: the planner node runs on a thread behind OS pipes,
-//! the camera in the caller's thread, with link faults injected at the camera. Both ends
+//! Closed-loop evaluation in one process, with link faults injected at the camera. Both ends
 //! record what they sent, so every frame accepted on either side is checked against what was
 //! really sent (`corrupt_frames_accepted`).
+//!
+//! Three ways to run the planner:
+//! - **lockstep** (the default): the planner node runs in the camera's thread on a simulated
+//!   clock ([`crate::lockstep`]): simulated time waits for every plan, so the episodes are the
+//!   same however loaded the machine is; plan latency is still measured in wall time;
+//! - **realtime**: the node runs on its own thread behind OS pipes on the wall clock, as on a
+//!   robot: a plan slower than the camera's retry time makes it resend, and outcomes change
+//!   with the machine's load;
+//! - **oracle dynamics** ([`crate::oracle`]): the same CEM in the camera's process, each
+//!   candidate executed in the true world and scored by tokens, pixels or the pose, to tell
+//!   which part of the planner loses an episode.
 
 use std::collections::HashSet;
 use std::io::Write;
@@ -11,17 +21,19 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, HeadKind, Parametrisation, WorldModel};
+use plan8_core::{CemConfig, HeadKind, WorldModel};
 use plan8_firmware_host::link::Link;
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
-use plan8_onnx::OnnxWorldModel;
+use plan8_onnx::{Encoder, OnnxWorldModel};
 use serde::Serialize;
 
-use crate::camera::{Camera, CameraLink, EpisodeOutcome, FrameOracle, LoopOptions};
+use crate::camera::{Camera, CameraLink, EpisodeOutcome, FrameOracle, LocalPlanner, LoopOptions};
 use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
 use crate::link::{LinkConfig, LinkSim};
+use crate::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
+use crate::oracle::{CostKind, Dynamics, HORIZON_CAPACITY, OraclePlanner, POP_CAPACITY};
 use crate::render::{CameraConfig, Renderer};
 use crate::world::World;
 
@@ -46,8 +58,31 @@ pub struct EvalConfig {
     pub link_seed: u64,
     /// Timeouts and MPC execution of the camera loop.
     pub loop_options: LoopOptions,
-    /// The planner's candidate parametrisation (the rest is [`CemConfig::closed_loop`]).
-    pub parametrisation: Parametrisation,
+    /// The planner's search (e.g. [`CemConfig::closed_loop`] for the model's token count).
+    pub cem: CemConfig,
+    /// What predicts the candidates' outcomes.
+    pub dynamics: Dynamics,
+    /// How candidates are scored; model dynamics score tokens.
+    pub cost: CostKind,
+    /// Run the planner on its own thread on the wall clock (otherwise in lockstep).
+    pub realtime: bool,
+}
+
+/// One episode's result, for comparing runs episode by episode.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct EpisodeRecord {
+    /// World seed.
+    pub world_seed: u64,
+    /// Episode index in the world.
+    pub index: u32,
+    /// Reached the goal.
+    pub success: bool,
+    /// Steps taken.
+    pub steps: u32,
+    /// Final distance to the goal, metres.
+    pub position_error_m: f32,
+    /// Final heading error, radians.
+    pub yaw_error_rad: f32,
 }
 
 /// Median and 95th percentile.
@@ -123,6 +158,16 @@ pub struct EvalSummary {
     pub world_seeds: String,
     /// The planner's candidate parametrisation.
     pub parametrisation: &'static str,
+    /// Candidates × iterations (elites, rollouts per candidate, warm start) of the search.
+    pub search: String,
+    /// `model` or `oracle`.
+    pub dynamics: &'static str,
+    /// `tokens`, `pixels` or `pose`.
+    pub cost: &'static str,
+    /// `lockstep` or `realtime`.
+    pub timing: &'static str,
+    /// Every episode, in order.
+    pub outcomes: Vec<EpisodeRecord>,
     /// Wall time, seconds.
     pub wall_s: f64,
 }
@@ -157,19 +202,49 @@ impl<W: Write> Write for RecordingWriter<W> {
 /// Rollouts per world-model call: the NWM configuration's 80 candidates × 3 rollouts.
 const ROLLOUT_BATCH: usize = 240;
 
-fn planner_thread<const N: usize>(
-    wm: OnnxWorldModel,
-    link: Link,
-    parametrisation: Parametrisation,
-    reply_steps: usize,
-) -> Result<std::thread::JoinHandle<Vec<f64>>> {
-    let mut cem = CemConfig::closed_loop(N);
-    cem.parametrisation = parametrisation;
-    let info = wm.info().clone();
+/// The node's configuration for a camera that executes `reply_steps` actions of each plan.
+fn node_config(wm: &OnnxWorldModel, reply_steps: usize) -> NodeConfig {
+    let info = wm.info();
     let mut cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
     // The camera executes this many actions of each plan: send no more.
     cfg.reply_steps = u8::try_from(reply_steps.max(1)).unwrap_or(0);
-    let mut node: PlannerNode<_, _, _, N, 4, ROLLOUT_BATCH, 39, 80, 8> =
+    cfg
+}
+
+/// A planner node for the lockstep transport, on `clock`.
+fn lockstep_node<const N: usize>(
+    wm: OnnxWorldModel,
+    cem: CemConfig,
+    reply_steps: usize,
+    clock: SimClock,
+) -> Result<Box<dyn LockstepNode>> {
+    let cfg = node_config(&wm, reply_steps);
+    let node: PlannerNode<_, _, _, N, 4, ROLLOUT_BATCH, 39, POP_CAPACITY, HORIZON_CAPACITY> =
+        PlannerNode::new(cfg, cem, wm, RolloutScratch::boxed(), clock)
+            .map_err(|e| SimError::Model(e.to_string()))?;
+    Ok(Box::new(node))
+}
+
+/// An oracle-dynamics planner for `N`-token frames.
+fn oracle_planner<const N: usize>(
+    cem: CemConfig,
+    cost: CostKind,
+    renderer: Renderer,
+    encoder: Encoder,
+) -> Result<Box<dyn LocalPlanner>> {
+    Ok(Box::new(OraclePlanner::<N>::new(
+        cem, cost, renderer, encoder,
+    )?))
+}
+
+fn planner_thread<const N: usize>(
+    wm: OnnxWorldModel,
+    link: Link,
+    cem: CemConfig,
+    reply_steps: usize,
+) -> Result<std::thread::JoinHandle<Vec<f64>>> {
+    let cfg = node_config(&wm, reply_steps);
+    let mut node: PlannerNode<_, _, _, N, 4, ROLLOUT_BATCH, 39, POP_CAPACITY, HORIZON_CAPACITY> =
         PlannerNode::new(cfg, cem, wm, RolloutScratch::boxed(), StdClock::new())
             .map_err(|e| SimError::Model(e.to_string()))?;
     Ok(std::thread::spawn(move || {
@@ -188,59 +263,37 @@ fn planner_thread<const N: usize>(
     }))
 }
 
+/// Where the plan times of a run come from.
+enum PlanClock {
+    /// The realtime planner thread returns them when the link closes.
+    Thread(std::thread::JoinHandle<Vec<f64>>),
+    /// The lockstep transport collects them.
+    Lockstep(PlanTimes),
+    /// The local planner's decisions are timed by the camera.
+    Local,
+}
+
+/// The wrong token count for eval.
+fn token_count_err(n: usize) -> SimError {
+    SimError::Model(format!("{n} tokens per frame; eval runs 8 or 16"))
+}
+
 /// Runs the evaluation; `progress` gets a line per episode.
 pub fn run_eval(
     cfg: &EvalConfig,
     mut progress: impl FnMut(&EpisodeOutcome, usize, usize),
 ) -> Result<EvalSummary> {
     let t0 = Instant::now();
-    let options = plan8_onnx::LoadOptions {
-        batch: Some(ROLLOUT_BATCH),
-        ..Default::default()
-    };
-    let (encoder, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
-        .map_err(|e| SimError::Model(e.to_string()))?;
-    if wm.head() != HeadKind::Factorized {
-        return Err(SimError::Model(format!(
-            "{}: eval runs factorized-head world models",
-            cfg.world_model.display()
+    if cfg.dynamics == Dynamics::Model && cfg.cost != CostKind::Tokens {
+        return Err(SimError::InvalidConfig(format!(
+            "the world model predicts tokens: model dynamics score tokens, not {}; use \
+             --dynamics oracle for the {} cost",
+            cfg.cost.name(),
+            cfg.cost.name()
         )));
     }
-    let info = wm.info().clone();
-    let (h, w) = encoder.info().image.unwrap_or((64, 64));
-    let pipe = |what: &str| {
-        std::io::pipe().map_err(|e| SimError::Link(format!("cannot create the {what} pipe: {e}")))
-    };
-    let (to_cam_r, to_cam_w) = pipe("planner→camera")?;
-    let (to_planner_r, to_planner_w) = pipe("camera→planner")?;
+    let reply_steps = cfg.loop_options.execute;
     let oracle: FrameOracle = Arc::new(Mutex::new(HashSet::new()));
-    let planner_link = Link::from_parts(
-        Box::new(to_planner_r),
-        Box::new(RecordingWriter {
-            inner: to_cam_w,
-            pending: Vec::new(),
-            frames: oracle.clone(),
-        }),
-    );
-    let handle = match info.tokens {
-        8 => planner_thread::<8>(
-            wm,
-            planner_link,
-            cfg.parametrisation,
-            cfg.loop_options.execute,
-        )?,
-        16 => planner_thread::<16>(
-            wm,
-            planner_link,
-            cfg.parametrisation,
-            cfg.loop_options.execute,
-        )?,
-        n => {
-            return Err(SimError::Model(format!(
-                "{n} tokens per frame; eval runs 8 or 16"
-            )));
-        }
-    };
     let faulty = !cfg.link.faults.is_clean();
     let sim = |salt: u64| -> Result<Option<LinkSim>> {
         if faulty || cfg.pace {
@@ -249,13 +302,100 @@ pub fn run_eval(
             Ok(None)
         }
     };
-    let cam_link = CameraLink::new(
-        Link::from_parts(Box::new(to_cam_r), Box::new(to_planner_w)),
-        sim(1)?,
-        sim(2)?,
-        cfg.pace,
-        Some(oracle),
-    );
+    let camera_link = |transport: Box<dyn crate::camera::CameraTransport>| -> Result<CameraLink> {
+        Ok(CameraLink::with_transport(
+            transport,
+            sim(1)?,
+            sim(2)?,
+            cfg.pace,
+            Some(oracle.clone()),
+        ))
+    };
+    let (encoder, cam_link, clock, mut local, tokens, precision) = match cfg.dynamics {
+        Dynamics::Model => {
+            let options = plan8_onnx::LoadOptions {
+                batch: Some(ROLLOUT_BATCH),
+                ..Default::default()
+            };
+            let (encoder, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
+                .map_err(|e| SimError::Model(e.to_string()))?;
+            if wm.head() != HeadKind::Factorized {
+                return Err(SimError::Model(format!(
+                    "{}: eval runs factorized-head world models",
+                    cfg.world_model.display()
+                )));
+            }
+            let info = wm.info().clone();
+            let (link, clock) = if cfg.realtime {
+                let pipe = |what: &str| {
+                    std::io::pipe()
+                        .map_err(|e| SimError::Link(format!("cannot create the {what} pipe: {e}")))
+                };
+                let (to_cam_r, to_cam_w) = pipe("planner→camera")?;
+                let (to_planner_r, to_planner_w) = pipe("camera→planner")?;
+                let planner_link = Link::from_parts(
+                    Box::new(to_planner_r),
+                    Box::new(RecordingWriter {
+                        inner: to_cam_w,
+                        pending: Vec::new(),
+                        frames: oracle.clone(),
+                    }),
+                );
+                let handle = match info.tokens {
+                    8 => planner_thread::<8>(wm, planner_link, cfg.cem, reply_steps)?,
+                    16 => planner_thread::<16>(wm, planner_link, cfg.cem, reply_steps)?,
+                    n => return Err(token_count_err(n)),
+                };
+                let link = CameraLink::new(
+                    Link::from_parts(Box::new(to_cam_r), Box::new(to_planner_w)),
+                    sim(1)?,
+                    sim(2)?,
+                    cfg.pace,
+                    Some(oracle.clone()),
+                );
+                (link, PlanClock::Thread(handle))
+            } else {
+                let clock = SimClock::new();
+                let node = match info.tokens {
+                    8 => lockstep_node::<8>(wm, cfg.cem, reply_steps, clock.clone())?,
+                    16 => lockstep_node::<16>(wm, cfg.cem, reply_steps, clock.clone())?,
+                    n => return Err(token_count_err(n)),
+                };
+                let times = PlanTimes::default();
+                let transport =
+                    LockstepTransport::new(node, clock, Some(oracle.clone()), times.clone())?;
+                (
+                    camera_link(Box::new(transport))?,
+                    PlanClock::Lockstep(times),
+                )
+            };
+            (encoder, link, clock, None, info.tokens, info.precision)
+        }
+        Dynamics::Oracle => {
+            let encoder =
+                Encoder::load(&cfg.encoder).map_err(|e| SimError::Model(e.to_string()))?;
+            let scorer_encoder =
+                Encoder::load(&cfg.encoder).map_err(|e| SimError::Model(e.to_string()))?;
+            let info = encoder.info().clone();
+            let (h, w) = info.image.unwrap_or((64, 64));
+            let renderer = Renderer::new(CameraConfig::with_resolution(w as u32, h as u32))?;
+            let planner = match info.tokens {
+                8 => oracle_planner::<8>(cfg.cem, cfg.cost, renderer, scorer_encoder)?,
+                16 => oracle_planner::<16>(cfg.cem, cfg.cost, renderer, scorer_encoder)?,
+                n => return Err(token_count_err(n)),
+            };
+            let link = camera_link(Box::<Unconnected>::default())?;
+            (
+                encoder,
+                link,
+                PlanClock::Local,
+                Some(planner),
+                info.tokens,
+                info.precision,
+            )
+        }
+    };
+    let (h, w) = encoder.info().image.unwrap_or((64, 64));
     let renderer = Renderer::new(CameraConfig::with_resolution(w as u32, h as u32))?;
     let worlds: Vec<u64> = cfg.world_seeds.clone().collect();
     let total = worlds.len() * cfg.episodes_per_world as usize;
@@ -265,29 +405,39 @@ pub fn run_eval(
         renderer,
         encoder,
         cam_link,
-        LoopOptions::default(),
+        cfg.loop_options,
     );
-    camera.handshake()?;
+    if local.is_none() {
+        camera.handshake()?;
+    }
     for &seed in &worlds {
         camera.set_world(World::generate(seed));
         for e in 0..cfg.episodes_per_world {
             let spec = EpisodeSpec::new(camera.world(), e, cfg.goal_steps)?;
-            let out = camera.run_episode(spec, |_, _, _| {})?;
+            let out = match local.as_mut() {
+                Some(p) => camera.run_episode_local(spec, p.as_mut(), |_, _, _| {})?,
+                None => camera.run_episode(spec, |_, _, _| {})?,
+            };
             progress(&out, outcomes.len() + 1, total);
             outcomes.push(out);
         }
     }
     let cam_stats = *camera.stats();
-    drop(camera); // closes the pipes: the planner sees end of file and returns
-    let plan_ms = handle
-        .join()
-        .map_err(|_| SimError::Link("the planner thread panicked".into()))?;
-    let n = outcomes.len().max(1) as f64;
+    drop(camera); // closes the pipes: a realtime planner sees end of file and returns
     let reply: Vec<f64> = outcomes
         .iter()
         .flat_map(|o| o.reply_ms.iter().copied())
         .collect();
+    let plan_ms = match clock {
+        PlanClock::Thread(handle) => handle
+            .join()
+            .map_err(|_| SimError::Link("the planner thread panicked".into()))?,
+        PlanClock::Lockstep(times) => times.lock().map(|v| v.clone()).unwrap_or_default(),
+        PlanClock::Local => reply.clone(),
+    };
+    let n = outcomes.len().max(1) as f64;
     let successes = outcomes.iter().filter(|o| o.success).count();
+    let c = &cfg.cem;
     Ok(EvalSummary {
         episodes: outcomes.len(),
         successes,
@@ -315,10 +465,39 @@ pub fn run_eval(
         goal_resends: cam_stats.goal_resends,
         link_faults: cfg.link.faults.to_string(),
         goal_steps: cfg.goal_steps,
-        tokens: info.tokens,
-        precision: info.precision.clone(),
+        tokens,
+        precision,
         world_seeds: format!("{}-{}", cfg.world_seeds.start(), cfg.world_seeds.end()),
-        parametrisation: cfg.parametrisation.name(),
+        parametrisation: c.parametrisation.name(),
+        search: format!(
+            "{} x {} (elites {}, rollouts {}, warm start {})",
+            c.population,
+            c.iterations,
+            c.elites,
+            c.rollouts,
+            if c.warm_start {
+                format!("std floor {}", c.warm_std_floor)
+            } else {
+                "off".into()
+            }
+        ),
+        dynamics: cfg.dynamics.name(),
+        cost: cfg.cost.name(),
+        timing: match (cfg.dynamics, cfg.realtime) {
+            (Dynamics::Model, true) => "realtime",
+            _ => "lockstep",
+        },
+        outcomes: outcomes
+            .iter()
+            .map(|o| EpisodeRecord {
+                world_seed: o.spec.world_seed,
+                index: o.spec.index,
+                success: o.success,
+                steps: o.steps,
+                position_error_m: o.position_error_m,
+                yaw_error_rad: o.yaw_error_rad,
+            })
+            .collect(),
         wall_s: t0.elapsed().as_secs_f64(),
     })
 }

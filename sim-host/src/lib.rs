@@ -16,6 +16,8 @@
 //!   readable from Python with numpy alone ([`dataset::write_dataset`]).
 //! - [`eval_split`], [`metrics`] and [`nwm_eval`]: the NWM evaluation protocol (history 4, horizon 8), ATE,
 //!   RPE and closed-loop success.
+//! - [`eval`], [`lockstep`] and [`oracle`]: closed-loop evaluation of camera and planner,
+//!   in lockstep or real time, and on oracle dynamics for the decomposition.
 //! - [`view`]: top-down maps with trajectories and a strip of camera frames, as PNG.
 //!
 //! The `plan8-sim` binary is a thin command line over these modules.
@@ -47,8 +49,10 @@ pub mod explore;
 mod font;
 pub mod frame;
 pub mod link;
+pub mod lockstep;
 pub mod metrics;
 pub mod nwm_eval;
+pub mod oracle;
 pub mod render;
 pub mod rng;
 pub mod robot;

@@ -17,6 +17,7 @@ use plan8_sim_host::camera::{Camera, CameraLink, LoopOptions};
 use plan8_sim_host::episode::EpisodeSpec;
 use plan8_sim_host::eval::{EvalConfig, run_eval};
 use plan8_sim_host::link::{LinkConfig, LinkFaults};
+use plan8_sim_host::oracle::{CostKind, Dynamics};
 use plan8_sim_host::{CameraConfig, Renderer, World};
 
 fn models(tag: &str) -> (PathBuf, PathBuf) {
@@ -34,8 +35,20 @@ fn eval(
     reply_timeout: Duration,
     retry_after: Duration,
 ) -> plan8_sim_host::eval::EvalSummary {
+    let cfg = eval_config(faults, tag, reply_timeout, retry_after);
+    let s = run_eval(&cfg, |_, _, _| {}).unwrap();
+    eprintln!("{s:?}");
+    s
+}
+
+fn eval_config(
+    faults: &str,
+    tag: &str,
+    reply_timeout: Duration,
+    retry_after: Duration,
+) -> EvalConfig {
     let (encoder, world_model) = models(tag);
-    let cfg = EvalConfig {
+    EvalConfig {
         world_seeds: 3..=3,
         episodes_per_world: 1,
         goal_steps: 8,
@@ -53,11 +66,98 @@ fn eval(
             execute: 1,
             handshake_timeout: Duration::from_secs(20),
         },
-        parametrisation: plan8_core::Parametrisation::Arc,
-    };
+        cem: CemConfig::closed_loop(8),
+        dynamics: Dynamics::Model,
+        cost: CostKind::Tokens,
+        realtime: false,
+    }
+}
+
+#[test]
+fn the_realtime_planner_thread_answers_every_observation_over_a_clean_link() {
+    let mut cfg = eval_config(
+        "none",
+        "realtime",
+        Duration::from_secs(10),
+        Duration::from_secs(10),
+    );
+    cfg.realtime = true;
     let s = run_eval(&cfg, |_, _, _| {}).unwrap();
-    eprintln!("{s:?}");
-    s
+    assert_eq!(s.timing, "realtime");
+    assert_eq!(
+        (s.episodes, s.reply_timeouts, s.corrupt_frames_accepted),
+        (1, 0, 0)
+    );
+    assert!(s.plan_latency_ms.n >= 2, "{s:?}");
+}
+
+#[test]
+fn lockstep_runs_give_the_same_episodes_beside_a_cpu_hog() {
+    // A faulty link makes retries, goal resends and timers part of the outcome: in lockstep
+    // they run on simulated time, so a loaded machine changes nothing but the wall time.
+    let faults = "drop=0.01,flip=0.002,dup=0.02,garbage=0.02";
+    let cfg = eval_config(
+        faults,
+        "hog",
+        Duration::from_secs(5),
+        Duration::from_millis(600),
+    );
+    let quiet = run_eval(&cfg, |_, _, _| {}).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let hogs: Vec<_> = (0..3)
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 1u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                    std::hint::black_box(x);
+                }
+            })
+        })
+        .collect();
+    let loaded = run_eval(&cfg, |_, _, _| {}).unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    for h in hogs {
+        h.join().unwrap();
+    }
+    assert_eq!(quiet.timing, "lockstep");
+    assert_eq!(quiet.outcomes, loaded.outcomes);
+    assert!(quiet.frames_rejected > 0, "the faults showed: {quiet:?}");
+    let counters = |s: &plan8_sim_host::eval::EvalSummary| {
+        (
+            s.frames_sent,
+            s.frames_rejected,
+            s.observation_retries,
+            s.goal_resends,
+            s.reply_timeouts,
+            s.plan_latency_ms.n,
+        )
+    };
+    assert_eq!(counters(&quiet), counters(&loaded));
+}
+
+#[test]
+fn the_pose_oracle_reaches_its_goals_and_model_dynamics_refuse_image_costs() {
+    let mut cfg = eval_config(
+        "none",
+        "oracle",
+        Duration::from_secs(5),
+        Duration::from_secs(5),
+    );
+    cfg.world_seeds = 3..=4;
+    cfg.episodes_per_world = 2;
+    cfg.dynamics = Dynamics::Oracle;
+    cfg.cost = CostKind::Pose;
+    let s = run_eval(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!((s.dynamics, s.cost, s.episodes), ("oracle", "pose", 4));
+    // The search sees the true outcome of every candidate: only the parametrisation can miss.
+    assert!(s.successes >= 3, "{s:?}");
+    assert!(s.frames_sent == 0, "no link is used: {s:?}");
+    cfg.dynamics = Dynamics::Model;
+    cfg.cost = CostKind::Pixels;
+    let e = run_eval(&cfg, |_, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("model dynamics score tokens"), "{e}");
 }
 
 #[test]

@@ -176,14 +176,77 @@ struct EvalArgs {
     /// Pace the link at its baud rate in real time (slower; off: bytes move at once).
     #[arg(long)]
     pace: bool,
-    /// How the planner's candidates become actions: arc (every step turns its share; default),
-    /// straight (the paper's protocol: the whole turn at the last step, which a loop that
-    /// executes one step per plan never reaches), per-step or per-step-warm.
-    #[arg(long, default_value = "arc")]
-    parametrisation: plan8_core::Parametrisation,
+    #[command(flatten)]
+    search: SearchArgs,
+    /// What predicts each candidate's outcome: model (the world model, over the link: the
+    /// deployed planner) or oracle (each candidate executed in the true world).
+    #[arg(long, default_value = "model")]
+    dynamics: plan8_sim_host::oracle::Dynamics,
+    /// How each candidate's final state is scored against the goal: tokens (latent cost of
+    /// the encoded final frame), pixels (mean absolute RGB difference; oracle only) or pose
+    /// (distance to the goal pose; oracle only).
+    #[arg(long, default_value = "tokens")]
+    cost: plan8_sim_host::oracle::CostKind,
+    /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
+    /// oracle/pixels and oracle/pose on the same episodes and seeds; prints a Markdown table
+    /// (and with --json one JSON object per row).
+    #[arg(long, conflicts_with_all = ["dynamics", "cost"])]
+    decompose: bool,
+    /// Run the planner on its own thread on the wall clock, as on a robot: plans slower than
+    /// the camera's retry time make it resend, so outcomes depend on the machine's load.
+    /// Without it the planner runs in lockstep with simulated time (the default: the same
+    /// episodes on any machine; plan latency is still measured).
+    #[arg(long)]
+    realtime: bool,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
+}
+
+/// The closed-loop search: `CemConfig::closed_loop` with these changes.
+#[derive(Args, Debug)]
+struct SearchArgs {
+    /// How the planner's candidates become actions: arc (every step turns its share; default),
+    /// straight (the paper's protocol: the whole turn at the last step, which a loop that
+    /// executes one step per plan never reaches), per-step or per-step-warm.
+    #[arg(long)]
+    parametrisation: Option<plan8_core::Parametrisation>,
+    /// Candidates per CEM iteration (at most 320).
+    #[arg(long)]
+    population: Option<usize>,
+    /// CEM iterations per plan.
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Candidates kept to refit the Gaussian.
+    #[arg(long)]
+    elites: Option<usize>,
+    /// World-model rollouts per candidate (model dynamics; the oracle is exact).
+    #[arg(long)]
+    rollouts: Option<usize>,
+    /// Warm start: each plan starts from the previous tick's refitted Gaussian (on or off).
+    #[arg(long)]
+    warm_start: Option<bool>,
+    /// Floor under a warm-started spread, as a fraction of the initial spread (0 to 1; 1
+    /// warm-starts the mean only).
+    #[arg(long)]
+    warm_std_floor: Option<f32>,
+}
+
+impl SearchArgs {
+    /// The closed-loop configuration for `tokens`-token frames with these changes.
+    fn config(&self, tokens: usize) -> plan8_core::CemConfig {
+        let mut c = plan8_core::CemConfig::closed_loop(tokens);
+        if let Some(p) = self.parametrisation {
+            c.parametrisation = p;
+        }
+        c.population = self.population.unwrap_or(c.population);
+        c.iterations = self.iterations.unwrap_or(c.iterations);
+        c.elites = self.elites.unwrap_or(c.elites);
+        c.rollouts = self.rollouts.unwrap_or(c.rollouts);
+        c.warm_start = self.warm_start.unwrap_or(c.warm_start);
+        c.warm_std_floor = self.warm_std_floor.unwrap_or(c.warm_std_floor);
+        c
+    }
 }
 
 #[derive(Args, Debug)]
@@ -802,7 +865,14 @@ fn cmd_nwm_eval(a: &NwmEvalArgs) -> Result<()> {
 fn cmd_eval(a: &EvalArgs) -> Result<()> {
     use plan8_sim_host::eval::{EvalConfig, parse_seed_range, run_eval};
     use plan8_sim_host::link::{LinkConfig, LinkFaults};
+    use plan8_sim_host::oracle::{CostKind, Dynamics};
     let world_seeds = parse_seed_range(&a.world_seeds)?;
+    if *world_seeds.end() >= plan8_sim_host::HELD_OUT_SEED_START {
+        eprintln!(
+            "eval: note: world seeds from {} up are reserved for the final held-out evaluation",
+            plan8_sim_host::HELD_OUT_SEED_START
+        );
+    }
     if a.model.tokens != 8 && a.model.tokens != 16 {
         return Err(SimError::InvalidConfig(format!(
             "--tokens must be 8 or 16, got {}",
@@ -811,7 +881,8 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
     }
     let faults: LinkFaults = a.link_faults.parse()?;
     let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision);
-    let cfg = EvalConfig {
+    let cem = a.search.config(usize::from(a.model.tokens));
+    let base = EvalConfig {
         world_seeds,
         episodes_per_world: a.episodes_per_world,
         goal_steps: a.goal_steps,
@@ -825,53 +896,110 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         pace: a.pace,
         link_seed: 0x5eed,
         loop_options: plan8_sim_host::camera::LoopOptions::default(),
-        parametrisation: a.parametrisation,
+        cem,
+        dynamics: a.dynamics,
+        cost: a.cost,
+        realtime: a.realtime,
     };
-    eprintln!(
-        "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}, {} plans",
-        a.world_seeds,
-        a.episodes_per_world,
-        a.goal_steps,
-        a.model.tokens,
-        a.model.precision,
-        faults,
-        a.parametrisation.name()
-    );
-    let summary = run_eval(&cfg, |o, i, n| {
+    let runs: Vec<(Dynamics, CostKind)> = if a.decompose {
+        vec![
+            (Dynamics::Model, CostKind::Tokens),
+            (Dynamics::Oracle, CostKind::Tokens),
+            (Dynamics::Oracle, CostKind::Pixels),
+            (Dynamics::Oracle, CostKind::Pose),
+        ]
+    } else {
+        vec![(a.dynamics, a.cost)]
+    };
+    let mut summaries = Vec::new();
+    for (dynamics, cost) in runs {
+        let cfg = EvalConfig {
+            dynamics,
+            cost,
+            ..base.clone()
+        };
         eprintln!(
-            "  [{i}/{n}] world {} episode {}: {} in {} steps, {:.2} m / {:.2} rad from the goal, {} stops",
-            o.spec.world_seed,
-            o.spec.index,
-            if o.success { "reached" } else { "missed" },
-            o.steps,
-            o.position_error_m,
-            o.yaw_error_rad,
-            o.stops
+            "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}; \
+             {} dynamics, {} cost, {} plans of {} x {} (elites {}, rollouts {}), {}",
+            a.world_seeds,
+            a.episodes_per_world,
+            a.goal_steps,
+            a.model.tokens,
+            a.model.precision,
+            faults,
+            dynamics.name(),
+            cost.name(),
+            cem.parametrisation.name(),
+            cem.population,
+            cem.iterations,
+            cem.elites,
+            cem.rollouts,
+            if a.realtime && dynamics == Dynamics::Model {
+                "real time"
+            } else {
+                "lockstep"
+            }
         );
-    })?;
-    println!(
-        "success {}/{} ({:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
-        summary.successes,
-        summary.episodes,
-        summary.success_rate * 100.0,
-        summary.mean_final_position_error_m,
-        summary.mean_final_yaw_error_rad,
-        summary.plan_latency_ms.median,
-        summary.plan_latency_ms.p95,
-        summary.reply_latency_ms.median
-    );
-    println!(
-        "link: {} frames sent, {} rejected, {} corrupt accepted, {:.1} bytes per observation (max {})",
-        summary.frames_sent,
-        summary.frames_rejected,
-        summary.corrupt_frames_accepted,
-        summary.bytes_per_observation,
-        summary.max_observation_frame_bytes
-    );
+        let summary = run_eval(&cfg, |o, i, n| {
+            eprintln!(
+                "  [{i}/{n}] world {} episode {}: {} in {} steps, {:.2} m / {:.2} rad from the goal, {} stops",
+                o.spec.world_seed,
+                o.spec.index,
+                if o.success { "reached" } else { "missed" },
+                o.steps,
+                o.position_error_m,
+                o.yaw_error_rad,
+                o.stops
+            );
+        })?;
+        println!(
+            "{} dynamics, {} cost: success {}/{} ({:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
+            summary.dynamics,
+            summary.cost,
+            summary.successes,
+            summary.episodes,
+            summary.success_rate * 100.0,
+            summary.mean_final_position_error_m,
+            summary.mean_final_yaw_error_rad,
+            summary.plan_latency_ms.median,
+            summary.plan_latency_ms.p95,
+            summary.reply_latency_ms.median
+        );
+        if dynamics == Dynamics::Model {
+            println!(
+                "link: {} frames sent, {} rejected, {} corrupt accepted, {:.1} bytes per observation (max {})",
+                summary.frames_sent,
+                summary.frames_rejected,
+                summary.corrupt_frames_accepted,
+                summary.bytes_per_observation,
+                summary.max_observation_frame_bytes
+            );
+        }
+        summaries.push(summary);
+    }
+    if a.decompose {
+        println!();
+        println!("| dynamics | cost | success | final error | plan median |");
+        println!("|---|---|---|---|---|");
+        for s in &summaries {
+            println!(
+                "| {} | {} | {} / {} ({:.0} %) | {:.2} m, {:.2} rad | {:.0} ms |",
+                s.dynamics,
+                s.cost,
+                s.successes,
+                s.episodes,
+                s.success_rate * 100.0,
+                s.mean_final_position_error_m,
+                s.mean_final_yaw_error_rad,
+                s.plan_latency_ms.median
+            );
+        }
+    }
     if a.json {
-        let j =
-            serde_json::to_string(&summary).map_err(|e| SimError::InvalidConfig(e.to_string()))?;
-        println!("{j}");
+        for s in &summaries {
+            let j = serde_json::to_string(s).map_err(|e| SimError::InvalidConfig(e.to_string()))?;
+            println!("{j}");
+        }
     }
     Ok(())
 }

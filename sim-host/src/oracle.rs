@@ -1,0 +1,248 @@
+//! Closed-loop planners on oracle dynamics, for the decomposition of `plan8-sim eval`.
+//!
+//! The same CEM as the planner node (same configuration, same seed at the same tick, so the
+//! same first-iteration candidates), but each candidate's actions are simulated in the true
+//! world from the true pose (collisions included) instead of rolled out through the world
+//! model, and its final state is scored against the goal by one of three costs:
+//!
+//! - [`CostKind::Tokens`]: the final frame is rendered and encoded, and its tokens are scored
+//!   with the configured latent cost against the goal frame's tokens (what the world model
+//!   would have to predict, made exact);
+//! - [`CostKind::Pixels`]: mean absolute difference of the rendered final frame and the goal
+//!   frame (raw RGB, 0–255);
+//! - [`CostKind::Pose`]: the true final pose's distance to the goal pose,
+//!   `‖Δposition‖ + 0.5 m/rad · |Δyaw|` (the best this search can do).
+//!
+//! With model dynamics and the token cost (the deployed planner) the rows of the
+//! decomposition tell whether a miss comes from the world model, the tokens or the search.
+
+use std::str::FromStr;
+
+use plan8_core::{Action, CemConfig, CemPlanner, Fsq, GoalCodes, TokenFrame};
+use plan8_onnx::Encoder;
+use serde::Serialize;
+
+use crate::camera::LocalPlanner;
+use crate::error::{Result, SimError};
+use crate::metrics::{position_error_m, yaw_error_rad};
+use crate::render::Renderer;
+use crate::robot::{Pose, Robot};
+use crate::world::World;
+
+/// Candidates a closed-loop planner of the evaluation has room for.
+pub const POP_CAPACITY: usize = 320;
+/// Steps a closed-loop plan of the evaluation has room for.
+pub const HORIZON_CAPACITY: usize = 8;
+/// Metres of position error that one radian of heading error counts as in the pose cost.
+pub const POSE_COST_M_PER_RAD: f32 = 0.5;
+
+/// What predicts a candidate's outcome.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Dynamics {
+    /// The world model, over the link (the deployed planner).
+    Model,
+    /// The simulator itself: each candidate is executed in the true world.
+    Oracle,
+}
+
+/// How a candidate's final state is scored against the goal.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CostKind {
+    /// Latent cost of the final frame's tokens against the goal's tokens.
+    Tokens,
+    /// Mean absolute RGB difference of the final frame and the goal frame.
+    Pixels,
+    /// Distance of the final pose to the goal pose.
+    Pose,
+}
+
+impl Dynamics {
+    /// The command-line name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Dynamics::Model => "model",
+            Dynamics::Oracle => "oracle",
+        }
+    }
+}
+
+impl CostKind {
+    /// The command-line name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            CostKind::Tokens => "tokens",
+            CostKind::Pixels => "pixels",
+            CostKind::Pose => "pose",
+        }
+    }
+}
+
+impl FromStr for Dynamics {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "model" => Ok(Dynamics::Model),
+            "oracle" => Ok(Dynamics::Oracle),
+            _ => Err(format!("dynamics `{s}`: expected model or oracle")),
+        }
+    }
+}
+
+impl FromStr for CostKind {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "tokens" => Ok(CostKind::Tokens),
+            "pixels" => Ok(CostKind::Pixels),
+            "pose" => Ok(CostKind::Pose),
+            _ => Err(format!("cost `{s}`: expected tokens, pixels or pose")),
+        }
+    }
+}
+
+/// The goal as each cost sees it.
+enum GoalView<const N: usize> {
+    None,
+    Frame(Vec<u8>),
+    Codes(GoalCodes<N>),
+}
+
+/// Scores final poses against the goal.
+struct Scorer<const N: usize> {
+    kind: CostKind,
+    latent: plan8_core::LatentCost,
+    renderer: Renderer,
+    encoder: Encoder,
+    fsq: Fsq,
+    goal: Pose,
+    view: GoalView<N>,
+    frame: Vec<u8>,
+}
+
+fn model_err(e: impl std::fmt::Display) -> SimError {
+    SimError::Model(e.to_string())
+}
+
+impl<const N: usize> Scorer<N> {
+    /// The tokens of the frame in `self.frame`.
+    fn encode_frame(&mut self) -> Result<[u16; N]> {
+        let mut t = [0u16; N];
+        self.encoder
+            .encode(&self.frame, 1, &mut t)
+            .map_err(model_err)?;
+        Ok(t)
+    }
+
+    fn set_goal(&mut self, world: &World, goal: Pose) -> Result<()> {
+        self.goal = goal;
+        self.view = match self.kind {
+            CostKind::Pose => GoalView::None,
+            CostKind::Pixels => {
+                self.renderer.render_into(world, goal, &mut self.frame)?;
+                GoalView::Frame(self.frame.clone())
+            }
+            CostKind::Tokens => {
+                self.renderer.render_into(world, goal, &mut self.frame)?;
+                let tokens = TokenFrame::new(self.encode_frame()?);
+                GoalView::Codes(
+                    GoalCodes::new(&self.fsq, self.latent, &tokens.tokens).map_err(model_err)?,
+                )
+            }
+        };
+        Ok(())
+    }
+
+    /// The cost of ending at `end`.
+    fn cost_of(&mut self, world: &World, end: Pose) -> Result<f32> {
+        match self.kind {
+            CostKind::Pose => Ok(position_error_m(end, self.goal)
+                + POSE_COST_M_PER_RAD * yaw_error_rad(end, self.goal)),
+            CostKind::Pixels => {
+                self.renderer.render_into(world, end, &mut self.frame)?;
+                let GoalView::Frame(goal) = &self.view else {
+                    return Err(SimError::InvalidConfig(
+                        "the oracle planner has no goal".into(),
+                    ));
+                };
+                let sum: u64 = self
+                    .frame
+                    .iter()
+                    .zip(goal)
+                    .map(|(&a, &b)| u64::from(a.abs_diff(b)))
+                    .sum();
+                Ok(sum as f32 / self.frame.len().max(1) as f32)
+            }
+            CostKind::Tokens => {
+                self.renderer.render_into(world, end, &mut self.frame)?;
+                let tokens = self.encode_frame()?;
+                let GoalView::Codes(codes) = &self.view else {
+                    return Err(SimError::InvalidConfig(
+                        "the oracle planner has no goal".into(),
+                    ));
+                };
+                codes.frame_cost(&tokens).map_err(model_err)
+            }
+        }
+    }
+}
+
+/// A CEM planner on oracle dynamics with `N`-token frames (see the module docs).
+pub struct OraclePlanner<const N: usize> {
+    cem: CemPlanner<POP_CAPACITY, HORIZON_CAPACITY>,
+    scorer: Scorer<N>,
+}
+
+impl<const N: usize> OraclePlanner<N> {
+    /// A planner with `cem` scoring by `kind`; `encoder` makes the tokens of the token cost
+    /// (of frames rendered by `renderer`) and must make `N` tokens per frame.
+    pub fn new(
+        cem: CemConfig,
+        kind: CostKind,
+        renderer: Renderer,
+        encoder: Encoder,
+    ) -> Result<Self> {
+        let info = encoder.info().clone();
+        if info.tokens != N {
+            return Err(SimError::Model(format!(
+                "the encoder makes {} tokens per frame, the oracle planner was built for {N}",
+                info.tokens
+            )));
+        }
+        let planner = CemPlanner::new(cem, info.fsq)
+            .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e:?}")))?;
+        Ok(Self {
+            cem: planner,
+            scorer: Scorer {
+                kind,
+                latent: cem.cost,
+                frame: vec![0; renderer.config().frame_bytes()],
+                renderer,
+                encoder,
+                fsq: info.fsq,
+                goal: Pose::new(0.0, 0.0, 0.0),
+                view: GoalView::None,
+            },
+        })
+    }
+}
+
+impl<const N: usize> LocalPlanner for OraclePlanner<N> {
+    fn set_goal(&mut self, world: &World, goal: Pose) -> Result<()> {
+        self.cem.reset();
+        self.scorer.set_goal(world, goal)
+    }
+
+    fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>> {
+        let scorer = &mut self.scorer;
+        let plan = self.cem.plan_with_cost(seed, |actions| {
+            let mut robot = Robot::new(world, pose)?;
+            for a in actions {
+                robot.step(world, *a);
+            }
+            scorer.cost_of(world, robot.pose())
+        })?;
+        Ok(plan.actions().to_vec())
+    }
+}
