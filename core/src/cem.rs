@@ -497,20 +497,38 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         seed: u64,
         mut cost: impl FnMut(&[Action]) -> Result<f32, E>,
     ) -> Result<Plan<H>, E> {
+        self.plan_with_batch_cost(seed, |candidates, horizon, costs| {
+            for (c, acts) in costs.iter_mut().zip(candidates) {
+                *c = cost(&acts[..horizon])?;
+            }
+            Ok(())
+        })
+    }
+
+    /// As [`CemPlanner::plan_with_cost`], but `cost` scores a whole iteration at once: it gets
+    /// every candidate's actions (the first `horizon` of each are meaningful) and writes one
+    /// cost per candidate, so that an oracle can batch its encoder calls. The same `seed`
+    /// gives the same plan as [`CemPlanner::plan_with_cost`] for the same costs.
+    pub fn plan_with_batch_cost<E>(
+        &mut self,
+        seed: u64,
+        mut cost: impl FnMut(&[[Action; H]], usize, &mut [f32]) -> Result<(), E>,
+    ) -> Result<Plan<H>, E> {
         let cfg = self.config;
         let plen = cfg.params_len();
         let bounds = self.param_bounds();
         let (mut mean, mut std) = self.initial_gaussian();
         let mut rng = Rng::new(seed);
-        let mut actions = [Action::STOP; H];
+        let mut actions = [[Action::STOP; H]; POP];
+        let pop = cfg.population;
         for _ in 0..cfg.iterations {
             self.sample_candidates(&mut rng, &mean, &std, plen, bounds);
-            for j in 0..cfg.population {
-                for (t, a) in actions.iter_mut().enumerate().take(cfg.horizon) {
+            for (j, acts) in actions.iter_mut().enumerate().take(pop) {
+                for (t, a) in acts.iter_mut().enumerate().take(cfg.horizon) {
                     *a = self.action_at(&self.params[j], t);
                 }
-                self.costs[j] = cost(&actions[..cfg.horizon])?;
             }
+            cost(&actions[..pop], cfg.horizon, &mut self.costs[..pop])?;
             self.rank_and_refit(&mut mean, &mut std, plen);
         }
         Ok(self.finish(&mean, &std, plen, 0))

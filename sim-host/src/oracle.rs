@@ -119,6 +119,10 @@ struct Scorer<const N: usize> {
     goal: Pose,
     view: GoalView<N>,
     frame: Vec<u8>,
+    /// Final frames of a whole iteration (token cost), batch × frame bytes.
+    frames: Vec<u8>,
+    /// Their tokens.
+    tokens: Vec<u16>,
 }
 
 fn model_err(e: impl std::fmt::Display) -> SimError {
@@ -151,6 +155,37 @@ impl<const N: usize> Scorer<N> {
                 )
             }
         };
+        Ok(())
+    }
+
+    /// The costs of ending at `ends`, into `costs`: one encoder call for all of them.
+    fn costs_of(&mut self, world: &World, ends: &[Pose], costs: &mut [f32]) -> Result<()> {
+        if self.kind != CostKind::Tokens {
+            for (c, &end) in costs.iter_mut().zip(ends) {
+                *c = self.cost_of(world, end)?;
+            }
+            return Ok(());
+        }
+        let fb = self.frame.len();
+        self.frames.resize(ends.len() * fb, 0);
+        for (i, &end) in ends.iter().enumerate() {
+            self.renderer
+                .render_into(world, end, &mut self.frames[i * fb..(i + 1) * fb])?;
+        }
+        self.tokens.resize(ends.len() * N, 0);
+        self.encoder
+            .encode(&self.frames, ends.len(), &mut self.tokens)
+            .map_err(model_err)?;
+        let GoalView::Codes(codes) = &self.view else {
+            return Err(SimError::InvalidConfig(
+                "the oracle planner has no goal".into(),
+            ));
+        };
+        for (c, t) in costs.iter_mut().zip(self.tokens.chunks_exact(N)) {
+            let mut frame = [0u16; N];
+            frame.copy_from_slice(t);
+            *c = codes.frame_cost(&frame).map_err(model_err)?;
+        }
         Ok(())
     }
 
@@ -223,6 +258,8 @@ impl<const N: usize> OraclePlanner<N> {
                 fsq: info.fsq,
                 goal: Pose::new(0.0, 0.0, 0.0),
                 view: GoalView::None,
+                frames: Vec::new(),
+                tokens: Vec::new(),
             },
         })
     }
@@ -236,13 +273,20 @@ impl<const N: usize> LocalPlanner for OraclePlanner<N> {
 
     fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>> {
         let scorer = &mut self.scorer;
-        let plan = self.cem.plan_with_cost(seed, |actions| {
-            let mut robot = Robot::new(world, pose)?;
-            for a in actions {
-                robot.step(world, *a);
-            }
-            scorer.cost_of(world, robot.pose())
-        })?;
+        let mut ends = Vec::with_capacity(POP_CAPACITY);
+        let plan = self
+            .cem
+            .plan_with_batch_cost(seed, |candidates, horizon, costs| {
+                ends.clear();
+                for acts in candidates {
+                    let mut robot = Robot::new(world, pose)?;
+                    for a in &acts[..horizon] {
+                        robot.step(world, *a);
+                    }
+                    ends.push(robot.pose());
+                }
+                scorer.costs_of(world, &ends, costs)
+            })?;
         Ok(plan.actions().to_vec())
     }
 }
