@@ -1,32 +1,76 @@
 //! The planner node's protocol state machine.
 //!
 //! The node owns the world model, the CEM planner and its rollout buffers. The caller feeds it
-//! the bytes that arrive on the link ([`PlannerNode::on_bytes`]), calls
-//! [`PlannerNode::poll`] regularly for its timers, and tells it when the link went down; the
-//! node writes its replies to any `embedded_io::Write`. Time comes from a [`Clock`] the caller
-//! provides, so the same code runs on a board and on the host.
+//! the bytes that arrive on the link, calls [`PlannerNode::poll`] regularly for its timers, and
+//! tells it when the link went down; the node writes its replies to any `embedded_io::Write`.
+//! Time comes from a [`Clock`] the caller provides, so the same code runs on a board and on the
+//! host.
+//!
+//! Feeding bytes: [`PlannerNode::on_bytes`] handles the bytes as arriving now and then answers
+//! the newest observation among them (planning at most once per call).
+//! [`PlannerNode::on_bytes_at`] takes the clock reading at which the bytes arrived and answers
+//! everything but observations; the answer to the newest observation is made by the next
+//! [`PlannerNode::plan_pending`] (or [`PlannerNode::poll`], or [`PlannerNode::on_bytes`]). A
+//! caller whose bytes queue up while the node plans (the host's `serve`) hands every waiting
+//! chunk to `on_bytes_at` with its arrival time and then calls `plan_pending` once, so that a
+//! burst costs one plan, on its newest observation.
 //!
 //! Protocol (see `plan8_core::wire`):
 //! 1. Handshake: the node sends `Hello` (role planner) until the camera's `Hello` arrives; a
-//!    camera whose protocol version, token count, FSQ levels or tokenizer id differ is refused
-//!    with a `Fault` naming the mismatch, and the node keeps waiting. A matching camera gets the
-//!    node's `Hello` back and the node is ready.
-//! 2. `Goal` sets the goal (and forgets the planner's warm start).
-//! 3. Every `Observation` enters the history window; on every `plan_every`-th one the node
-//!    answers with an `Action` tagged with the observation's sequence number: a plan (its first
-//!    `reply_steps` actions), or a stop saying why (no goal yet, history still filling, planner
-//!    error). An observation whose sequence number equals the previous one's is a
-//!    retransmission (the camera lost the reply) or a duplicate on the link: it does not enter
-//!    the history again, and the node resends its reply to it unchanged, without planning —
-//!    unless the goal changed since that reply (the camera resent a lost `Goal`), in which case
-//!    it answers anew from the same history. One whose sequence number is behind the last one's
-//!    (a duplicate the link delayed) is dropped; a camera's `Hello` resets the numbering.
-//! 4. Timers: `Heartbeat` every `heartbeat_every_ms`; when the newest observation is older than
-//!    `stale_after_ms` the node sends one safe-stop `Action` (`StaleObservation`); the history
-//!    is kept (the robot stands still while it waits, so its last frames still describe where
-//!    it is) and the next fresh observation is planned for at once. When nothing at all was
-//!    heard for `link_timeout_ms`, or the caller reports the link down, the node forgets the
-//!    handshake and the history and greets again.
+//!    camera whose role, protocol version, token count, FSQ levels or tokenizer id differ is
+//!    refused with a `Fault` naming the mismatch, and the node keeps waiting. A matching camera
+//!    gets the node's `Hello` back and the node is ready. A mismatched `Hello` while ready is
+//!    refused the same way, and then the session is dropped (below).
+//! 2. `Goal` sets the goal (and forgets the planner's warm start when its id changes) and is
+//!    acknowledged by echoing it back unchanged (the planner sends no `Goal` otherwise). A goal
+//!    whose tokens are refused gets a `Fault` (`TokenCount` or `TokenOutOfRange`) and the node
+//!    keeps the goal it had. Before the handshake a goal is refused with
+//!    `Fault { Unexpected, detail: 0 }`.
+//! 3. Every `Observation` enters the history window, in the order of arrival. The node answers
+//!    the newest observation it holds, with an `Action` tagged with its sequence number: a plan
+//!    (its first `reply_steps` actions), or a stop saying why (no goal yet, history still
+//!    filling, observation stale, planner error). An observation that a newer one supersedes
+//!    before its answer is made is never planned and gets no reply of its own (the reply to
+//!    the newer one answers for it; the wire has no status that says "superseded"); it is
+//!    counted in [`NodeStats::superseded`]. With `plan_every` = k the node owes an answer to
+//!    every k-th observation, or to the newest one that superseded such an observation before
+//!    its answer; the others only enter the history.
+//!
+//!    An observation whose sequence number equals the newest one's is a retransmission (the
+//!    camera lost the reply) or a duplicate on the link: it does not enter the history again,
+//!    its age counts anew from this arrival (the camera stood still while it waited), and the
+//!    node resends its reply unchanged, without planning — unless the goal changed since that
+//!    reply (the camera resent a lost `Goal`), or its last word on it was a stale stop, in
+//!    which case it answers anew from the same history. One whose sequence number is behind the
+//!    newest one's (a duplicate the link delayed) is dropped without a reply; a camera's `Hello`
+//!    resets the numbering. Before the handshake an observation is refused with
+//!    `Fault { Unexpected, detail: 0 }`.
+//! 4. Staleness: an observation's age counts from its arrival. One already older than
+//!    `stale_after_ms` when its plan would start is not planned, and one that grew older than
+//!    that while it was planned is not sent as `Planned`: either way the node sends the stop
+//!    `StaleObservation` for it instead. An observation answered `Planned` is never followed by
+//!    a stale stop for the same sequence number. When an observation that was not answered
+//!    `Planned` (e.g. one that `plan_every` skips, or one answered with another stop) grows
+//!    older than `stale_after_ms` with a goal set, [`PlannerNode::poll`] sends one
+//!    `StaleObservation` stop for it; the history is kept (the robot stands still while it
+//!    waits, so its last frames still describe where it is) and the next fresh observation is
+//!    planned for at once. A stale stop is not the answer to the observation: it is not
+//!    replayed, and a retransmission of that observation is answered anew.
+//! 5. Liveness: a frame that decodes to a message — any message, including one the node
+//!    refuses — keeps the link up. Bytes that decode to nothing (garbage, empty frames, frames
+//!    that fail COBS, CRC or postcard) do not: when no valid frame arrived for more than
+//!    `link_timeout_ms` while ready, [`PlannerNode::poll`] declares the link down. Then, or
+//!    when the caller reports the link down ([`PlannerNode::on_link_down`]), the node forgets
+//!    the handshake and the history and greets again. `Heartbeat` every `heartbeat_every_ms`
+//!    once ready.
+//! 6. Refusals and dropped sessions are answered before the node acts on them: every refused
+//!    `Hello`, `Goal` or `Observation` gets a `Fault` (codes above; an `Action` from the camera
+//!    gets `Fault { Unexpected, detail: 1 }`, a `Hello` with the planner's role
+//!    `Fault { Unexpected, detail: 2 }`). A camera's `Fault` while ready drops the session:
+//!    the node answers `Fault { Unexpected, detail: 3 }` ([`FAULT_SESSION_DROPPED`]) and then
+//!    forgets the handshake and the history and greets again. A camera's `Fault` while the node
+//!    is still greeting gets no reply of its own (the node's next `Hello` is its answer, and
+//!    two peers cannot answer each other's faults forever).
 
 use core::borrow::BorrowMut;
 
@@ -45,6 +89,16 @@ pub fn plan_seed(goal_id: u16, seq: u16, timestamp_ms: u32) -> u64 {
     (u64::from(goal_id) << 32) ^ u64::from(seq) ^ u64::from(timestamp_ms).rotate_left(16)
 }
 
+/// `Fault { Unexpected, detail }` for a `Goal` or an `Observation` before the handshake.
+pub const FAULT_NOT_READY: u32 = 0;
+/// `Fault { Unexpected, detail }` for an `Action` from the camera (only the planner sends them).
+pub const FAULT_ACTION_FROM_CAMERA: u32 = 1;
+/// `Fault { Unexpected, detail }` for a `Hello` whose role is not the camera's.
+pub const FAULT_WRONG_ROLE: u32 = 2;
+/// `Fault { Unexpected, detail }` answering a camera's `Fault` while ready: the node dropped
+/// the session and greets again.
+pub const FAULT_SESSION_DROPPED: u32 = 3;
+
 /// A monotonic clock the caller provides.
 pub trait Clock {
     /// Microseconds since an arbitrary start; must not go backwards.
@@ -60,9 +114,12 @@ pub struct NodeConfig {
     pub tokenizer_id: u64,
     /// Plan on every k-th observation (1 = every observation).
     pub plan_every: u16,
-    /// Observations older than this trigger one safe stop.
+    /// Staleness bound, counted from an observation's arrival: one older than this when its
+    /// plan starts or ends is answered with the stop `StaleObservation` instead of a plan, and
+    /// one not answered `Planned` that grows older than this gets one such stop from `poll`.
     pub stale_after_ms: u32,
-    /// Nothing heard for this long means the link is down.
+    /// No valid frame (one that decodes to a message) for longer than this means the link is
+    /// down; bytes that decode to nothing do not count.
     pub link_timeout_ms: u32,
     /// Period of the node's heartbeats once ready.
     pub heartbeat_every_ms: u32,
@@ -76,7 +133,8 @@ pub struct NodeConfig {
 
 impl NodeConfig {
     /// Defaults for a 4 Hz camera: plan on every observation, stale after 1 s, link down after
-    /// 3 s of silence, heartbeat every 500 ms, greet every 500 ms, the whole plan in replies.
+    /// 3 s without a valid frame, heartbeat every 500 ms, greet every 500 ms, the whole plan in
+    /// replies.
     pub fn new(fsq: Fsq, tokenizer_id: u64) -> Self {
         Self {
             fsq,
@@ -105,7 +163,7 @@ pub enum LinkState {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct NodeStats {
-    /// Frames that decoded to a message.
+    /// Frames that decoded to a message (each keeps the link up).
     pub frames_ok: u32,
     /// Frames rejected by COBS, CRC or postcard (corruption on the link).
     pub frames_rejected: u32,
@@ -113,8 +171,14 @@ pub struct NodeStats {
     pub faults_sent: u32,
     /// Observations accepted into the history.
     pub observations: u32,
-    /// Plans made.
+    /// Observations that a newer one superseded before their answer was made: never planned,
+    /// never answered.
+    pub superseded: u32,
+    /// Plans made (including late ones).
     pub plans: u32,
+    /// Plans whose observation grew older than `stale_after_ms` while they ran: made, but sent
+    /// as a `StaleObservation` stop instead of `Planned`.
+    pub late_plans: u32,
     /// Replies resent for a retransmitted or duplicated observation.
     pub replays: u32,
     /// Observations dropped because their sequence number was behind the last one's.
@@ -123,6 +187,10 @@ pub struct NodeStats {
     pub stops: u32,
     /// Times the link was declared down (timeout or caller).
     pub link_downs: u32,
+    /// Sessions dropped by the camera's `Fault` or a mismatched `Hello` while ready.
+    pub session_drops: u32,
+    /// Goals accepted (and echoed back).
+    pub goals: u32,
     /// Duration of the last plan in microseconds.
     pub last_plan_us: u64,
 }
@@ -181,6 +249,22 @@ pub enum NodeError<E> {
     Encode(wire::WireError),
 }
 
+/// The newest observation the node holds.
+#[derive(Clone, Copy, Debug)]
+struct Newest {
+    seq: u16,
+    timestamp_ms: u32,
+    /// Clock reading at its arrival (its last retransmission's, for a retransmitted one).
+    arrived_us: u64,
+    /// The node owes it an answer (a `plan_every`-th observation, or newer than one that was
+    /// superseded before its answer).
+    due: bool,
+    /// Its answer is still to be made by `plan_pending`.
+    pending: bool,
+    /// The stale timer runs for it: until it is answered `Planned` or its stale stop is sent.
+    stale_armed: bool,
+}
+
 /// The planner node for frames of `N` tokens, `TAU` history frames, rollouts in batches of `B`
 /// with `W` logits per token, `POP` candidates and `H` plan steps.
 pub struct PlannerNode<
@@ -207,9 +291,8 @@ pub struct PlannerNode<
     state: LinkState,
     history: HistoryWindow<N, TAU>,
     goal: Option<(u16, TokenFrame<N>)>,
-    last_obs: Option<(u16, u64)>,
+    newest: Option<Newest>,
     last_reply: Option<ActionReply>,
-    stale_reported: bool,
     last_heard_us: u64,
     last_hello_us: Option<u64>,
     last_heartbeat_us: u64,
@@ -271,9 +354,8 @@ where
             state: LinkState::AwaitingHello,
             history: HistoryWindow::new(),
             goal: None,
-            last_obs: None,
+            newest: None,
             last_reply: None,
-            stale_reported: false,
             last_heard_us: now,
             last_hello_us: None,
             last_heartbeat_us: now,
@@ -380,33 +462,70 @@ where
         self.send(out, &hello)
     }
 
+    /// The node's clock now (the time base of [`PlannerNode::on_bytes_at`]).
+    pub fn now_us(&mut self) -> u64 {
+        self.clock.now_us()
+    }
+
+    /// The sequence number of the observation whose answer is still to be made, if any (after
+    /// [`PlannerNode::on_bytes_at`]; [`PlannerNode::plan_pending`] makes it).
+    pub fn pending_seq(&self) -> Option<u16> {
+        self.newest.filter(|n| n.pending).map(|n| n.seq)
+    }
+
+    /// Forgets the session: the handshake, the history, the newest observation and its reply;
+    /// the next `poll` greets.
+    fn forget_session(&mut self) {
+        self.state = LinkState::AwaitingHello;
+        self.history.clear();
+        self.newest = None;
+        self.last_reply = None;
+        self.last_hello_us = None;
+    }
+
     /// The link went down (the caller saw an error or end of file): forget the handshake, the
     /// history and any partial frame.
     pub fn on_link_down(&mut self) {
         self.stats.link_downs += 1;
-        self.state = LinkState::AwaitingHello;
-        self.history.clear();
+        self.forget_session();
         self.decoder.reset();
-        self.last_obs = None;
-        self.last_reply = None;
-        self.stale_reported = false;
-        self.last_hello_us = None;
     }
 
-    /// Feeds bytes received from the link; handles every complete frame among them.
+    /// Feeds bytes received from the link now: handles every complete frame among them, then
+    /// answers the newest observation they held (at most one plan per call; the observations
+    /// before it in the same bytes only enter the history).
     pub fn on_bytes<Wr: Write>(
         &mut self,
         bytes: &[u8],
         out: &mut Wr,
     ) -> Result<(), NodeError<Wr::Error>> {
+        let now = self.clock.now_us();
+        self.on_bytes_at(bytes, now, out)?;
+        self.plan_pending(out)
+    }
+
+    /// Feeds bytes that arrived at `arrived_us` (a reading of the node's clock, see
+    /// [`PlannerNode::now_us`]; later than now counts as now): handles every complete frame
+    /// among them and answers everything but observations at once. Observations enter the
+    /// history; the newest one is kept for [`PlannerNode::plan_pending`], its age counted from
+    /// `arrived_us`, and any older one still waiting for its answer is superseded. Hand every
+    /// chunk that is waiting to this, oldest first, before calling `plan_pending`.
+    pub fn on_bytes_at<Wr: Write>(
+        &mut self,
+        bytes: &[u8],
+        arrived_us: u64,
+        out: &mut Wr,
+    ) -> Result<(), NodeError<Wr::Error>> {
+        let arrived_us = arrived_us.min(self.clock.now_us());
         for &b in bytes {
             match self.decoder.feed(b) {
                 None => {}
                 Some(Err(_)) => self.stats.frames_rejected += 1,
                 Some(Ok(msg)) => {
+                    // Only a valid frame keeps the link up.
                     self.stats.frames_ok += 1;
-                    self.last_heard_us = self.clock.now_us();
-                    self.handle(msg, out)?;
+                    self.last_heard_us = self.last_heard_us.max(arrived_us);
+                    self.handle(msg, arrived_us, out)?;
                 }
             }
         }
@@ -416,28 +535,36 @@ where
     fn handle<Wr: Write>(
         &mut self,
         msg: Message,
+        arrived_us: u64,
         out: &mut Wr,
     ) -> Result<(), NodeError<Wr::Error>> {
         match msg {
             Message::Hello(h) => self.on_hello(&h, out),
             Message::Goal(g) if self.state == LinkState::Ready => self.on_goal(g, out),
             Message::Observation(o) if self.state == LinkState::Ready => {
-                self.on_observation(o, out)
+                self.on_observation(o, arrived_us, out)
             }
-            Message::Goal(_) | Message::Observation(_) => self.fault(out, FaultCode::Unexpected, 0),
+            Message::Goal(_) | Message::Observation(_) => {
+                self.fault(out, FaultCode::Unexpected, FAULT_NOT_READY)
+            }
             Message::Heartbeat(_) => Ok(()),
-            Message::Fault(_) => {
-                // The camera refused us (e.g. it has another tokenizer): greet again later.
-                self.state = LinkState::AwaitingHello;
+            Message::Fault(_) if self.state == LinkState::Ready => {
+                // The camera refused us (e.g. it has another tokenizer): say that the session
+                // is dropped, then greet again.
+                self.fault(out, FaultCode::Unexpected, FAULT_SESSION_DROPPED)?;
+                self.stats.session_drops += 1;
+                self.forget_session();
                 Ok(())
             }
-            Message::Action(_) => self.fault(out, FaultCode::Unexpected, 1),
+            // Still greeting: the next Hello answers it.
+            Message::Fault(_) => Ok(()),
+            Message::Action(_) => self.fault(out, FaultCode::Unexpected, FAULT_ACTION_FROM_CAMERA),
         }
     }
 
     fn on_hello<Wr: Write>(&mut self, h: &Hello, out: &mut Wr) -> Result<(), NodeError<Wr::Error>> {
         let mismatch = if h.role != Role::Camera {
-            Some((FaultCode::Unexpected, 2))
+            Some((FaultCode::Unexpected, FAULT_WRONG_ROLE))
         } else if h.protocol_version != PROTOCOL_VERSION {
             Some((FaultCode::ProtocolVersion, u32::from(h.protocol_version)))
         } else if usize::from(h.token_count) != N {
@@ -450,18 +577,22 @@ where
             None
         };
         if let Some((code, detail)) = mismatch {
-            self.state = LinkState::AwaitingHello;
-            return self.fault(out, code, detail);
+            // The refusal goes out before the node acts on it.
+            self.fault(out, code, detail)?;
+            if self.state == LinkState::Ready {
+                self.stats.session_drops += 1;
+                self.forget_session();
+            }
+            return Ok(());
         }
         let was_ready = self.state == LinkState::Ready;
         self.state = LinkState::Ready;
         // A camera that greets may have restarted its sequence numbers: forget the last one.
-        self.last_obs = None;
+        self.newest = None;
         self.last_reply = None;
         if !was_ready {
             // A (re)connected camera starts a new stream: stale frames must not condition plans.
             self.history.clear();
-            self.stale_reported = false;
         }
         let hello = Message::Hello(self.hello());
         self.send(out, &hello)
@@ -488,37 +619,46 @@ where
     }
 
     fn on_goal<Wr: Write>(&mut self, g: Goal, out: &mut Wr) -> Result<(), NodeError<Wr::Error>> {
-        if let Some(frame) = self.tokens_of(&g.tokens, out)? {
-            if self.goal.map(|(id, _)| id) != Some(g.goal_id) {
-                self.planner.reset();
-            }
-            self.goal = Some((g.goal_id, frame));
+        let Some(frame) = self.tokens_of(&g.tokens, out)? else {
+            // Refused with a fault; the goal the node had stays.
+            return Ok(());
+        };
+        if self.goal.map(|(id, _)| id) != Some(g.goal_id) {
+            self.planner.reset();
         }
-        Ok(())
+        self.goal = Some((g.goal_id, frame));
+        self.stats.goals += 1;
+        // The acknowledgement: the accepted goal, echoed back.
+        self.send(out, &Message::Goal(g))
     }
 
     fn on_observation<Wr: Write>(
         &mut self,
         o: Observation,
+        arrived_us: u64,
         out: &mut Wr,
     ) -> Result<(), NodeError<Wr::Error>> {
         let Some(frame) = self.tokens_of(&o.tokens, out)? else {
             return Ok(());
         };
-        let now = self.clock.now_us();
-        // Sequence numbers grow (wrapping): one behind the last is a duplicate that the link
+        // Sequence numbers grow (wrapping): one behind the newest is a duplicate that the link
         // delayed past a newer frame, and must not enter the history as a new frame.
         let behind = self
-            .last_obs
-            .is_some_and(|(seq, _)| (o.seq.wrapping_sub(seq) as i16) < 0);
+            .newest
+            .is_some_and(|n| (o.seq.wrapping_sub(n.seq) as i16) < 0);
         if behind {
             self.stats.old_observations += 1;
             return Ok(());
         }
-        if self.last_obs.map(|(seq, _)| seq) == Some(o.seq) {
-            // A retransmission or a duplicate: the frame is already in the history.
-            self.last_obs = Some((o.seq, now));
-            self.stale_reported = false;
+        if let Some(n) = self.newest.as_mut().filter(|n| n.seq == o.seq) {
+            // A retransmission or a duplicate: the frame is already in the history. The camera
+            // stood still while it waited: its age counts from now.
+            n.arrived_us = n.arrived_us.max(arrived_us);
+            n.stale_armed = true;
+            if n.pending || !n.due {
+                // Its answer is still to be made, or it is not owed one.
+                return Ok(());
+            }
             let goal_now = self.goal.map(|(id, _)| id);
             match self.last_reply.clone() {
                 // The answer already made, for the goal the node has now, still holds: resend
@@ -528,35 +668,79 @@ where
                         && (r.status != PlanStatus::NoGoal).then_some(r.goal_id) == goal_now =>
                 {
                     self.stats.replays += 1;
+                    n.stale_armed = r.status != PlanStatus::Planned;
                     return self.send(out, &Message::Action(r));
                 }
-                // A goal arrived or changed since (the camera resent a lost Goal): answer
-                // anew below, from the same history.
-                Some(r) if r.answers_seq == o.seq => {}
-                // It was never answered (not a `plan_every` observation).
-                _ => return Ok(()),
+                // A goal arrived or changed since (the camera resent a lost Goal), or the last
+                // word on it was a stale stop: answer anew, from the same history.
+                _ => n.pending = true,
             }
-        } else {
-            self.history.push(frame.tokens);
-            self.last_obs = Some((o.seq, now));
-            self.stale_reported = false;
-            self.stats.observations += 1;
-            self.obs_count = self.obs_count.wrapping_add(1);
-            if !self
-                .obs_count
-                .is_multiple_of(u32::from(self.cfg.plan_every.max(1)))
-            {
-                return Ok(());
-            }
+            return Ok(());
         }
+        self.history.push(frame.tokens);
+        self.stats.observations += 1;
+        self.obs_count = self.obs_count.wrapping_add(1);
+        // A newer observation supersedes one whose answer is still to be made: it inherits the
+        // answer owed, and the older one is never planned.
+        let inherited = self.newest.is_some_and(|n| n.pending);
+        if inherited {
+            self.stats.superseded += 1;
+        }
+        let due = inherited
+            || self
+                .obs_count
+                .is_multiple_of(u32::from(self.cfg.plan_every.max(1)));
+        self.newest = Some(Newest {
+            seq: o.seq,
+            timestamp_ms: o.timestamp_ms,
+            arrived_us,
+            due,
+            pending: due,
+            stale_armed: true,
+        });
+        Ok(())
+    }
+
+    /// Whether an observation that arrived at `arrived_us` is older than the staleness bound
+    /// at `now`.
+    fn is_stale(&self, arrived_us: u64, now: u64) -> bool {
+        now.saturating_sub(arrived_us) > u64::from(self.cfg.stale_after_ms) * 1000
+    }
+
+    /// Sends the stale stop for the newest observation and stops its stale timer.
+    fn stale_stop<Wr: Write>(
+        &mut self,
+        out: &mut Wr,
+        seq: u16,
+    ) -> Result<(), NodeError<Wr::Error>> {
+        if let Some(n) = self.newest.as_mut() {
+            n.stale_armed = false;
+        }
+        self.stop(out, seq, PlanStatus::StaleObservation)
+    }
+
+    /// Answers the newest observation if its answer is still to be made (after
+    /// [`PlannerNode::on_bytes_at`]): a stop when there is no goal or the history is still
+    /// filling, the stale stop when it is already older than `stale_after_ms`, else a plan —
+    /// sent as `Planned` only if the observation is still fresh when the plan is done, and as
+    /// the stale stop otherwise. Makes at most one plan.
+    pub fn plan_pending<Wr: Write>(&mut self, out: &mut Wr) -> Result<(), NodeError<Wr::Error>> {
+        let Some(n) = self.newest.as_mut().filter(|n| n.pending) else {
+            return Ok(());
+        };
+        n.pending = false;
+        let n = *n;
         let Some((goal_id, goal)) = self.goal else {
-            return self.stop(out, o.seq, PlanStatus::NoGoal);
+            return self.stop(out, n.seq, PlanStatus::NoGoal);
         };
         if !self.history.is_full() {
-            return self.stop(out, o.seq, PlanStatus::HistoryFilling);
+            return self.stop(out, n.seq, PlanStatus::HistoryFilling);
         }
-        let seed = plan_seed(goal_id, o.seq, o.timestamp_ms);
         let t0 = self.clock.now_us();
+        if self.is_stale(n.arrived_us, t0) {
+            return self.stale_stop(out, n.seq);
+        }
+        let seed = plan_seed(goal_id, n.seq, n.timestamp_ms);
         let result = self.planner.plan(
             &mut self.model,
             &self.history,
@@ -564,10 +748,16 @@ where
             self.scratch.borrow_mut(),
             seed,
         );
-        self.stats.last_plan_us = self.clock.now_us().saturating_sub(t0);
+        let t1 = self.clock.now_us();
+        self.stats.last_plan_us = t1.saturating_sub(t0);
         match result {
             Ok(plan) => {
                 self.stats.plans += 1;
+                if self.is_stale(n.arrived_us, t1) {
+                    // Too late to act on: the robot must not execute it.
+                    self.stats.late_plans += 1;
+                    return self.stale_stop(out, n.seq);
+                }
                 let mut actions = heapless::Vec::new();
                 let steps = match usize::from(self.cfg.reply_steps) {
                     0 => usize::MAX,
@@ -578,22 +768,29 @@ where
                     let _ = actions.push(*a);
                 }
                 let reply = ActionReply {
-                    answers_seq: o.seq,
+                    answers_seq: n.seq,
                     goal_id,
                     status: PlanStatus::Planned,
                     cost: plan.cost,
                     actions,
                 };
+                // Answered Planned while fresh: no stale stop may follow for it.
+                if let Some(n) = self.newest.as_mut() {
+                    n.stale_armed = false;
+                }
                 self.reply(out, reply)
             }
             // The model failed (shapes and tokens were checked before): stop safely.
-            Err(_) => self.stop(out, o.seq, PlanStatus::PlannerError),
+            Err(_) => self.stop(out, n.seq, PlanStatus::PlannerError),
         }
     }
 
-    /// Runs the timers: greeting, heartbeat, stale observations and link timeout. Call it
-    /// whenever no bytes arrived for a while (e.g. every 10–50 ms).
+    /// Makes the answer still to be made ([`PlannerNode::plan_pending`]), then runs the timers:
+    /// greeting, heartbeat, the stale stop for an observation not answered `Planned`, and the
+    /// link timeout (no valid frame for more than `link_timeout_ms`). Call it whenever no bytes
+    /// arrived for a while (e.g. every 10–50 ms), and at least that often while they do.
     pub fn poll<Wr: Write>(&mut self, out: &mut Wr) -> Result<(), NodeError<Wr::Error>> {
+        self.plan_pending(out)?;
         let now = self.clock.now_us();
         let ms = |d: u32| u64::from(d) * 1000;
         if self.state == LinkState::Ready
@@ -620,14 +817,11 @@ where
                     });
                     self.send(out, &hb)?;
                 }
-                let stale = self.last_obs.filter(|&(_, at)| {
-                    self.goal.is_some()
-                        && !self.stale_reported
-                        && now.saturating_sub(at) > ms(self.cfg.stale_after_ms)
+                let stale = self.newest.filter(|n| {
+                    self.goal.is_some() && n.stale_armed && self.is_stale(n.arrived_us, now)
                 });
-                if let Some((seq, _)) = stale {
-                    self.stale_reported = true;
-                    self.stop(out, seq, PlanStatus::StaleObservation)?;
+                if let Some(n) = stale {
+                    self.stale_stop(out, n.seq)?;
                 }
             }
         }

@@ -119,13 +119,13 @@ fn ready((mut n, t): (Node, Rc<Cell<u64>>)) -> (Node, Rc<Cell<u64>>) {
     (n, t)
 }
 
-/// Sets goal `id` of `tokens`; the node answers nothing.
+/// Sets goal `id` of `tokens`; the node acknowledges it by echoing it back.
 fn set_goal(n: &mut Node, id: u16, tokens: [u16; 8]) {
     let goal = Message::Goal(Goal {
         goal_id: id,
         tokens: Tokens::T8(TokenFrame::new(tokens)),
     });
-    assert!(exchange(n, &goal).is_empty());
+    assert_eq!(exchange(n, &goal), vec![goal]);
 }
 
 fn action(m: &[Message]) -> (u16, PlanStatus, usize) {
@@ -147,7 +147,11 @@ fn handshake_then_history_fills_then_every_observation_is_planned() {
         goal_id: 9,
         tokens: Tokens::T8(TokenFrame::new(start)),
     });
-    assert!(exchange(&mut n, &goal).is_empty());
+    assert_eq!(
+        exchange(&mut n, &goal),
+        vec![goal],
+        "the goal is echoed back"
+    );
     // The first observation counted too: three more fill the window of four.
     assert_eq!(
         action(&exchange(&mut n, &obs(2, start))),
@@ -213,16 +217,9 @@ fn out_of_range_and_wrong_count_tokens_are_refused_and_not_kept() {
     assert_eq!(n.stats().observations, 0);
 }
 
-#[test]
-fn stale_observations_give_one_safe_stop_and_the_next_fresh_one_is_planned() {
-    let (mut n, t) = ready_node();
-    let start = selftest::start_frame(&Fsq::default_levels());
-    set_goal(&mut n, 1, start);
-    for s in 1..=4 {
-        exchange(&mut n, &obs(s, start));
-    }
-    assert_eq!(n.stats().plans, 1);
-    // The camera goes quiet for 1.2 s but keeps the link alive with heartbeats.
+/// Goes quiet for 1.2 s while heartbeats keep the link up; returns the (seq, status) of the
+/// actions the node sent meanwhile.
+fn quiet_for_1_2_s(n: &mut Node, t: &Cell<u64>) -> Vec<(u16, PlanStatus)> {
     t.set(t.get() + 1_200_000);
     let mut out = Vec::new();
     n.on_bytes(
@@ -232,7 +229,7 @@ fn stale_observations_give_one_safe_stop_and_the_next_fresh_one_is_planned() {
     .unwrap();
     n.poll(&mut out).unwrap();
     n.poll(&mut out).unwrap();
-    let stops: Vec<_> = decode(&out)
+    decode(&out)
         .into_iter()
         .filter_map(|m| {
             if let Message::Action(a) = m {
@@ -241,23 +238,36 @@ fn stale_observations_give_one_safe_stop_and_the_next_fresh_one_is_planned() {
                 None
             }
         })
-        .collect();
+        .collect()
+}
+
+#[test]
+fn stale_observations_give_one_safe_stop_and_the_next_fresh_one_is_planned() {
+    let (mut n, t) = ready_node();
+    let start = selftest::start_frame(&Fsq::default_levels());
+    set_goal(&mut n, 1, start);
+    for s in 1..=3 {
+        exchange(&mut n, &obs(s, start));
+    }
+    // Observation 3 was answered HistoryFilling, not Planned: when it goes stale, one stop.
     assert_eq!(
-        stops,
-        vec![(4, PlanStatus::StaleObservation)],
+        quiet_for_1_2_s(&mut n, &t),
+        vec![(3, PlanStatus::StaleObservation)],
         "exactly one safe stop"
     );
     assert_eq!(
         n.history_len(),
-        4,
+        3,
         "the robot stood still: its history is kept"
     );
     // The next fresh observation is planned for at once.
     assert_eq!(
-        action(&exchange(&mut n, &obs(5, start))).1,
+        action(&exchange(&mut n, &obs(4, start))).1,
         PlanStatus::Planned
     );
-    assert_eq!(n.stats().plans, 2);
+    assert_eq!(n.stats().plans, 1);
+    // A plan answered while fresh is never revoked by a stale stop for the same observation.
+    assert_eq!(quiet_for_1_2_s(&mut n, &t), vec![]);
 }
 
 #[test]
@@ -347,14 +357,15 @@ fn a_retransmitted_observation_gets_the_same_reply_and_does_not_enter_the_histor
     assert_eq!(n.stats().plans, 1);
     let planned = exchange(&mut n, &obs(4, start));
     assert_eq!(action(&planned), (4, PlanStatus::Planned, 8));
-    // A plan is resent, not made again; a later stale stop does not replace it.
+    // A plan is resent, not made again; no stale stop follows a plan answered while fresh,
+    // and a later retransmission still gets the plan.
     assert_eq!(n.stats().plans, 1);
     assert_eq!(n.stats().replays, 2);
     t.set(t.get() + 1_500_000);
     let mut out = Vec::new();
     n.poll(&mut out).unwrap();
     assert!(
-        decode(&out)
+        !decode(&out)
             .iter()
             .any(|m| matches!(m, Message::Action(a) if a.status == PlanStatus::StaleObservation))
     );

@@ -1,6 +1,7 @@
 //! `plan8-planner`: the planner node as a host process. It loads a world model (tract),
-//! opens a link to the camera, handshakes, and answers every observation with a plan; it
-//! reconnects when the link drops.
+//! opens a link to the camera, handshakes, and answers the newest observation it holds with a
+//! plan (a burst that queued up while it planned costs one plan, on its newest observation);
+//! it reconnects when the link drops.
 //!
 //! ```text
 //! plan8-planner --link pty:/dev/pts/3 --world-model onnx/models/world_model_8tok.onnx
@@ -34,10 +35,14 @@ struct Args {
     /// Plan on every k-th observation.
     #[arg(long, default_value_t = 1)]
     plan_every: u16,
-    /// Send a safe stop when the newest observation is older than this (milliseconds).
+    /// Staleness bound in milliseconds, counted from an observation's arrival: an observation
+    /// older than this when its plan starts or ends gets a safe stop instead of the plan, and
+    /// one not answered with a plan gets a safe stop once it is older than this.
     #[arg(long, default_value_t = 1000)]
     stale_ms: u32,
-    /// Declare the link down after this long without a byte (milliseconds).
+    /// Declare the link down after this long without a valid frame (milliseconds): only frames
+    /// that decode to a message keep the link up; garbage, empty frames and frames that fail
+    /// their CRC do not. The planner then greets again.
     #[arg(long, default_value_t = 3000)]
     link_timeout_ms: u32,
     /// Tract states that split each world-model batch between them, one thread each
