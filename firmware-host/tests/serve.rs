@@ -130,8 +130,14 @@ fn node(step: Duration) -> Node {
         step,
         calls: 0,
     };
+    // Staleness and the link timeout are tested on a simulated clock (tests/realtime.rs); here,
+    // on the wall clock of a possibly loaded machine, a slow plan must not turn into a stale
+    // stop or a dropped link.
+    let mut cfg = NodeConfig::new(fsq, TOKENIZER);
+    cfg.stale_after_ms = 30_000;
+    cfg.link_timeout_ms = 30_000;
     Node::new(
-        NodeConfig::new(fsq, TOKENIZER),
+        cfg,
         cem,
         model,
         RolloutScratch::boxed(),
