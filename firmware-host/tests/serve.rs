@@ -136,14 +136,7 @@ fn node(step: Duration) -> Node {
     let mut cfg = NodeConfig::new(fsq, TOKENIZER);
     cfg.stale_after_ms = 30_000;
     cfg.link_timeout_ms = 30_000;
-    Node::new(
-        cfg,
-        cem,
-        model,
-        RolloutScratch::boxed(),
-        StdClock::new(),
-    )
-    .unwrap()
+    Node::new(cfg, cem, model, RolloutScratch::boxed(), StdClock::new()).unwrap()
 }
 
 /// Predictions one plan makes.
