@@ -2,28 +2,17 @@
 //! the analytic world model and a clock the test moves by hand.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+use common::*;
+
 use std::cell::Cell;
 use std::rc::Rc;
 
 use plan8_core::analytic::AnalyticWorldModel;
 use plan8_core::maskgit::RolloutScratch;
-use plan8_core::wire::{
-    self, FaultCode, FrameDecoder, Goal, Hello, MAX_FRAME_LEN, Message, Observation,
-    PROTOCOL_VERSION, PlanStatus, Role, Tokens,
-};
+use plan8_core::wire::{self, FaultCode, Goal, Message, Observation, PlanStatus, Role, Tokens};
 use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame, selftest};
-use plan8_firmware_host::{Clock, LinkState, NodeConfig, PlannerNode};
-
-const TOKENIZER: u64 = 0x1234_5678_9abc_def0;
-
-#[derive(Clone)]
-struct TestClock(Rc<Cell<u64>>);
-
-impl Clock for TestClock {
-    fn now_us(&mut self) -> u64 {
-        self.0.get()
-    }
-}
+use plan8_firmware_host::{LinkState, NodeConfig, PlannerNode};
 
 type Node = PlannerNode<
     AnalyticWorldModel<8, 4, 48>,
@@ -61,40 +50,6 @@ fn node_with(edit: impl FnOnce(&mut NodeConfig)) -> (Node, Rc<Cell<u64>>) {
     )
     .unwrap();
     (n, time)
-}
-
-fn frame(m: &Message) -> Vec<u8> {
-    let mut buf = [0u8; MAX_FRAME_LEN];
-    wire::encode(m, &mut buf).unwrap().to_vec()
-}
-
-fn decode(bytes: &[u8]) -> Vec<Message> {
-    let mut d = FrameDecoder::<MAX_FRAME_LEN>::new();
-    bytes
-        .iter()
-        .filter_map(|&b| d.feed(b))
-        .map(|r| r.unwrap())
-        .collect()
-}
-
-fn camera_hello(tokens: u8, id: u64) -> Message {
-    let mut levels = heapless::Vec::new();
-    levels.extend_from_slice(&[8, 8, 8, 5, 5, 5]).unwrap();
-    Message::Hello(Hello {
-        protocol_version: PROTOCOL_VERSION,
-        role: Role::Camera,
-        token_count: tokens,
-        levels,
-        tokenizer_id: id,
-    })
-}
-
-fn obs(seq: u16, tokens: [u16; 8]) -> Message {
-    Message::Observation(Observation {
-        seq,
-        timestamp_ms: u32::from(seq) * 250,
-        tokens: Tokens::T8(TokenFrame::new(tokens)),
-    })
 }
 
 /// Sends `m` to the node and returns what it answered.

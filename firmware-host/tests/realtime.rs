@@ -4,6 +4,9 @@
 //! plan takes a known simulated time.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+use common::*;
+
 use std::cell::Cell;
 use std::rc::Rc;
 
@@ -11,25 +14,13 @@ use plan8_core::action::Action;
 use plan8_core::analytic::{AnalyticError, AnalyticWorldModel};
 use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{
-    self, ActionReply, Fault, FaultCode, FrameDecoder, Goal, Heartbeat, Hello, MAX_FRAME_LEN,
-    Message, Observation, PROTOCOL_VERSION, PlanStatus, Role, Tokens,
+    ActionReply, Fault, FaultCode, Goal, Heartbeat, Message, PlanStatus, Role, Tokens,
 };
 use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame, WorldModel, selftest};
 use plan8_firmware_host::node::{
     FAULT_ACTION_FROM_CAMERA, FAULT_NOT_READY, FAULT_SESSION_DROPPED, FAULT_WRONG_ROLE,
 };
-use plan8_firmware_host::{Clock, LinkState, NodeConfig, PlannerNode};
-
-const TOKENIZER: u64 = 0x1234_5678_9abc_def0;
-
-#[derive(Clone)]
-struct TestClock(Rc<Cell<u64>>);
-
-impl Clock for TestClock {
-    fn now_us(&mut self) -> u64 {
-        self.0.get()
-    }
-}
+use plan8_firmware_host::{LinkState, NodeConfig, PlannerNode};
 
 /// The analytic world model, moving the shared clock by `step_us` per prediction.
 struct Timed {
@@ -133,47 +124,6 @@ fn rig(plan_ms: u64, edit: impl FnOnce(&mut NodeConfig)) -> Rig {
         time,
         plan_us,
     }
-}
-
-fn frame(m: &Message) -> Vec<u8> {
-    let mut buf = [0u8; MAX_FRAME_LEN];
-    wire::encode(m, &mut buf).unwrap().to_vec()
-}
-
-fn decode(bytes: &[u8]) -> Vec<Message> {
-    let mut d = FrameDecoder::<MAX_FRAME_LEN>::new();
-    bytes
-        .iter()
-        .filter_map(|&b| d.feed(b))
-        .map(|r| r.unwrap())
-        .collect()
-}
-
-fn camera_hello(tokens: u8, id: u64) -> Message {
-    let mut levels = heapless::Vec::new();
-    levels.extend_from_slice(&[8, 8, 8, 5, 5, 5]).unwrap();
-    Message::Hello(Hello {
-        protocol_version: PROTOCOL_VERSION,
-        role: Role::Camera,
-        token_count: tokens,
-        levels,
-        tokenizer_id: id,
-    })
-}
-
-fn obs(seq: u16, tokens: [u16; 8]) -> Message {
-    Message::Observation(Observation {
-        seq,
-        timestamp_ms: u32::from(seq) * 250,
-        tokens: Tokens::T8(TokenFrame::new(tokens)),
-    })
-}
-
-fn goal(id: u16, tokens: [u16; 8]) -> Message {
-    Message::Goal(Goal {
-        goal_id: id,
-        tokens: Tokens::T8(TokenFrame::new(tokens)),
-    })
 }
 
 fn exchange(n: &mut Node, m: &Message) -> Vec<Message> {

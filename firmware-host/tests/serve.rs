@@ -3,6 +3,9 @@
 //! plan, so it costs one plan, on its newest observation, answered within 1.5 plan times.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+use common::*;
+
 use std::io::{Read, Write};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -10,16 +13,11 @@ use std::time::{Duration, Instant};
 use plan8_core::action::Action;
 use plan8_core::analytic::{AnalyticError, AnalyticWorldModel};
 use plan8_core::maskgit::RolloutScratch;
-use plan8_core::wire::{
-    self, FrameDecoder, Goal, Hello, MAX_FRAME_LEN, Message, Observation, PROTOCOL_VERSION,
-    PlanStatus, Role, Tokens,
-};
-use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame, WorldModel, selftest};
+use plan8_core::wire::{FrameDecoder, MAX_FRAME_LEN, Message, PlanStatus};
+use plan8_core::{CemConfig, Fsq, HeadKind, WorldModel, selftest};
 use plan8_firmware_host::link::Link;
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
-
-const TOKENIZER: u64 = 0x1234_5678_9abc_def0;
 
 /// The analytic world model, sleeping `step` per prediction.
 struct Slow {
@@ -104,19 +102,6 @@ impl Write for Recorder {
     }
 }
 
-fn frame(m: &Message) -> Vec<u8> {
-    let mut buf = [0u8; MAX_FRAME_LEN];
-    wire::encode(m, &mut buf).unwrap().to_vec()
-}
-
-fn obs(seq: u16, tokens: [u16; 8]) -> Message {
-    Message::Observation(Observation {
-        seq,
-        timestamp_ms: u32::from(seq) * 250,
-        tokens: Tokens::T8(TokenFrame::new(tokens)),
-    })
-}
-
 type Node = PlannerNode<Slow, Box<RolloutScratch<8, 4, 48, 39>>, StdClock, 8, 4, 48, 39, 16, 8>;
 
 fn node(step: Duration) -> Node {
@@ -145,32 +130,13 @@ fn predictions_per_plan() -> u64 {
     let start = selftest::start_frame(&Fsq::default_levels());
     let mut out = Vec::new();
     let mut feed = |n: &mut Node, m: &Message| n.on_bytes(&frame(m), &mut out).unwrap();
-    feed(&mut n, &hello());
-    feed(&mut n, &goal(start));
+    feed(&mut n, &camera_hello(8, TOKENIZER));
+    feed(&mut n, &goal(1, start));
     for s in 1..=4 {
         feed(&mut n, &obs(s, start));
     }
     assert_eq!(n.stats().plans, 1);
     n.model().calls
-}
-
-fn hello() -> Message {
-    let mut levels = heapless::Vec::new();
-    levels.extend_from_slice(&[8, 8, 8, 5, 5, 5]).unwrap();
-    Message::Hello(Hello {
-        protocol_version: PROTOCOL_VERSION,
-        role: Role::Camera,
-        token_count: 8,
-        levels,
-        tokenizer_id: TOKENIZER,
-    })
-}
-
-fn goal(tokens: [u16; 8]) -> Message {
-    Message::Goal(Goal {
-        goal_id: 1,
-        tokens: Tokens::T8(TokenFrame::new(tokens)),
-    })
 }
 
 #[test]
@@ -182,8 +148,8 @@ fn serve_collapses_a_burst_that_arrives_while_the_node_plans_into_one_plan_on_it
     let step = plan / u32::try_from(calls).unwrap();
     let start = selftest::start_frame(&Fsq::default_levels());
     // 0: handshake, goal and a full history (observation 4 is planned: 0 to 1 plan time).
-    let mut first = frame(&hello());
-    first.extend(frame(&goal(start)));
+    let mut first = frame(&camera_hello(8, TOKENIZER));
+    first.extend(frame(&goal(1, start)));
     for s in 1..=4 {
         first.extend(frame(&obs(s, start)));
     }
