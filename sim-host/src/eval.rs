@@ -28,7 +28,10 @@ use plan8_firmware_host::{NodeConfig, PlannerNode};
 use plan8_onnx::{Encoder, OnnxWorldModel};
 use serde::Serialize;
 
-use crate::camera::{Camera, CameraLink, EpisodeOutcome, FrameOracle, LocalPlanner, LoopOptions};
+use crate::camera::{
+    Camera, CameraLink, CameraTransport, EpisodeOutcome, FrameOracle, LocalPlanner, LoopOptions,
+    OsTransport,
+};
 use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
 use crate::link::{LinkConfig, LinkSim};
@@ -302,7 +305,7 @@ pub fn run_eval(
             Ok(None)
         }
     };
-    let camera_link = |transport: Box<dyn crate::camera::CameraTransport>| -> Result<CameraLink> {
+    let camera_link = |transport: Box<dyn CameraTransport>| -> Result<CameraLink> {
         Ok(CameraLink::with_transport(
             transport,
             sim(1)?,
@@ -346,13 +349,10 @@ pub fn run_eval(
                     16 => planner_thread::<16>(wm, planner_link, cfg.cem, reply_steps)?,
                     n => return Err(token_count_err(n)),
                 };
-                let link = CameraLink::new(
-                    Link::from_parts(Box::new(to_cam_r), Box::new(to_planner_w)),
-                    sim(1)?,
-                    sim(2)?,
-                    cfg.pace,
-                    Some(oracle.clone()),
-                );
+                let link = camera_link(Box::new(OsTransport::new(Link::from_parts(
+                    Box::new(to_cam_r),
+                    Box::new(to_planner_w),
+                ))))?;
                 (link, PlanClock::Thread(handle))
             } else {
                 let clock = SimClock::new();

@@ -24,6 +24,7 @@ use serde::Serialize;
 
 use crate::camera::LocalPlanner;
 use crate::error::{Result, SimError};
+use crate::frame::Frame;
 use crate::metrics::{position_error_m, yaw_error_rad};
 use crate::render::Renderer;
 use crate::robot::{Pose, Robot};
@@ -105,7 +106,7 @@ impl FromStr for CostKind {
 /// The goal as each cost sees it.
 enum GoalView<const N: usize> {
     None,
-    Frame(Vec<u8>),
+    Frame(Frame),
     Codes(GoalCodes<N>),
 }
 
@@ -143,10 +144,7 @@ impl<const N: usize> Scorer<N> {
         self.goal = goal;
         self.view = match self.kind {
             CostKind::Pose => GoalView::None,
-            CostKind::Pixels => {
-                self.renderer.render_into(world, goal, &mut self.frame)?;
-                GoalView::Frame(self.frame.clone())
-            }
+            CostKind::Pixels => GoalView::Frame(self.renderer.render(world, goal)?),
             CostKind::Tokens => {
                 self.renderer.render_into(world, goal, &mut self.frame)?;
                 let tokens = TokenFrame::new(self.encode_frame()?);
@@ -158,68 +156,50 @@ impl<const N: usize> Scorer<N> {
         Ok(())
     }
 
-    /// The costs of ending at `ends`, into `costs`: one encoder call for all of them.
+    /// The costs of ending at `ends`, into `costs`; the token cost encodes them all in one
+    /// encoder call.
     fn costs_of(&mut self, world: &World, ends: &[Pose], costs: &mut [f32]) -> Result<()> {
-        if self.kind != CostKind::Tokens {
-            for (c, &end) in costs.iter_mut().zip(ends) {
-                *c = self.cost_of(world, end)?;
-            }
-            return Ok(());
-        }
-        let fb = self.frame.len();
-        self.frames.resize(ends.len() * fb, 0);
-        for (i, &end) in ends.iter().enumerate() {
-            self.renderer
-                .render_into(world, end, &mut self.frames[i * fb..(i + 1) * fb])?;
-        }
-        self.tokens.resize(ends.len() * N, 0);
-        self.encoder
-            .encode(&self.frames, ends.len(), &mut self.tokens)
-            .map_err(model_err)?;
-        let GoalView::Codes(codes) = &self.view else {
-            return Err(SimError::InvalidConfig(
-                "the oracle planner has no goal".into(),
-            ));
-        };
-        for (c, t) in costs.iter_mut().zip(self.tokens.chunks_exact(N)) {
-            let mut frame = [0u16; N];
-            frame.copy_from_slice(t);
-            *c = codes.frame_cost(&frame).map_err(model_err)?;
-        }
-        Ok(())
-    }
-
-    /// The cost of ending at `end`.
-    fn cost_of(&mut self, world: &World, end: Pose) -> Result<f32> {
+        let no_goal = || SimError::InvalidConfig("the oracle planner has no goal".into());
         match self.kind {
-            CostKind::Pose => Ok(position_error_m(end, self.goal)
-                + POSE_COST_M_PER_RAD * yaw_error_rad(end, self.goal)),
+            CostKind::Pose => {
+                for (c, &end) in costs.iter_mut().zip(ends) {
+                    *c = position_error_m(end, self.goal)
+                        + POSE_COST_M_PER_RAD * yaw_error_rad(end, self.goal);
+                }
+            }
             CostKind::Pixels => {
-                self.renderer.render_into(world, end, &mut self.frame)?;
                 let GoalView::Frame(goal) = &self.view else {
-                    return Err(SimError::InvalidConfig(
-                        "the oracle planner has no goal".into(),
-                    ));
+                    return Err(no_goal());
                 };
-                let sum: u64 = self
-                    .frame
-                    .iter()
-                    .zip(goal)
-                    .map(|(&a, &b)| u64::from(a.abs_diff(b)))
-                    .sum();
-                Ok(sum as f32 / self.frame.len().max(1) as f32)
+                for (c, &end) in costs.iter_mut().zip(ends) {
+                    *c = self.renderer.render(world, end)?.mean_abs_diff(goal)? as f32;
+                }
             }
             CostKind::Tokens => {
-                self.renderer.render_into(world, end, &mut self.frame)?;
-                let tokens = self.encode_frame()?;
+                let fb = self.frame.len();
+                self.frames.resize(ends.len() * fb, 0);
+                for (i, &end) in ends.iter().enumerate() {
+                    self.renderer.render_into(
+                        world,
+                        end,
+                        &mut self.frames[i * fb..(i + 1) * fb],
+                    )?;
+                }
+                self.tokens.resize(ends.len() * N, 0);
+                self.encoder
+                    .encode(&self.frames, ends.len(), &mut self.tokens)
+                    .map_err(model_err)?;
                 let GoalView::Codes(codes) = &self.view else {
-                    return Err(SimError::InvalidConfig(
-                        "the oracle planner has no goal".into(),
-                    ));
+                    return Err(no_goal());
                 };
-                codes.frame_cost(&tokens).map_err(model_err)
+                for (c, t) in costs.iter_mut().zip(self.tokens.chunks_exact(N)) {
+                    let mut frame = [0u16; N];
+                    frame.copy_from_slice(t);
+                    *c = codes.frame_cost(&frame).map_err(model_err)?;
+                }
             }
         }
+        Ok(())
     }
 }
 
