@@ -11,6 +11,25 @@ from plan8_models.world_model import WorldModel, WorldModelConfig
 torch.set_num_threads(2)
 
 
+def _has_vnni():
+    """Whether this x86 CPU has AVX-512 VNNI or AVX-VNNI. The shipped int8 fixtures were made
+    on a VNNI CPU; on an AVX-512F CPU without VNNI onnxruntime 1.32's int8 encoder differed
+    from them by 0.081 (max latent difference) while f32 matched exactly. The likely cause,
+    not verified: its non-VNNI u8xs8 kernels (vpmaddubsw) saturate 16-bit partial sums."""
+    try:
+        flags = open("/proc/cpuinfo").read().split()
+    except OSError:
+        return False
+    return "avx512_vnni" in flags or "avx_vnni" in flags
+
+
+requires_vnni = pytest.mark.skipif(
+    not _has_vnni(),
+    reason="onnxruntime int8 on this CPU (no VNNI) does not reproduce the int8 references made "
+    "on a VNNI CPU",
+)
+
+
 def _perturb(model, seed):
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():

@@ -11,6 +11,7 @@ import pytest
 import torch
 from onnxruntime.quantization.quant_utils import compute_scale_zp
 
+from conftest import requires_vnni
 from plan8_models import export, qat
 from plan8_models.pipeline import PRESETS, quantize_encoder, run_encoder
 from plan8_models.tokenizer import Encoder, TokenizerConfig
@@ -57,6 +58,7 @@ def test_fake_quant_passes_gradients_straight_through():
     assert torch.equal(x.grad, torch.ones(11))
 
 
+@requires_vnni
 def test_simulated_int8_follows_onnxruntimes_int8_graph(encoder, tmp_path):
     calib_tr = types.SimpleNamespace(frames=frames(256, 1))
     test = frames(64, 2)

@@ -11,6 +11,8 @@ import pytest
 
 from plan8_models import export, fsq
 
+from conftest import requires_vnni
+
 ROOT = Path(__file__).resolve().parents[3]
 MODELS = ROOT / "onnx" / "models"
 FIX = ROOT / "onnx" / "tests" / "fixtures"
@@ -33,13 +35,21 @@ def test_shipped_world_models_carry_their_encoders_tokenizer_id():
         assert export.tokenizer_id(onnx.load(str(MODELS / f"encoder_{n}.onnx"))) == enc_id
 
 
-def test_fixtures_reproduce_with_onnxruntime():
+def _fixture_reproduces(tag, name):
     img = np.load(FIX / "encoder_image.npy")
-    for tag, name in (("f32", "encoder_8tok.onnx"), ("int8", "encoder_8tok_int8.onnx")):
-        lat = _run(MODELS / name, {"image": img})
-        assert np.allclose(lat, np.load(FIX / f"encoder_latents_{tag}.npy"), atol=1e-5)
-        ids = fsq.latents_to_indices(lat).numpy()
-        assert np.array_equal(ids, np.load(FIX / f"encoder_tokens_{tag}.npy"))
+    lat = _run(MODELS / name, {"image": img})
+    assert np.allclose(lat, np.load(FIX / f"encoder_latents_{tag}.npy"), atol=1e-5)
+    ids = fsq.latents_to_indices(lat).numpy()
+    assert np.array_equal(ids, np.load(FIX / f"encoder_tokens_{tag}.npy"))
+
+
+def test_fixtures_reproduce_with_onnxruntime():
+    _fixture_reproduces("f32", "encoder_8tok.onnx")
+
+
+@requires_vnni
+def test_int8_fixtures_reproduce_with_onnxruntime():
+    _fixture_reproduces("int8", "encoder_8tok_int8.onnx")
     feed = {k: np.load(FIX / f"wm_{k}.npy") for k in ("history", "action", "targets")}
     for tag, name in (("f32", "world_model_8tok.onnx"), ("int8", "world_model_8tok_int8.onnx")):
         assert np.allclose(_run(MODELS / name, feed), np.load(FIX / f"wm_logits_{tag}.npy"), atol=1e-4)
