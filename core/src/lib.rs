@@ -7,8 +7,9 @@
 //!
 //! What is here: finite scalar quantization ([`fsq`]), the latent cost between token frames
 //! ([`cost`]), token frames and the serial wire protocol ([`frame`], [`wire`]), a small seedable
-//! PRNG ([`rng`]), the MaskGIT sampler ([`maskgit`]), the world-model interface ([`world_model`])
-//! and the cross-entropy-method planner ([`cem`]).
+//! PRNG ([`rng`]), the MaskGIT sampler ([`maskgit`]), the world-model interface
+//! ([`world_model`]), the cross-entropy-method planner ([`cem`]) and the logging shim that
+//! routes to defmt or log ([`fmt`]).
 //!
 //! What is not here: running neural networks (that is `plan8-onnx`, on tract), serial ports and
 //! processes (`plan8-firmware-host`, `plan8-sim-host`), and anything that reads a clock: callers
@@ -16,8 +17,7 @@
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(missing_docs)]
 
-#[macro_use]
-mod fmt;
+pub mod fmt;
 
 pub mod action;
 

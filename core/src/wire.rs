@@ -26,7 +26,11 @@ use crate::frame::TokenFrame;
 use crate::fsq::{Fsq, FsqError, MAX_DIMS};
 
 /// Version of this protocol; peers with different versions refuse each other in the handshake.
-pub const PROTOCOL_VERSION: u16 = 1;
+///
+/// Version 2 added [`Message::StatsRequest`] and [`Message::Stats`]. The byte layout of every
+/// message is written down, with test vectors, in `docs/wire.md`; a test regenerates those
+/// vectors from this module, so a change of layout that keeps the version fails the tests.
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Most planned actions an [`ActionReply`] carries.
 pub const MAX_PLAN_STEPS: usize = 16;
@@ -209,7 +213,69 @@ pub struct Fault {
     pub detail: u32,
 }
 
+/// A node's counters since it started, sent as [`Message::Stats`] in answer to a
+/// [`Message::StatsRequest`]. Every counter wraps at 2^32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct NodeStats {
+    /// Frames that decoded to a message (each keeps the link up).
+    pub frames_ok: u32,
+    /// Frames whose CRC did not match (corruption on the link).
+    pub crc_failures: u32,
+    /// Frames that failed COBS, overflowed the decoder, or passed their CRC but were no message
+    /// of this protocol.
+    pub decode_failures: u32,
+    /// Faults sent (mismatched handshake, bad tokens, unexpected messages, dropped sessions).
+    pub faults_sent: u32,
+    /// Observations accepted into the history.
+    pub observations: u32,
+    /// Observations that a newer one superseded before their answer was made: never planned,
+    /// never answered.
+    pub superseded: u32,
+    /// Plans made (including late ones).
+    pub plans: u32,
+    /// Plans whose observation grew older than the staleness bound while they ran: made, but
+    /// sent as a `StaleObservation` stop instead of `Planned`.
+    pub late_plans: u32,
+    /// `StaleObservation` stops sent (late plans included).
+    pub stale_stops: u32,
+    /// Replies resent for a retransmitted or duplicated observation.
+    pub replays: u32,
+    /// Observations dropped because their sequence number was behind the newest one's.
+    pub old_observations: u32,
+    /// Stop replies sent (any status other than `Planned`).
+    pub stops: u32,
+    /// Times the link was declared down, by the link timeout or by the caller.
+    pub link_downs: u32,
+    /// Of those, the times no valid frame arrived within the link timeout.
+    pub link_timeouts: u32,
+    /// Sessions dropped by the camera's `Fault` or a mismatched `Hello` while ready.
+    pub session_drops: u32,
+    /// Goals accepted (and echoed back).
+    pub goals: u32,
+    /// Duration of the last plan in microseconds.
+    pub last_plan_us: u32,
+}
+
+impl NodeStats {
+    /// Frames rejected for any reason (CRC and decode failures).
+    pub fn frames_rejected(&self) -> u32 {
+        self.crc_failures.wrapping_add(self.decode_failures)
+    }
+
+    /// Counts a frame the decoder rejected with `e`.
+    pub fn count_rejected(&mut self, e: WireError) {
+        match e {
+            WireError::Crc => self.crc_failures = self.crc_failures.wrapping_add(1),
+            _ => self.decode_failures = self.decode_failures.wrapping_add(1),
+        }
+    }
+}
+
 /// Every message of the protocol.
+///
+/// Postcard writes the variant's index (below, from 0) as a varint before its fields, so new
+/// variants are only ever appended.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Message {
@@ -225,6 +291,11 @@ pub enum Message {
     Heartbeat(Heartbeat),
     /// A refusal.
     Fault(Fault),
+    /// Asks the peer for its counters; answered with [`Message::Stats`] in any state (also
+    /// before the handshake, so a refused camera can read why).
+    StatsRequest,
+    /// The sender's counters.
+    Stats(NodeStats),
 }
 
 /// Longest postcard payload of any message, before CRC and COBS.
@@ -436,6 +507,12 @@ mod tests {
             Message::Fault(Fault {
                 code: FaultCode::TokenizerId,
                 detail: 42,
+            }),
+            Message::StatsRequest,
+            Message::Stats(NodeStats {
+                frames_ok: u32::MAX,
+                last_plan_us: 123_456,
+                ..NodeStats::default()
             }),
         ];
         let mut dec = FrameDecoder::<MAX_FRAME_LEN>::new();

@@ -159,40 +159,12 @@ pub enum LinkState {
     Ready,
 }
 
-/// Counters of what the node saw and did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub struct NodeStats {
-    /// Frames that decoded to a message (each keeps the link up).
-    pub frames_ok: u32,
-    /// Frames rejected by COBS, CRC or postcard (corruption on the link).
-    pub frames_rejected: u32,
-    /// Messages refused with a fault (mismatched handshake, bad tokens, unexpected).
-    pub faults_sent: u32,
-    /// Observations accepted into the history.
-    pub observations: u32,
-    /// Observations that a newer one superseded before their answer was made: never planned,
-    /// never answered.
-    pub superseded: u32,
-    /// Plans made (including late ones).
-    pub plans: u32,
-    /// Plans whose observation grew older than `stale_after_ms` while they ran: made, but sent
-    /// as a `StaleObservation` stop instead of `Planned`.
-    pub late_plans: u32,
-    /// Replies resent for a retransmitted or duplicated observation.
-    pub replays: u32,
-    /// Observations dropped because their sequence number was behind the last one's.
-    pub old_observations: u32,
-    /// Stop replies sent (any status other than `Planned`).
-    pub stops: u32,
-    /// Times the link was declared down (timeout or caller).
-    pub link_downs: u32,
-    /// Sessions dropped by the camera's `Fault` or a mismatched `Hello` while ready.
-    pub session_drops: u32,
-    /// Goals accepted (and echoed back).
-    pub goals: u32,
-    /// Duration of the last plan in microseconds.
-    pub last_plan_us: u64,
+/// Counters of what the node saw and did (the wire's [`Message::Stats`] payload).
+pub use plan8_core::wire::NodeStats;
+
+/// Adds one to a counter, wrapping at 2^32.
+fn bump(counter: &mut u32) {
+    *counter = counter.wrapping_add(1);
 }
 
 /// Why a node could not be built.
@@ -413,7 +385,8 @@ where
         code: FaultCode,
         detail: u32,
     ) -> Result<(), NodeError<Wr::Error>> {
-        self.stats.faults_sent += 1;
+        bump(&mut self.stats.faults_sent);
+        plan8_core::log_info!("fault sent: {:?} detail {}", code, detail);
         self.send(out, &Message::Fault(Fault { code, detail }))
     }
 
@@ -423,7 +396,7 @@ where
         seq: u16,
         status: PlanStatus,
     ) -> Result<(), NodeError<Wr::Error>> {
-        self.stats.stops += 1;
+        bump(&mut self.stats.stops);
         let goal_id = self.goal.map_or(0, |g| g.0);
         let reply = ActionReply {
             answers_seq: seq,
@@ -486,7 +459,7 @@ where
     /// The link went down (the caller saw an error or end of file): forget the handshake, the
     /// history and any partial frame.
     pub fn on_link_down(&mut self) {
-        self.stats.link_downs += 1;
+        bump(&mut self.stats.link_downs);
         self.forget_session();
         self.decoder.reset();
     }
@@ -520,10 +493,13 @@ where
         for &b in bytes {
             match self.decoder.feed(b) {
                 None => {}
-                Some(Err(_)) => self.stats.frames_rejected += 1,
+                Some(Err(e)) => {
+                    self.stats.count_rejected(e);
+                    plan8_core::log_debug!("frame rejected: {:?}", e);
+                }
                 Some(Ok(msg)) => {
                     // Only a valid frame keeps the link up.
-                    self.stats.frames_ok += 1;
+                    bump(&mut self.stats.frames_ok);
                     self.last_heard_us = self.last_heard_us.max(arrived_us);
                     self.handle(msg, arrived_us, out)?;
                 }
@@ -547,12 +523,17 @@ where
             Message::Goal(_) | Message::Observation(_) => {
                 self.fault(out, FaultCode::Unexpected, FAULT_NOT_READY)
             }
-            Message::Heartbeat(_) => Ok(()),
+            Message::Heartbeat(_) | Message::Stats(_) => Ok(()),
+            Message::StatsRequest => {
+                let stats = self.stats;
+                self.send(out, &Message::Stats(stats))
+            }
             Message::Fault(_) if self.state == LinkState::Ready => {
                 // The camera refused us (e.g. it has another tokenizer): say that the session
                 // is dropped, then greet again.
                 self.fault(out, FaultCode::Unexpected, FAULT_SESSION_DROPPED)?;
-                self.stats.session_drops += 1;
+                bump(&mut self.stats.session_drops);
+                plan8_core::log_warn!("the camera sent a fault: session dropped, greeting again");
                 self.forget_session();
                 Ok(())
             }
@@ -580,12 +561,16 @@ where
             // The refusal goes out before the node acts on it.
             self.fault(out, code, detail)?;
             if self.state == LinkState::Ready {
-                self.stats.session_drops += 1;
+                bump(&mut self.stats.session_drops);
+                plan8_core::log_warn!("mismatched Hello while ready: session dropped");
                 self.forget_session();
             }
             return Ok(());
         }
         let was_ready = self.state == LinkState::Ready;
+        if !was_ready {
+            plan8_core::log_info!("camera greeted: handshake done");
+        }
         self.state = LinkState::Ready;
         // A camera that greets may have restarted its sequence numbers: forget the last one.
         self.newest = None;
@@ -624,10 +609,11 @@ where
             return Ok(());
         };
         if self.goal.map(|(id, _)| id) != Some(g.goal_id) {
+            plan8_core::log_info!("goal {} set", g.goal_id);
             self.planner.reset();
         }
         self.goal = Some((g.goal_id, frame));
-        self.stats.goals += 1;
+        bump(&mut self.stats.goals);
         // The acknowledgement: the accepted goal, echoed back.
         self.send(out, &Message::Goal(g))
     }
@@ -647,7 +633,7 @@ where
             .newest
             .is_some_and(|n| (o.seq.wrapping_sub(n.seq) as i16) < 0);
         if behind {
-            self.stats.old_observations += 1;
+            bump(&mut self.stats.old_observations);
             return Ok(());
         }
         if let Some(n) = self.newest.as_mut().filter(|n| n.seq == o.seq) {
@@ -667,7 +653,7 @@ where
                     if r.answers_seq == o.seq
                         && (r.status != PlanStatus::NoGoal).then_some(r.goal_id) == goal_now =>
                 {
-                    self.stats.replays += 1;
+                    bump(&mut self.stats.replays);
                     n.stale_armed = r.status != PlanStatus::Planned;
                     return self.send(out, &Message::Action(r));
                 }
@@ -678,13 +664,13 @@ where
             return Ok(());
         }
         self.history.push(frame.tokens);
-        self.stats.observations += 1;
+        bump(&mut self.stats.observations);
         self.obs_count = self.obs_count.wrapping_add(1);
         // A newer observation supersedes one whose answer is still to be made: it inherits the
         // answer owed, and the older one is never planned.
         let inherited = self.newest.is_some_and(|n| n.pending);
         if inherited {
-            self.stats.superseded += 1;
+            bump(&mut self.stats.superseded);
         }
         let due = inherited
             || self
@@ -713,6 +699,8 @@ where
         out: &mut Wr,
         seq: u16,
     ) -> Result<(), NodeError<Wr::Error>> {
+        bump(&mut self.stats.stale_stops);
+        plan8_core::log_debug!("observation {} stale: safe stop", seq);
         if let Some(n) = self.newest.as_mut() {
             n.stale_armed = false;
         }
@@ -749,13 +737,13 @@ where
             seed,
         );
         let t1 = self.clock.now_us();
-        self.stats.last_plan_us = t1.saturating_sub(t0);
+        self.stats.last_plan_us = u32::try_from(t1.saturating_sub(t0)).unwrap_or(u32::MAX);
         match result {
             Ok(plan) => {
-                self.stats.plans += 1;
+                bump(&mut self.stats.plans);
                 if self.is_stale(n.arrived_us, t1) {
                     // Too late to act on: the robot must not execute it.
-                    self.stats.late_plans += 1;
+                    bump(&mut self.stats.late_plans);
                     return self.stale_stop(out, n.seq);
                 }
                 let mut actions = heapless::Vec::new();
@@ -796,6 +784,11 @@ where
         if self.state == LinkState::Ready
             && now.saturating_sub(self.last_heard_us) > ms(self.cfg.link_timeout_ms)
         {
+            bump(&mut self.stats.link_timeouts);
+            plan8_core::log_warn!(
+                "no valid frame for {} ms: link down, greeting again",
+                self.cfg.link_timeout_ms
+            );
             self.on_link_down();
         }
         match self.state {

@@ -218,7 +218,11 @@ where
         let s = node.stats();
         if s.plans != *last_plans {
             *last_plans = s.plans;
-            log::debug!("plan {} in {:.1} ms", s.plans, s.last_plan_us as f64 / 1e3);
+            log::debug!(
+                "plan {} in {:.1} ms",
+                s.plans,
+                f64::from(s.last_plan_us) / 1e3
+            );
             on_plan(s);
         }
     }

@@ -256,7 +256,7 @@ fn corrupt_bytes_are_counted_and_the_next_good_frame_is_handled() {
     bytes.append(&mut flipped);
     bytes.append(&mut good);
     n.on_bytes(&bytes, &mut out).unwrap();
-    assert_eq!(n.stats().frames_rejected, 3);
+    assert_eq!(n.stats().frames_rejected(), 3);
     assert_eq!(n.stats().observations, 1);
     assert_eq!(action(&decode(&out)).0, 1);
 }
@@ -379,4 +379,99 @@ fn an_observation_behind_the_last_is_dropped_until_the_camera_greets_again() {
         PlanStatus::Planned
     );
     assert_eq!(n.stats().observations, 5);
+}
+
+/// The node's answer to a `StatsRequest`.
+fn stats_over_the_wire(n: &mut Node) -> wire::NodeStats {
+    match &exchange(n, &Message::StatsRequest)[..] {
+        [Message::Stats(s)] => *s,
+        other => panic!("expected one Stats, got {other:?}"),
+    }
+}
+
+/// A frame whose CRC matches but whose payload is not a message (variant index 200).
+fn malformed_frame() -> Vec<u8> {
+    let payload = [200u8, 1, 2];
+    let mut raw = payload.to_vec();
+    raw.extend_from_slice(&wire::FRAME_CRC.checksum(&payload).to_le_bytes());
+    let mut out = vec![0u8; raw.len() + 2];
+    let n = cobs::encode(&raw, &mut out);
+    out.truncate(n);
+    out.push(0);
+    out
+}
+
+#[test]
+fn counters_are_readable_over_the_wire_before_and_after_the_handshake() {
+    let (mut n, t) = node();
+    // Before the handshake: the request itself is the one valid frame so far.
+    let s = stats_over_the_wire(&mut n);
+    assert_eq!(s, *n.stats());
+    assert_eq!((s.frames_ok, s.crc_failures, s.decode_failures), (1, 0, 0));
+    let (mut n, t) = ready((n, t));
+    // One CRC failure, one frame that passes its CRC but is no message, one valid observation.
+    let mut flipped = frame(&obs(1, [5; 8]));
+    flipped[3] ^= 0x10;
+    let mut bytes = flipped;
+    bytes.extend(malformed_frame());
+    bytes.extend(frame(&obs(1, [5; 8])));
+    let mut out = Vec::new();
+    n.on_bytes(&bytes, &mut out).unwrap();
+    let s = stats_over_the_wire(&mut n);
+    assert_eq!((s.crc_failures, s.decode_failures), (1, 1), "{s:?}");
+    assert_eq!(s.frames_rejected(), 2);
+    assert_eq!(s.observations, 1);
+    assert_eq!(s.stops, 1, "no goal yet: one stop");
+    // Silence past the link timeout: one timeout, one link down; a caller-reported down
+    // counts as a link down but not as a timeout.
+    t.set(t.get() + 3_100_000);
+    n.poll(&mut Vec::new()).unwrap();
+    n.on_link_down();
+    let s = stats_over_the_wire(&mut n);
+    assert_eq!((s.link_timeouts, s.link_downs), (1, 2), "{s:?}");
+    assert_eq!(
+        n.state(),
+        LinkState::AwaitingHello,
+        "the request does not greet"
+    );
+}
+
+#[test]
+fn stale_stops_and_faults_are_counted() {
+    let (mut n, t) = ready_node();
+    set_goal(&mut n, 1, [5; 8]);
+    for s in 1..=4 {
+        exchange(&mut n, &obs(s, [5; 8]));
+    }
+    // Observation 4 was answered Planned: no stale stop follows it.
+    assert_eq!(quiet_for_1_2_s(&mut n, &t), vec![]);
+    exchange(&mut n, &goal(2, [64_000; 8]));
+    let s = stats_over_the_wire(&mut n);
+    assert_eq!(s.goals, 1);
+    assert_eq!(s.faults_sent, 1, "the out-of-range goal was refused: {s:?}");
+    assert_eq!((s.plans, s.stale_stops), (1, 0), "{s:?}");
+    // The camera drops the session (history forgotten), greets again; its first observation
+    // is answered HistoryFilling and then goes stale.
+    exchange(
+        &mut n,
+        &Message::Fault(wire::Fault {
+            code: FaultCode::Unexpected,
+            detail: 0,
+        }),
+    );
+    exchange(&mut n, &camera_hello(8, TOKENIZER));
+    assert_eq!(
+        action(&exchange(&mut n, &obs(1, [5; 8]))).1,
+        PlanStatus::HistoryFilling
+    );
+    assert_eq!(
+        quiet_for_1_2_s(&mut n, &t),
+        vec![(1, PlanStatus::StaleObservation)]
+    );
+    let s = stats_over_the_wire(&mut n);
+    assert_eq!(
+        (s.stale_stops, s.session_drops, s.faults_sent),
+        (1, 1, 2),
+        "{s:?}"
+    );
 }

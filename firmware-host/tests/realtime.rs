@@ -104,7 +104,7 @@ fn rig(plan_ms: u64, edit: impl FnOnce(&mut NodeConfig)) -> Rig {
         exchange(&mut node, &obs(s, start));
     }
     assert_eq!(node.stats().plans, 1);
-    let calls = node.stats().last_plan_us;
+    let calls = u64::from(node.stats().last_plan_us);
     assert!(calls > 0);
     step_us.set((plan_ms * 1000).div_ceil(calls));
     // Start every test from a node that greeted again and has no history (goal 1 stays).
@@ -442,7 +442,7 @@ fn undecodable_bytes_do_not_keep_the_link_up() {
     let mut out = Vec::new();
     exchange(&mut r.node, &Message::Heartbeat(Heartbeat { uptime_ms: 0 }));
     let last_valid = r.now();
-    let rejected = r.node.stats().frames_rejected;
+    let rejected = r.node.stats().frames_rejected();
     // Undecodable bytes every 50 ms, and the timers run after each.
     while r.now() - last_valid <= timeout_us {
         assert_eq!(r.node.state(), LinkState::Ready);
@@ -456,7 +456,7 @@ fn undecodable_bytes_do_not_keep_the_link_up() {
         "down after link_timeout_ms"
     );
     assert_eq!(r.node.stats().link_downs, 1);
-    assert!(r.node.stats().frames_rejected > rejected + 100);
+    assert!(r.node.stats().frames_rejected() > rejected + 100);
     assert!(
         decode(&out).iter().any(|m| matches!(m, Message::Hello(_))),
         "greets again"

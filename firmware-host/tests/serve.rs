@@ -214,7 +214,7 @@ fn serve_collapses_a_burst_that_arrives_while_the_node_plans_into_one_plan_on_it
     assert_eq!(stats.observations, 25);
     let fresh_sent = sent_at.lock().unwrap()[fresh_index];
     let latency = replies[2].0.duration_since(fresh_sent);
-    let plan_time = Duration::from_micros(stats.last_plan_us);
+    let plan_time = Duration::from_micros(u64::from(stats.last_plan_us));
     assert!(
         latency <= plan_time * 3 / 2,
         "the fresh observation waited {latency:?}; a plan takes {plan_time:?}"

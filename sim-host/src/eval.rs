@@ -260,7 +260,7 @@ fn planner_thread<const N: usize>(
                 deadline: None,
                 reconnect: false,
             },
-            |s| times.push(s.last_plan_us as f64 / 1e3),
+            |s| times.push(f64::from(s.last_plan_us) / 1e3),
         );
         times
     }))

@@ -262,5 +262,8 @@ fn camera_and_planner_talk_over_a_real_pty_pair() {
     drop(camera); // hang up: the planner sees the link go down and returns
     drop(slave);
     let stats = planner.join().unwrap();
-    assert!(stats.plans >= 1 && stats.frames_rejected == 0, "{stats:?}");
+    assert!(
+        stats.plans >= 1 && stats.frames_rejected() == 0,
+        "{stats:?}"
+    );
 }

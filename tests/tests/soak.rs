@@ -188,7 +188,7 @@ fn ten_thousand_frames_over_a_faulty_link_keep_the_planner_heap_flat() {
         s.observations >= 9_000,
         "most observations got through: {s:?}"
     );
-    assert!(s.frames_rejected > 0, "the faults showed: {s:?}");
+    assert!(s.frames_rejected() > 0, "the faults showed: {s:?}");
     assert!(planned >= 300, "the node went on planning: {planned} plans");
     assert_eq!(
         live_10k, live_1k,

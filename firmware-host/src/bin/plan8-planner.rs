@@ -67,6 +67,12 @@ struct Args {
     /// Exit after this many seconds (0 = run until killed).
     #[arg(long, default_value_t = 0)]
     run_seconds: u64,
+    /// What to log on stderr: error, warn (link downs, dropped sessions), info (also the
+    /// handshake, goals, faults sent, and the counters at exit), debug (also every plan,
+    /// rejected frame and stale stop), trace, or off. The camera can read the same counters
+    /// over the link at any time with a `StatsRequest` (docs/wire.md).
+    #[arg(long, default_value = "info")]
+    log_level: log::LevelFilter,
 }
 
 fn fail(msg: impl std::fmt::Display) -> ! {
@@ -75,8 +81,11 @@ fn fail(msg: impl std::fmt::Display) -> ! {
 }
 
 fn main() {
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     let args = Args::parse();
+    env_logger::Builder::new()
+        .filter_level(args.log_level)
+        .format_timestamp_millis()
+        .init();
     if args.lanes == 0 {
         fail("--lanes must be at least 1");
     }
@@ -150,15 +159,13 @@ fn run<const N: usize, const B: usize, const W: usize>(
             deadline,
             reconnect: true,
         },
-        |s| log::info!("plan {} in {:.1} ms", s.plans, s.last_plan_us as f64 / 1e3),
+        |s| {
+            log::debug!(
+                "plan {} in {:.1} ms",
+                s.plans,
+                f64::from(s.last_plan_us) / 1e3
+            )
+        },
     );
-    log::info!(
-        "exiting: {} frames ok, {} rejected, {} observations, {} plans, {} stops, {} link downs",
-        s.frames_ok,
-        s.frames_rejected,
-        s.observations,
-        s.plans,
-        s.stops,
-        s.link_downs
-    );
+    log::info!("exiting; counters: {s:?}");
 }
