@@ -9,12 +9,13 @@ ROOT=$PWD
 CACHE=${PLAN8_CACHE:-$HOME/.cache/plan8}
 VENV=${PLAN8_PY:-$CACHE/py}
 PROJECT=$ROOT/onnx/python/pyproject.toml
+CAMERA=$ROOT/onnx/python/camera/pyproject.toml
 STAMP=$VENV/.plan8-stamp
 say() { printf '==> py-env: %s\n' "$*" >&2; }
 
-want=$(sha256sum "$PROJECT" | cut -c1-16)
+want=$(cat "$PROJECT" "$CAMERA" | sha256sum | cut -c1-16)
 if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] \
-   && "$VENV/bin/python" -c "import plan8_models, torch, onnx, onnxruntime" 2>/dev/null; then
+   && "$VENV/bin/python" -c "import plan8_models, plan8_camera, torch, onnx, onnxruntime" 2>/dev/null; then
   say "up to date ($VENV)"
   echo "$VENV"
   exit 0
@@ -34,9 +35,9 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 say "installing pinned packages (torch with its CUDA wheels is ~5.5 GB the first time)"
 "$VENV/bin/python" -m pip install --quiet --upgrade pip
-"$VENV/bin/python" -m pip install --progress-bar off -e "$ROOT/onnx/python" 2>&1 \
+"$VENV/bin/python" -m pip install --progress-bar off -e "$ROOT/onnx/python" -e "$ROOT/onnx/python/camera" 2>&1 \
   | grep -E '^(Collecting|Successfully|ERROR)' >&2 || true
-"$VENV/bin/python" -c "import plan8_models, torch, onnx, onnxruntime; print('torch', torch.__version__, 'onnx', onnx.__version__, 'onnxruntime', onnxruntime.__version__)" >&2
+"$VENV/bin/python" -c "import plan8_models, plan8_camera, torch, onnx, onnxruntime; print('torch', torch.__version__, 'onnx', onnx.__version__, 'onnxruntime', onnxruntime.__version__)" >&2
 echo "$want" > "$STAMP"
 say "ready ($VENV)"
 echo "$VENV"

@@ -2,10 +2,12 @@
 # plan8's Python smoke test: the whole model pipeline on tiny data in a few minutes, then the
 # Python tests. Never touches onnx/models.
 #   1. scripts/py-env.sh (the venv outside the clone)
-#   2. the plan8-sim binary (cargo, release, $PLAN8_CACHE/target-host, shared with scripts/test.sh)
+#   2. the plan8-sim and plan8-planner binaries (cargo, release, $PLAN8_CACHE/target-host,
+#      shared with scripts/test.sh and scripts/demo.sh)
 #   3. data -> MAE backbone -> tokenizer -> world model (factorized + tiny joint) -> ONNX ->
 #      int8 -> parity -> cards/fixtures, into a temporary folder
-#   4. pytest onnx/python/tests
+#   4. pytest onnx/python/tests, then the camera client's tests (onnx/python/camera/tests:
+#      the wire spec's vectors, and the client against the real plan8-planner over a pty)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PLAN8_CACHE=${PLAN8_CACHE:-$HOME/.cache/plan8}
@@ -13,13 +15,17 @@ step() { printf '\n==> %s\n' "$*"; }
 t0=$(date +%s)
 step "python environment"
 VENV=$(scripts/py-env.sh | tail -1)
-step "plan8-sim (release)"
+step "plan8-sim and plan8-planner (release)"
 CARGO_TARGET_DIR="$PLAN8_CACHE/target-host" cargo build --release --locked -p plan8-sim-host
+CARGO_TARGET_DIR="$PLAN8_CACHE/target-host" cargo build --release --locked -p plan8-firmware-host --bin plan8-planner
 export PLAN8_SIM="$PLAN8_CACHE/target-host/release/plan8-sim"
+export PLAN8_PLANNER="$PLAN8_CACHE/target-host/release/plan8-planner"
 OUT=$(mktemp -d -t plan8-smoke.XXXXXX)
 trap 'rm -rf "$OUT"' EXIT
 step "smoke pipeline -> $OUT"
 (cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.pipeline --smoke --out "$OUT")
 step "pytest"
 (cd onnx/python && "$VENV/bin/python" -m pytest -q -p no:warnings)
+step "pytest: the camera client (plan8_camera)"
+(cd onnx/python/camera && "$VENV/bin/python" -m pytest -q -p no:warnings)
 echo "py-smoke: ok in $(( $(date +%s) - t0 )) s"
