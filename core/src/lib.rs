@@ -6,7 +6,8 @@
 //! gives the same plan, bit for bit, on every target.
 //!
 //! What is here: finite scalar quantization ([`fsq`]), the latent cost between token frames
-//! ([`cost`]), token frames and the serial wire protocol ([`frame`], [`wire`]), a small seedable
+//! ([`cost`]), token frames and the serial wire protocol ([`frame`], [`wire`]), the camera's end
+//! of that protocol as a state machine without I/O ([`camera`]), a small seedable
 //! PRNG ([`rng`]), the MaskGIT sampler ([`maskgit`]), the world-model interface
 //! ([`world_model`]), the cross-entropy-method planner ([`cem`]) and the logging shim that
 //! routes to defmt or log ([`fmt`]).
@@ -23,6 +24,7 @@ pub mod action;
 
 pub use action::{Action, ActionBounds};
 pub mod analytic;
+pub mod camera;
 pub mod cem;
 pub mod cost;
 pub mod frame;

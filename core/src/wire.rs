@@ -115,6 +115,25 @@ pub struct Hello {
     pub tokenizer_id: u64,
 }
 
+impl Hello {
+    /// The `Hello` of this protocol version for a node of `role` whose tokenizer makes
+    /// `token_count` tokens of `fsq`'s levels and has id `tokenizer_id`.
+    pub fn new(role: Role, token_count: u8, fsq: &Fsq, tokenizer_id: u64) -> Self {
+        let mut levels = heapless::Vec::new();
+        for &l in fsq.levels() {
+            // At most MAX_DIMS levels, the capacity of the vector.
+            let _ = levels.push(l);
+        }
+        Self {
+            protocol_version: PROTOCOL_VERSION,
+            role,
+            token_count,
+            levels,
+            tokenizer_id,
+        }
+    }
+}
+
 /// One camera observation, tokenized on the camera node.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]

@@ -358,18 +358,7 @@ where
 
     /// The `Hello` this node sends.
     pub fn hello(&self) -> Hello {
-        let mut levels = heapless::Vec::new();
-        for &l in self.cfg.fsq.levels() {
-            // At most MAX_DIMS levels, the capacity of the vector.
-            let _ = levels.push(l);
-        }
-        Hello {
-            protocol_version: PROTOCOL_VERSION,
-            role: Role::Planner,
-            token_count: N as u8,
-            levels,
-            tokenizer_id: self.cfg.tokenizer_id,
-        }
+        Hello::new(Role::Planner, N as u8, &self.cfg.fsq, self.cfg.tokenizer_id)
     }
 
     fn send<Wr: Write>(&mut self, out: &mut Wr, msg: &Message) -> Result<(), NodeError<Wr::Error>> {

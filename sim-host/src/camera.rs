@@ -2,14 +2,20 @@
 //! planner in 128-bit token frames over a (possibly faulty) link, and applies the actions it
 //! receives. It runs closed-loop MPC episodes: execute the first action of each plan, then
 //! replan on the next observation.
+//!
+//! The protocol (handshake, goal resends, retransmissions, heartbeats, re-greeting) is
+//! `plan8_core::camera::CameraSession`, the same state machine a camera board runs; this module
+//! is its shell: it renders and tokenizes, moves the session's messages over a
+//! [`CameraLink`] (fault injection, pacing, corruption accounting) and feeds it the time of the
+//! link's clock.
 
 use std::collections::HashSet;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use plan8_core::camera::{CameraConfig, CameraError, CameraEvent, CameraSession};
 use plan8_core::wire::{
-    self, ActionReply, FaultCode, FrameDecoder, Goal, Hello, MAX_FRAME_LEN, Message, Observation,
-    PROTOCOL_VERSION, PlanStatus, Role, Tokens,
+    self, ActionReply, FrameDecoder, MAX_FRAME_LEN, Message, PlanStatus, Tokens,
 };
 use plan8_core::{Action, Fsq, TokenFrame};
 use plan8_firmware_host::link::{Incoming, Link};
@@ -367,7 +373,7 @@ pub struct Camera<T: FrameTokenizer> {
     tokenizer: T,
     link: CameraLink,
     opts: LoopOptions,
-    seq: u16,
+    session: CameraSession,
     ticks: u32,
     goal_id: u16,
     tokens: Vec<u16>,
@@ -384,13 +390,22 @@ impl<T: FrameTokenizer> Camera<T> {
         link: CameraLink,
         opts: LoopOptions,
     ) -> Self {
+        let ms = |d: Duration| u32::try_from(d.as_millis()).unwrap_or(u32::MAX);
+        let mut cfg = CameraConfig::new(
+            tokenizer.fsq(),
+            u8::try_from(tokenizer.tokens()).unwrap_or(u8::MAX),
+            tokenizer.tokenizer_id(),
+        );
+        cfg.reply_timeout_ms = ms(opts.reply_timeout);
+        cfg.retry_after_ms = ms(opts.retry_after);
+        cfg.handshake_timeout_ms = ms(opts.handshake_timeout);
         Self {
             world,
             renderer,
             tokenizer,
             link,
             opts,
-            seq: 0,
+            session: CameraSession::new(cfg),
             ticks: 0,
             goal_id: 0,
             tokens: Vec::new(),
@@ -398,9 +413,15 @@ impl<T: FrameTokenizer> Camera<T> {
         }
     }
 
-    /// Link counters.
-    pub fn stats(&self) -> &CameraStats {
-        self.link.stats()
+    /// Link counters, with the protocol's (retries, goal resends, reply timeouts).
+    pub fn stats(&self) -> CameraStats {
+        let c = self.session.counters();
+        CameraStats {
+            reply_timeouts: u64::from(c.reply_timeouts),
+            observation_retries: u64::from(c.observation_retries),
+            goal_resends: u64::from(c.goal_resends),
+            ..*self.link.stats()
+        }
     }
 
     /// Moves the camera (and its robot) to another world.
@@ -418,45 +439,67 @@ impl<T: FrameTokenizer> Camera<T> {
         &self.link
     }
 
-    fn hello(&self) -> Message {
-        let mut levels = heapless::Vec::new();
-        for &l in self.tokenizer.fsq().levels() {
-            let _ = levels.push(l);
+    /// Writes what the session queued.
+    fn transmit(&mut self) -> Result<()> {
+        while let Some(m) = self.session.poll_transmit() {
+            self.link.send(&m)?;
         }
-        Message::Hello(Hello {
-            protocol_version: PROTOCOL_VERSION,
-            role: Role::Camera,
-            token_count: self.tokenizer.tokens() as u8,
-            levels,
-            tokenizer_id: self.tokenizer.tokenizer_id(),
-        })
+        Ok(())
+    }
+
+    /// Moves the session's messages over the link and feeds it what comes back and the
+    /// link's time, until it reports an event.
+    fn next_event(&mut self) -> Result<CameraEvent> {
+        loop {
+            self.transmit()?;
+            if let Some(e) = self.session.poll_event() {
+                return Ok(e);
+            }
+            let at = self.session.poll_timeout().ok_or_else(|| {
+                SimError::Link("the camera session is idle: nothing to wait for".into())
+            })?;
+            let now = self.link.now_ms();
+            if now >= at {
+                self.session.handle_timeout(now).map_err(session_error)?;
+                continue;
+            }
+            match self.link.recv(Duration::from_millis(at - now))? {
+                Some(m) => self.session.handle_message(m, self.link.now_ms()),
+                None => self.session.handle_timeout(self.link.now_ms()),
+            }
+            .map_err(session_error)?;
+        }
+    }
+
+    /// Waits for the end of a greeting: Ok once the planner answered, an error naming the
+    /// refusal or the timeout.
+    fn greeted(&mut self) -> Result<()> {
+        loop {
+            match self.next_event()? {
+                CameraEvent::Connected => return Ok(()),
+                CameraEvent::Refused(f) => {
+                    return Err(SimError::Link(format!(
+                        "the planner refused the handshake: {:?} (detail {})",
+                        f.code, f.detail
+                    )));
+                }
+                CameraEvent::HandshakeTimedOut => {
+                    return Err(SimError::Link(format!(
+                        "no handshake with the planner within {:?}",
+                        self.opts.handshake_timeout
+                    )));
+                }
+                _ => {}
+            }
+        }
     }
 
     /// Greets the planner until it greets back; a refusal is an error naming its reason.
     pub fn handshake(&mut self) -> Result<()> {
-        let deadline = self.link.now_ms() + self.opts.handshake_timeout.as_millis() as u64;
-        while self.link.now_ms() < deadline {
-            let hello = self.hello();
-            self.link.send(&hello)?;
-            let until = self.link.now_ms() + 500;
-            while self.link.now_ms() < until {
-                let left = until.saturating_sub(self.link.now_ms());
-                match self.link.recv(Duration::from_millis(left))? {
-                    Some(Message::Hello(h)) if h.role == Role::Planner => return Ok(()),
-                    Some(Message::Fault(f)) if f.code != FaultCode::Unexpected => {
-                        return Err(SimError::Link(format!(
-                            "the planner refused the handshake: {:?} (detail {})",
-                            f.code, f.detail
-                        )));
-                    }
-                    _ => {}
-                }
-            }
-        }
-        Err(SimError::Link(format!(
-            "no handshake with the planner within {:?}",
-            self.opts.handshake_timeout
-        )))
+        self.session
+            .greet(self.link.now_ms())
+            .map_err(session_error)?;
+        self.greeted()
     }
 
     fn tokens_of(&mut self, pose: Pose) -> Result<Tokens> {
@@ -482,9 +525,8 @@ impl<T: FrameTokenizer> Camera<T> {
     }
 
     /// Sends one observation of `pose` and waits for the reply that answers it; on a refusal
-    /// or a lost goal, greets and sends the goal again.
-    fn observe(&mut self, pose: Pose, goal: &Message) -> Result<(Option<ActionReply>, f64)> {
-        self.seq = self.seq.wrapping_add(1);
+    /// or a lost goal, greets and sends the goal again (the session does).
+    fn observe(&mut self, pose: Pose) -> Result<(Option<ActionReply>, f64)> {
         let tokens = self.tokens_of(pose)?;
         // The simulated camera's clock: one control tick of 250 ms per observation, so that
         // the planner's seeds (which mix in the timestamp) repeat from run to run and match
@@ -494,74 +536,22 @@ impl<T: FrameTokenizer> Camera<T> {
         // Latency is wall time; the protocol's timers run on the link's clock (simulated in
         // lockstep evaluations).
         let sent_at = Instant::now();
-        let observation = Message::Observation(Observation {
-            seq: self.seq,
-            timestamp_ms: ts,
-            tokens,
-        });
-        self.link.send(&observation)?;
-        let ms = |d: Duration| d.as_millis() as u64;
-        let sent_ms = self.link.now_ms();
-        let deadline = sent_ms + ms(self.opts.reply_timeout);
-        let retry_every = ms(self.opts.retry_after).max(1);
-        let mut retry_at = sent_ms + retry_every;
         let elapsed = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+        self.session
+            .observe(tokens, ts, self.link.now_ms())
+            .map_err(session_error)?;
         loop {
-            // Wait in slices: resend the observation when its reply is late, and send a
-            // heartbeat after each other quiet slice, so that the planner does not take a slow
-            // reply for a dead link.
-            let now = self.link.now_ms();
-            let left = deadline.saturating_sub(now);
-            if left == 0 {
-                self.link.stats.reply_timeouts += 1;
-                return Ok((None, elapsed(sent_at)));
-            }
-            if now >= retry_at {
-                self.link.stats.observation_retries += 1;
-                self.link.send(&observation)?;
-                retry_at = now + retry_every;
-                continue;
-            }
-            let slice = left.min(500).min(retry_at.saturating_sub(now));
-            match self.link.recv(Duration::from_millis(slice))? {
-                None if self.link.now_ms() < retry_at => {
-                    let uptime_ms = self.link.now_ms() as u32;
-                    self.link
-                        .send(&Message::Heartbeat(wire::Heartbeat { uptime_ms }))?;
-                }
-                None => {}
-                Some(Message::Action(a))
-                    if a.answers_seq == self.seq
-                        && a.status != PlanStatus::NoGoal
-                        && a.goal_id != self.goal_id =>
-                {
-                    // The planner plans for another goal: this episode's Goal frame was lost
-                    // and it kept the last one. Send the goal again and retry the observation
-                    // at once; that plan must not be executed.
-                    self.link.stats.goal_resends += 1;
-                    self.link.send(goal)?;
-                    retry_at = self.link.now_ms();
-                }
-                // The planner saw no observation for a while and sent its safe stop; this
-                // camera is still waiting, standing still, and retrying: keep at it.
-                Some(Message::Action(a))
-                    if a.answers_seq == self.seq && a.status == PlanStatus::StaleObservation => {}
-                Some(Message::Action(a)) if a.answers_seq == self.seq => {
-                    if a.status == PlanStatus::NoGoal {
-                        self.link.stats.goal_resends += 1;
-                        self.link.send(goal)?;
-                    }
-                    return Ok((Some(a), elapsed(sent_at)));
-                }
-                Some(Message::Fault(f)) if f.code == FaultCode::Unexpected => {
-                    // The planner lost our handshake (e.g. our Hello was corrupted, or it timed
-                    // the link out) and refused the observation: greet again, resend the goal,
-                    // and let the caller observe anew.
-                    self.handshake()?;
-                    self.link.send(goal)?;
+            match self.next_event()? {
+                CameraEvent::Reply(a) => return Ok((Some(a), elapsed(sent_at))),
+                CameraEvent::ReplyTimedOut { .. } => return Ok((None, elapsed(sent_at))),
+                // The planner lost our handshake (e.g. our Hello was corrupted, or it timed
+                // the link out) and refused the observation: the session greets again and
+                // resends the goal; the caller observes anew.
+                CameraEvent::SessionLost { .. } => {
+                    self.greeted()?;
                     return Ok((None, elapsed(sent_at)));
                 }
-                Some(_) => {}
+                _ => {}
             }
         }
     }
@@ -575,19 +565,18 @@ impl<T: FrameTokenizer> Camera<T> {
     ) -> Result<EpisodeOutcome> {
         self.goal_id = self.goal_id.wrapping_add(1);
         let goal_tokens = self.tokens_of(spec.goal)?;
-        let goal = Message::Goal(Goal {
-            goal_id: self.goal_id,
-            tokens: goal_tokens,
-        });
-        self.link.send(&goal)?;
+        self.session
+            .set_goal(self.goal_id, goal_tokens)
+            .map_err(session_error)?;
+        self.transmit()?;
         let robot = Robot::new(&self.world, spec.start)?;
         // The robot has stood still for the history window: observations without steps.
         for _ in 0..3 {
-            self.observe(robot.pose(), &goal)?;
+            self.observe(robot.pose())?;
         }
         let execute = self.opts.execute.max(1);
         self.episode_loop(spec, robot, on_step, |cam, pose| {
-            let (reply, ms) = cam.observe(pose, &goal)?;
+            let (reply, ms) = cam.observe(pose)?;
             let planned = match &reply {
                 Some(a) if a.status == PlanStatus::Planned && !a.actions.is_empty() => {
                     Some(a.actions.iter().take(execute).copied().collect())
@@ -612,13 +601,13 @@ impl<T: FrameTokenizer> Camera<T> {
         planner.set_goal(&self.world, spec.goal)?;
         let robot = Robot::new(&self.world, spec.start)?;
         // The history observations of `run_episode`.
-        self.seq = self.seq.wrapping_add(3);
+        self.session.skip_seq(3);
         self.ticks = self.ticks.wrapping_add(3);
         let execute = self.opts.execute.max(1);
         self.episode_loop(spec, robot, on_step, |cam, pose| {
-            cam.seq = cam.seq.wrapping_add(1);
+            cam.session.skip_seq(1);
             cam.ticks = cam.ticks.wrapping_add(1);
-            let seed = plan_seed(cam.goal_id, cam.seq, cam.ticks.wrapping_mul(250));
+            let seed = plan_seed(cam.goal_id, cam.session.seq(), cam.ticks.wrapping_mul(250));
             let t = Instant::now();
             let actions = planner.plan(&cam.world, pose, seed)?;
             let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -672,6 +661,11 @@ impl<T: FrameTokenizer> Camera<T> {
             stops,
         })
     }
+}
+
+/// A refusal of the camera session as the simulator's error.
+fn session_error(e: CameraError) -> SimError {
+    SimError::Link(format!("camera session: {e}"))
 }
 
 /// What one control tick decided: actions to execute (`None`: stop), the decision's latency in

@@ -422,7 +422,7 @@ pub fn run_eval(
             outcomes.push(out);
         }
     }
-    let cam_stats = *camera.stats();
+    let cam_stats = camera.stats();
     drop(camera); // closes the pipes: a realtime planner sees end of file and returns
     let reply: Vec<f64> = outcomes
         .iter()
