@@ -1,12 +1,17 @@
-//! `plan8-sim bench-plan`: the latency of one trajectory optimisation with the NWM CEM
-//! configuration (80 candidates × 3 rollouts × 8 steps, 4 MaskGIT steps for 8 tokens, 8 for
-//! 16) on the shipped models, from real camera frames of a simulated world.
+//! `plan8-sim bench-plan`: the latency of one trajectory optimisation on the shipped models,
+//! from real camera frames of a simulated world, with the NWM CEM configuration (80
+//! candidates × 3 rollouts × 8 steps, 4 MaskGIT steps for 8 tokens, 8 for 16) or the
+//! closed-loop one, and any search override.
 //!
-//! Each plan's time is split into the world model (tract, inside `set_context`/`predict`) and
-//! the rest (MaskGIT sampling, CEM statistics, the latent cost), measured around the core
-//! planner with a timing wrapper; the encoder's time per camera frame and the latent cost of
-//! one batch of final frames are measured apart. Multiply-adds per plan come from tract's cost
-//! model, and are compared with the machine's matmul peak measured by [`plan8_onnx::peak`].
+//! Where a plan's time goes: the world model (tract), split into `set_context` (history and
+//! action) and `predict` (targets to logits), timed around the core planner by a wrapper that
+//! also counts calls; the latent cost of one batch of final frames, measured apart and
+//! multiplied by the batches of a plan; the CEM's own sampling and refit, measured by planning
+//! with a free cost (no model, no MaskGIT); MaskGIT sampling is what remains of the plan. The
+//! encoder's time per camera frame is measured apart. Multiply-adds per plan come from tract's
+//! cost model, and are compared with the machine's matmul peak measured by
+//! [`plan8_onnx::peak`]. Time per tract operator inside a call: `cargo run --release -p
+//! plan8-onnx --example profile_ops`.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -25,8 +30,11 @@ use crate::eval::Percentiles;
 use crate::render::{CameraConfig, Renderer};
 use crate::world::World;
 
-/// Rollouts per world-model call (80 candidates × 3 rollouts).
+/// Rollouts per world-model call (80 candidates × 3 rollouts), as `plan8-planner` loads it.
 const BATCH: usize = 240;
+
+/// Most candidates a benchmarked search may have.
+const POP_CAPACITY: usize = 320;
 
 /// What to benchmark.
 #[derive(Clone, Debug)]
@@ -52,6 +60,10 @@ pub struct BenchConfig {
     /// Put every plan's history and goal tokens in the report (for peers planning the same
     /// inputs).
     pub with_inputs: bool,
+    /// The search (its token count must be the model's).
+    pub cem: CemConfig,
+    /// A name for the search in the report (e.g. `nwm`, `closed-loop`).
+    pub search: String,
 }
 
 /// The tokens one plan started from.
@@ -86,14 +98,32 @@ pub struct BenchReport {
     pub lanes: usize,
     /// Timed plans.
     pub plans: usize,
+    /// The search: its name and population × iterations × rollouts × horizon.
+    pub search: String,
     /// World-model calls per plan.
     pub model_calls_per_plan: u32,
+    /// Rows (rollouts) per world-model call: the batch, at most 240.
+    pub rows_per_call: usize,
     /// Whole plan, milliseconds.
     pub plan_latency_ms: Percentiles,
     /// Inside the world model (tract), per plan.
     pub rollout_model_ms: Percentiles,
+    /// Of that, in `set_context` (history and action in), per plan.
+    pub model_context_ms: Percentiles,
+    /// Of that, in `predict` (targets in, logits out), per plan.
+    pub model_predict_ms: Percentiles,
+    /// One world-model call (`predict` with its share of `set_context`), milliseconds.
+    pub model_call_ms: Percentiles,
     /// The rest of a plan: MaskGIT sampling, CEM statistics, the latent cost.
     pub sampling_and_cem_ms: Percentiles,
+    /// Of the rest: the latent cost of a plan's final frames (the batch cost below times the
+    /// batches of a plan).
+    pub cost_per_plan_ms: Percentiles,
+    /// Of the rest: the CEM's candidate sampling and elite refit, measured by planning with a
+    /// free cost.
+    pub cem_sampling_and_refit_ms: Percentiles,
+    /// Of the rest: MaskGIT sampling (the rest less the cost and the CEM's own work).
+    pub maskgit_sampling_ms: Percentiles,
     /// Encoding one camera frame (the camera's side, once per observation).
     pub encode_ms: Percentiles,
     /// The latent L1 cost of one batch of 240 final frames, measured apart.
@@ -108,10 +138,27 @@ pub struct BenchReport {
     pub fraction_of_peak: f64,
 }
 
-/// A world model that adds up the time spent inside it.
+/// A world model that adds up the time spent inside it, and counts its calls.
 struct Timed<M> {
     inner: M,
-    spent: Duration,
+    context: Duration,
+    predict: Duration,
+    calls: u32,
+    /// Rows predicted (rollouts summed over calls).
+    rows: usize,
+}
+
+impl<M> Timed<M> {
+    fn reset(&mut self) {
+        self.context = Duration::ZERO;
+        self.predict = Duration::ZERO;
+        self.calls = 0;
+        self.rows = 0;
+    }
+
+    fn spent(&self) -> Duration {
+        self.context + self.predict
+    }
 }
 
 impl<M: WorldModel> WorldModel for Timed<M> {
@@ -132,7 +179,7 @@ impl<M: WorldModel> WorldModel for Timed<M> {
     ) -> core::result::Result<(), M::Error> {
         let t = Instant::now();
         let r = self.inner.set_context(history, actions);
-        self.spent += t.elapsed();
+        self.context += t.elapsed();
         r
     }
     fn predict(
@@ -142,7 +189,9 @@ impl<M: WorldModel> WorldModel for Timed<M> {
     ) -> core::result::Result<(), M::Error> {
         let t = Instant::now();
         let r = self.inner.predict(targets, logits);
-        self.spent += t.elapsed();
+        self.predict += t.elapsed();
+        self.calls += 1;
+        self.rows += targets.len() / self.inner.tokens().max(1);
         r
     }
 }
@@ -235,15 +284,29 @@ fn bench<const N: usize>(
     let arithmetic = wm.arithmetic();
     let mut model = Timed {
         inner: wm,
-        spent: Duration::ZERO,
+        context: Duration::ZERO,
+        predict: Duration::ZERO,
+        calls: 0,
+        rows: 0,
     };
-    let cem = CemConfig::nwm(N);
-    let mut planner = CemPlanner::<80, 8>::new(cem, info.fsq)
-        .map_err(|e| SimError::Model(format!("CEM configuration: {e:?}")))?;
+    let cem = cfg.cem;
+    if cem.maskgit.steps != CemConfig::nwm(N).maskgit.steps {
+        return Err(SimError::InvalidConfig(format!(
+            "the search was made for another token count than the model's {N}"
+        )));
+    }
+    let mut planner = CemPlanner::<POP_CAPACITY, 8>::new(cem, info.fsq)
+        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e:?}")))?;
+    let mut free = CemPlanner::<POP_CAPACITY, 8>::new(cem, info.fsq)
+        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e:?}")))?;
     let mut scratch = RolloutScratch::<N, 4, BATCH, 39>::boxed();
+    let rows = BATCH.min(cem.population * cem.rollouts);
+    let batches_per_plan = cem.iterations * (cem.population * cem.rollouts).div_ceil(BATCH);
     let (mut plan_ms, mut model_ms, mut rest_ms, mut encode_ms, mut cost_ms) =
         (vec![], vec![], vec![], vec![], vec![]);
-    let mut calls = 0;
+    let (mut context_ms, mut predict_ms, mut call_ms, mut plan_cost_ms, mut cem_ms, mut mg_ms) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut calls, mut rows_per_plan) = (0, 0);
     let mut inputs = Vec::new();
     let total = cfg.warmup + cfg.plans;
     for i in 0..total {
@@ -257,13 +320,22 @@ fn bench<const N: usize>(
                 timed: i >= cfg.warmup,
             });
         }
-        model.spent = Duration::ZERO;
+        model.reset();
         let t = Instant::now();
         let plan = planner
             .plan(&mut model, &history, &goal, &mut scratch, i as u64)
             .map_err(|e| SimError::Model(format!("{e:?}")))?;
         let elapsed = t.elapsed();
         calls = plan.model_calls;
+        rows_per_plan = model.rows;
+        // The CEM alone: the same search with a cost that costs nothing.
+        let tf = Instant::now();
+        free.plan_with_batch_cost(i as u64, |_, _, costs| {
+            costs.fill(0.0);
+            Ok::<(), ()>(())
+        })
+        .map_err(|()| SimError::Model("free cost".into()))?;
+        let cem_elapsed = tf.elapsed();
         // The latent cost of a batch of final frames, alone: 240 copies of the history's frames.
         let codes = GoalCodes::new(&info.fsq, LatentCost::L1, &goal.tokens).map_err(model_err)?;
         let finals = [*history.latest().unwrap_or(&goal.tokens); BATCH];
@@ -272,15 +344,24 @@ fn bench<const N: usize>(
         codes.frame_costs(&finals, &mut costs).map_err(model_err)?;
         let cost_elapsed = tc.elapsed();
         if i >= cfg.warmup {
-            plan_ms.push(elapsed.as_secs_f64() * 1e3);
-            model_ms.push(model.spent.as_secs_f64() * 1e3);
-            rest_ms.push((elapsed - model.spent.min(elapsed)).as_secs_f64() * 1e3);
+            let ms = |d: Duration| d.as_secs_f64() * 1e3;
+            let rest = ms(elapsed - model.spent().min(elapsed));
+            let cost = ms(cost_elapsed) * batches_per_plan as f64;
+            plan_ms.push(ms(elapsed));
+            model_ms.push(ms(model.spent()));
+            context_ms.push(ms(model.context));
+            predict_ms.push(ms(model.predict));
+            call_ms.push(ms(model.spent()) / f64::from(model.calls.max(1)));
+            rest_ms.push(rest);
+            plan_cost_ms.push(cost);
+            cem_ms.push(ms(cem_elapsed));
+            mg_ms.push((rest - cost - ms(cem_elapsed)).max(0.0));
             encode_ms.extend(enc_times);
-            cost_ms.push(cost_elapsed.as_secs_f64() * 1e3);
+            cost_ms.push(ms(cost_elapsed));
         }
         progress(i + 1, total);
     }
-    let gflop = fma_per_row.map_or(0.0, |f| 2.0 * f * BATCH as f64 * f64::from(calls) / 1e9);
+    let gflop = fma_per_row.map_or(0.0, |f| 2.0 * f * rows_per_plan as f64 / 1e9);
     let model_p = Percentiles::of(&model_ms);
     let achieved = if model_p.median > 0.0 {
         gflop / (model_p.median / 1e3)
@@ -298,10 +379,21 @@ fn bench<const N: usize>(
         arithmetic: arithmetic.name(),
         lanes,
         plans: cfg.plans,
+        search: format!(
+            "{} ({} x {} x {} x {})",
+            cfg.search, cem.population, cem.iterations, cem.rollouts, cem.horizon
+        ),
         model_calls_per_plan: calls,
+        rows_per_call: rows,
         plan_latency_ms: Percentiles::of(&plan_ms),
         rollout_model_ms: model_p,
+        model_context_ms: Percentiles::of(&context_ms),
+        model_predict_ms: Percentiles::of(&predict_ms),
+        model_call_ms: Percentiles::of(&call_ms),
         sampling_and_cem_ms: Percentiles::of(&rest_ms),
+        cost_per_plan_ms: Percentiles::of(&plan_cost_ms),
+        cem_sampling_and_refit_ms: Percentiles::of(&cem_ms),
+        maskgit_sampling_ms: Percentiles::of(&mg_ms),
         encode_ms: Percentiles::of(&encode_ms),
         cost_batch_ms: Percentiles::of(&cost_ms),
         gflop_per_plan: gflop,

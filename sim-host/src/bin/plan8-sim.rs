@@ -66,7 +66,7 @@ enum Command {
     /// model and the rest, encoder time per frame, GFLOP per plan and the fraction of the
     /// machine's matmul peak (measured by a tract probe after the plans).
     #[command(
-        after_help = "Examples:\n  plan8-sim bench-plan\n  plan8-sim bench-plan --plans 50 --lanes 1 --json\n  plan8-sim bench-plan --tokens 8 --precision int8"
+        after_help = "Examples:\n  plan8-sim bench-plan\n  plan8-sim bench-plan --plans 50 --lanes 1 --json\n  plan8-sim bench-plan --tokens 8 --precision int8\n  plan8-sim bench-plan --search closed-loop --iterations 3 --rollouts 1"
     )]
     BenchPlan(BenchArgs),
     /// The open-loop NWM protocol: from exploration trajectories of worlds the models never
@@ -124,6 +124,22 @@ struct BenchArgs {
     /// planner can plan from the same tokens (scripts/peers.sh).
     #[arg(long, requires = "json")]
     with_inputs: bool,
+    /// The search to time: nwm (the paper's open-loop protocol, 80 x 3 rollouts x 8 steps,
+    /// straight-line candidates) or closed-loop (the planner node's default: the same budget,
+    /// arc candidates); the options below change it.
+    #[arg(long, default_value = "nwm")]
+    search: BenchSearch,
+    #[command(flatten)]
+    overrides: SearchArgs,
+}
+
+/// The searches `bench-plan` starts from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum BenchSearch {
+    /// `CemConfig::nwm`.
+    Nwm,
+    /// `CemConfig::closed_loop`.
+    ClosedLoop,
 }
 
 #[derive(Args, Debug)]
@@ -235,7 +251,11 @@ struct SearchArgs {
 impl SearchArgs {
     /// The closed-loop configuration for `tokens`-token frames with these changes.
     fn config(&self, tokens: usize) -> plan8_core::CemConfig {
-        let mut c = plan8_core::CemConfig::closed_loop(tokens);
+        self.apply(plan8_core::CemConfig::closed_loop(tokens))
+    }
+
+    /// `c` with these changes.
+    fn apply(&self, mut c: plan8_core::CemConfig) -> plan8_core::CemConfig {
         if let Some(p) = self.parametrisation {
             c.parametrisation = p;
         }
@@ -701,6 +721,16 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         arithmetic: a.arithmetic,
         peak_probe: std::time::Duration::from_secs(2),
         with_inputs: a.with_inputs,
+        cem: a.overrides.apply(match a.search {
+            BenchSearch::Nwm => plan8_core::CemConfig::nwm(usize::from(a.model.tokens)),
+            BenchSearch::ClosedLoop => {
+                plan8_core::CemConfig::closed_loop(usize::from(a.model.tokens))
+            }
+        }),
+        search: match a.search {
+            BenchSearch::Nwm => "nwm".into(),
+            BenchSearch::ClosedLoop => "closed-loop".into(),
+        },
     };
     eprintln!(
         "bench-plan: {} plans (+{} warm-up) on {} tokens {} (arithmetic {}), {} lane(s), world {}",
@@ -716,15 +746,31 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
     eprintln!();
     println!("machine: {}", r.machine);
     println!(
-        "plan latency: median {:.1} ms, p95 {:.1} ms over {} plans ({} world-model calls each)",
-        r.plan_latency_ms.median, r.plan_latency_ms.p95, r.plans, r.model_calls_per_plan
+        "plan latency ({}): median {:.1} ms, p95 {:.1} ms over {} plans ({} world-model calls of {} rows each)",
+        r.search,
+        r.plan_latency_ms.median,
+        r.plan_latency_ms.p95,
+        r.plans,
+        r.model_calls_per_plan,
+        r.rows_per_call
     );
     println!(
-        "  world model {:.1} ms, sampling + CEM + cost {:.1} ms (medians); encoder {:.2} ms per frame; latent cost of 240 frames {:.3} ms",
+        "  world model {:.1} ms ({:.1} set_context + {:.1} predict; {:.2} ms per call)",
         r.rollout_model_ms.median,
+        r.model_context_ms.median,
+        r.model_predict_ms.median,
+        r.model_call_ms.median
+    );
+    println!(
+        "  the rest {:.1} ms: MaskGIT sampling {:.1}, latent cost {:.2}, CEM sampling + refit {:.2} (medians)",
         r.sampling_and_cem_ms.median,
-        r.encode_ms.median,
-        r.cost_batch_ms.median
+        r.maskgit_sampling_ms.median,
+        r.cost_per_plan_ms.median,
+        r.cem_sampling_and_refit_ms.median
+    );
+    println!(
+        "  encoder {:.2} ms per frame; latent cost of 240 frames {:.3} ms",
+        r.encode_ms.median, r.cost_batch_ms.median
     );
     println!(
         "  {:.2} GFLOP per plan -> {:.1} GFLOP/s in the world model, {:.0} % of the {:.1} GFLOP/s matmul peak on {} thread(s)",
@@ -1117,7 +1163,7 @@ fn cmd_demo(a: &DemoArgs) -> Result<()> {
             );
             outcomes.push(out);
         }
-        let s = *camera.stats();
+        let s = camera.stats();
         let reply: Vec<f64> = outcomes
             .iter()
             .flat_map(|o| o.reply_ms.iter().copied())
