@@ -384,6 +384,9 @@ impl MaskGitSampler {
     }
 }
 
+/// Longest distribution whose exponentials `categorical` keeps between its two passes.
+const EXP_CACHE: usize = 16;
+
 /// Samples (or, when `greedy`, takes the argmax of) a categorical distribution given by
 /// `logits / t`; returns the index and its log-probability. NaN logits have probability 0; if no
 /// logit is finite the result is index 0 with log-probability −∞. Draws one uniform unless
@@ -404,10 +407,20 @@ fn categorical(logits: &[f32], rng: &mut Rng, t: f32, greedy: bool) -> (usize, f
         return (argmax, f32::NEG_INFINITY);
     }
     let inv_t = 1.0 / t;
+    // The exponentials of a short distribution (a factorized head's dimension: at most
+    // EXP_CACHE levels) are kept for the draw instead of computed twice: the same values, summed
+    // in the same order, so the same picks bit for bit. `bench-plan`: half the expf calls of
+    // MaskGIT sampling, the planner's largest cost after the world model.
+    let mut cache = [0.0f32; EXP_CACHE];
+    let cached = logits.len() <= EXP_CACHE;
     let mut total = 0.0f32;
-    for &l in logits {
+    for (k, &l) in logits.iter().enumerate() {
         if l.is_finite() {
-            total += libm::expf((l - max) * inv_t);
+            let e = libm::expf((l - max) * inv_t);
+            if cached {
+                cache[k] = e;
+            }
+            total += e;
         }
     }
     let pick = if greedy {
@@ -418,7 +431,11 @@ fn categorical(logits: &[f32], rng: &mut Rng, t: f32, greedy: bool) -> (usize, f
         let mut pick = argmax;
         for (k, &l) in logits.iter().enumerate() {
             if l.is_finite() {
-                acc += libm::expf((l - max) * inv_t);
+                acc += if cached {
+                    cache[k]
+                } else {
+                    libm::expf((l - max) * inv_t)
+                };
                 if u < acc {
                     pick = k;
                     break;
