@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::path::PathBuf;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use plan8_core::CemConfig;
@@ -28,6 +29,11 @@ fn models(tag: &str) -> (PathBuf, PathBuf) {
     std::fs::write(&w, to_bytes(&world_model_proto())).unwrap();
     (e, w)
 }
+
+/// Held by the tests that run on the wall clock and by the one that spawns a CPU hog, so that
+/// the hog never runs beside a wall-clock test (whose planner would then answer late, with
+/// stale stops, by design).
+static WALL_CLOCK: Mutex<()> = Mutex::new(());
 
 fn eval(
     faults: &str,
@@ -75,6 +81,7 @@ fn eval_config(
 
 #[test]
 fn the_realtime_planner_thread_answers_every_observation_over_a_clean_link() {
+    let _alone = WALL_CLOCK.lock().unwrap_or_else(|e| e.into_inner());
     let mut cfg = eval_config(
         "none",
         "realtime",
@@ -103,6 +110,7 @@ fn lockstep_runs_give_the_same_episodes_beside_a_cpu_hog() {
         Duration::from_millis(600),
     );
     let quiet = run_eval(&cfg, |_, _, _| {}).unwrap();
+    let _alone = WALL_CLOCK.lock().unwrap_or_else(|e| e.into_inner());
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let hogs: Vec<_> = (0..3)
         .map(|_| {
@@ -210,6 +218,7 @@ fn every_fault_kind_at_high_rates_accepts_no_corrupt_frame_and_the_loop_goes_on(
 #[test]
 fn camera_and_planner_talk_over_a_real_pty_pair() {
     use serialport::SerialPort;
+    let _alone = WALL_CLOCK.lock().unwrap_or_else(|e| e.into_inner());
     let (enc_path, wm_path) = models("pty");
     let (master, slave) = serialport::TTYPort::pair().unwrap();
     let slave_path = slave.name().unwrap();
