@@ -264,16 +264,26 @@ impl MaskGitSampler {
             let temperature = self.config.temperature * (1.0 - r);
             let noise = self.config.gumbel_scale * (1.0 - r);
             let keep_masked = self.config.masked_after(step, N, masked_now);
-            for i in 0..b {
-                self.unmask_one(
-                    &mut s.targets[i],
-                    &s.logits[i],
-                    &mut s.rngs[i],
-                    temperature,
-                    noise,
-                    keep_masked,
-                );
+            // Every rollout samples from its own logits with its own random stream: the model
+            // may run chunks of them on its threads.
+            let mut rows: heapless::Vec<Row<'_, N, W>, B> = heapless::Vec::new();
+            for ((target, logits), rng) in s.targets[..b]
+                .iter_mut()
+                .zip(&s.logits[..b])
+                .zip(&mut s.rngs[..b])
+            {
+                // b ≤ B was checked above.
+                let _ = rows.push(Row {
+                    target,
+                    logits,
+                    rng,
+                });
             }
+            model.for_each_chunk(&mut rows, &|chunk: &mut [Row<'_, N, W>]| {
+                for r in chunk {
+                    self.unmask_one(r.target, r.logits, r.rng, temperature, noise, keep_masked);
+                }
+            });
             masked_now = keep_masked;
         }
         Ok(u32::from(steps))
@@ -382,6 +392,13 @@ impl MaskGitSampler {
             (k as u16, lp)
         }
     }
+}
+
+/// One rollout's share of a MaskGIT step: its targets, its logits and its random stream.
+struct Row<'a, const N: usize, const W: usize> {
+    target: &'a mut [u16; N],
+    logits: &'a [[f32; W]; N],
+    rng: &'a mut Rng,
 }
 
 /// Longest distribution whose exponentials `categorical` keeps between its two passes.

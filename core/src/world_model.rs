@@ -60,6 +60,14 @@ pub trait WorldModel {
     /// Writes the logits for `targets` (`B × N`, the mask id where unknown) into `logits`
     /// (`B × N × W`), for the context last set.
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error>;
+
+    /// Runs `work` over `rows` in consecutive chunks, which an implementation with threads may
+    /// run at once (the MaskGIT sampler hands it the per-rollout sampling after each
+    /// [`WorldModel::predict`]: every row has its own random stream, so the result does not
+    /// depend on the split). The default runs one chunk on the caller's thread.
+    fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
+        work(rows)
+    }
 }
 
 impl<T: WorldModel + ?Sized> WorldModel for &mut T {
@@ -78,5 +86,8 @@ impl<T: WorldModel + ?Sized> WorldModel for &mut T {
     }
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
         (**self).predict(targets, logits)
+    }
+    fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
+        (**self).for_each_chunk(rows, work)
     }
 }

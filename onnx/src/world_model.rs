@@ -376,6 +376,26 @@ impl WorldModel for OnnxWorldModel {
         Ok(())
     }
 
+    /// One chunk per lane, the first on the caller's thread and the others on scoped threads
+    /// (`bench-plan`: MaskGIT sampling, 18 % of an NWM plan on one thread, runs on both cores).
+    fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
+        let lanes = self.lanes.count().min(rows.len()).max(1);
+        if lanes == 1 {
+            return work(rows);
+        }
+        let per = rows.len().div_ceil(lanes);
+        std::thread::scope(|scope| {
+            let mut chunks = rows.chunks_mut(per);
+            let first = chunks.next();
+            for chunk in chunks {
+                scope.spawn(move || work(chunk));
+            }
+            if let Some(chunk) = first {
+                work(chunk);
+            }
+        });
+    }
+
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {
         let (n, width) = (self.info.tokens, self.width);
         let Some(b) = self.chunks.last().map(|c| c.start + c.len) else {

@@ -194,6 +194,9 @@ impl<M: WorldModel> WorldModel for Timed<M> {
         self.rows += targets.len() / self.inner.tokens().max(1);
         r
     }
+    fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
+        self.inner.for_each_chunk(rows, work)
+    }
 }
 
 /// The CPU model and core count, for the report.
