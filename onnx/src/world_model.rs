@@ -378,6 +378,9 @@ impl WorldModel for OnnxWorldModel {
 
     /// One chunk per lane, the first on the caller's thread and the others on scoped threads
     /// (`bench-plan`: MaskGIT sampling, 18 % of an NWM plan on one thread, runs on both cores).
+    /// A scoped thread is spawned per call (tens of microseconds, and an allocation, as tract's
+    /// own runs make per call today); handing the chunks to the lanes' own worker threads would
+    /// avoid both.
     fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
         let lanes = self.lanes.count().min(rows.len()).max(1);
         if lanes == 1 {
