@@ -192,7 +192,8 @@ class CameraClient:
                 return m
             if isinstance(m, Fault):
                 self.stats.faults.append(m)
-                if m.code == FaultCode.UNEXPECTED and m.detail == wire.FAULT_NOT_READY:
+                if m.code == FaultCode.UNEXPECTED and m.detail in (wire.FAULT_NOT_READY,
+                                                                   wire.FAULT_SESSION_DROPPED):
                     self._greet_again()
                     return self.observe(tokens, timestamp_ms)
                 if m.code in (FaultCode.TOKEN_COUNT, FaultCode.TOKEN_OUT_OF_RANGE):
