@@ -19,6 +19,7 @@ pub mod float;
 mod lanes;
 pub mod peak;
 mod proto;
+pub mod shipped;
 #[cfg(feature = "synthetic")]
 pub mod synthetic;
 pub mod world_model;

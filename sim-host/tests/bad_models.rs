@@ -78,3 +78,30 @@ fn bad_models_exit_with_status_1_and_a_named_error() {
         std::fs::remove_dir_all(dir).unwrap();
     }
 }
+
+#[test]
+fn a_missing_models_folder_is_named_wherever_it_came_from() {
+    let run = |args: &[&str], env: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_plan8-sim"));
+        c.args(args).current_dir(std::env::temp_dir());
+        match env {
+            Some(v) => c.env(plan8_onnx::shipped::MODELS_ENV, v),
+            None => c.env_remove(plan8_onnx::shipped::MODELS_ENV),
+        };
+        let out = c.output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let bench = ["bench-plan", "--world-seed", "0", "--plans", "1"];
+    let (code, err) = run(&bench, Some("/no/such/models"));
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("PLAN8_MODELS=/no/such/models: no such models folder"),
+        "{err}"
+    );
+    let (code, err) = run(&[&bench[..], &["--models", "/no/such/dir"]].concat(), None);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("/no/such/dir: no such models folder"), "{err}");
+}

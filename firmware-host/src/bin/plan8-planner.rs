@@ -29,9 +29,11 @@ struct Args {
     /// The link to the camera: serial:PATH@BAUD, pty:PATH, tcp:HOST:PORT or stdio.
     #[arg(long)]
     link: LinkSpec,
-    /// World-model ONNX file (plan8 model contract v1).
-    #[arg(long, default_value = "onnx/models/world_model_8tok.onnx")]
-    world_model: PathBuf,
+    /// World-model ONNX file (plan8 model contract v1); default: world_model_8tok.onnx in
+    /// $PLAN8_MODELS, else in onnx/models under the working directory, else in the checkout
+    /// plan8-planner was built from.
+    #[arg(long)]
+    world_model: Option<PathBuf>,
     /// Plan on every k-th observation.
     #[arg(long, default_value_t = 1)]
     plan_every: u16,
@@ -95,7 +97,13 @@ fn main() {
         batch: Some(240),
         arithmetic: args.arithmetic,
     };
-    let wm = OnnxWorldModel::load_with(&args.world_model, options).unwrap_or_else(|e| fail(e));
+    let path = match &args.world_model {
+        Some(p) => p.clone(),
+        None => plan8_onnx::shipped::models_dir(None)
+            .unwrap_or_else(|e| fail(e))
+            .join("world_model_8tok.onnx"),
+    };
+    let wm = OnnxWorldModel::load_with(&path, options).unwrap_or_else(|e| fail(e));
     if wm.arithmetic() == Arithmetic::F16 && !Arithmetic::native_f16() {
         log::warn!(
             "f16 arithmetic on a CPU without native f16: tract emulates it, plans will be slow"
@@ -138,7 +146,7 @@ fn run<const N: usize, const B: usize, const W: usize>(
     if W == 39 && cfg.fsq.factorized_width() != 39 {
         fail(format!(
             "{}: FSQ levels {:?} are not the default; this planner is built for 8,8,8,5,5,5",
-            args.world_model.display(),
+            wm.info().path.display(),
             cfg.fsq.levels()
         ));
     }

@@ -89,9 +89,11 @@ struct ModelArgs {
     /// Model precision (selects the shipped models).
     #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
     precision: String,
-    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx).
-    #[arg(long, default_value = "onnx/models")]
-    models: PathBuf,
+    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx);
+    /// default: $PLAN8_MODELS, else onnx/models under the working directory, else the
+    /// checkout plan8-sim was built from.
+    #[arg(long)]
+    models: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -153,9 +155,10 @@ struct DemoArgs {
     /// Goal distance in steps of 0.25 s.
     #[arg(long, default_value_t = 8)]
     goal_steps: u32,
-    /// Folder of the models.
-    #[arg(long, default_value = "onnx/models")]
-    models: PathBuf,
+    /// Folder of the models; default: $PLAN8_MODELS, else onnx/models under the working
+    /// directory, else the checkout plan8-sim was built from.
+    #[arg(long)]
+    models: Option<PathBuf>,
     /// Model precision.
     #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
     precision: String,
@@ -293,9 +296,11 @@ struct NwmEvalArgs {
     /// Latent costs, comma-separated: l1 (the paper's), l2 (the reference code's).
     #[arg(long, default_value = "l1,l2", value_delimiter = ',', value_parser = ["l1", "l2"])]
     costs: Vec<String>,
-    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx).
-    #[arg(long, default_value = "onnx/models")]
-    models: PathBuf,
+    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx);
+    /// default: $PLAN8_MODELS, else onnx/models under the working directory, else the
+    /// checkout plan8-sim was built from.
+    #[arg(long)]
+    models: Option<PathBuf>,
     /// Candidate parametrisation: straight (the protocol's), arc, per-step or per-step-warm.
     #[arg(long, default_value = "straight")]
     parametrisation: plan8_core::Parametrisation,
@@ -689,12 +694,15 @@ fn cmd_view(a: &ViewArgs) -> Result<()> {
 }
 
 /// The shipped model files for `tokens` and `precision` in `dir`.
-fn model_paths(dir: &Path, tokens: u16, precision: &str) -> (PathBuf, PathBuf) {
+/// The encoder and world-model files of `tokens` and `precision` in the models folder (the
+/// given one, or the search order of `plan8_onnx::shipped`).
+fn model_paths(dir: &Option<PathBuf>, tokens: u16, precision: &str) -> Result<(PathBuf, PathBuf)> {
+    let dir = plan8_onnx::shipped::models_dir(dir.as_deref()).map_err(SimError::InvalidConfig)?;
     let suffix = if precision == "int8" { "_int8" } else { "" };
-    (
+    Ok((
         dir.join(format!("encoder_{tokens}tok{suffix}.onnx")),
         dir.join(format!("world_model_{tokens}tok{suffix}.onnx")),
-    )
+    ))
 }
 
 fn cmd_bench(a: &BenchArgs) -> Result<()> {
@@ -709,7 +717,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
             "--plans and --lanes must be at least 1, --tokens 8 or 16".into(),
         ));
     }
-    let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision);
+    let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision)?;
     let cfg = BenchConfig {
         encoder,
         world_model,
@@ -809,7 +817,7 @@ fn cmd_nwm_eval(a: &NwmEvalArgs) -> Result<()> {
     let mut models = Vec::new();
     for &t in &a.tokens {
         for p in &a.precision {
-            let (encoder, world_model) = model_paths(&a.models, t, p);
+            let (encoder, world_model) = model_paths(&a.models, t, p)?;
             models.push(ModelPair {
                 encoder,
                 world_model,
@@ -926,7 +934,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         )));
     }
     let faults: LinkFaults = a.link_faults.parse()?;
-    let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision);
+    let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision)?;
     let cem = a.search.config(usize::from(a.model.tokens));
     let base = EvalConfig {
         world_seeds,
@@ -1069,7 +1077,7 @@ fn cmd_demo(a: &DemoArgs) -> Result<()> {
             "world seeds from 1000000 up are reserved for the final held-out evaluation".into(),
         ));
     }
-    let (enc_path, wm_path) = model_paths(&a.models, 8, &a.precision);
+    let (enc_path, wm_path) = model_paths(&a.models, 8, &a.precision)?;
     let faults: LinkFaults = a.link_faults.parse()?;
     let encoder =
         plan8_onnx::Encoder::load(&enc_path).map_err(|e| SimError::Model(e.to_string()))?;
