@@ -27,6 +27,19 @@ pub enum AnalyticError {
     },
 }
 
+impl core::fmt::Display for AnalyticError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            AnalyticError::Shape { expected, found } => {
+                write!(f, "wrong length: {expected} expected, {found} found")
+            }
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for AnalyticError {}
+
 /// The analytic model for frames of `N` tokens, `TAU` history frames and batches up to `B`.
 pub struct AnalyticWorldModel<const N: usize, const TAU: usize, const B: usize> {
     fsq: Fsq,

@@ -219,6 +219,38 @@ pub enum CemConfigError {
     TooManyRollouts,
 }
 
+impl core::fmt::Display for CemConfigError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            CemConfigError::Population { found, capacity } => write!(
+                f,
+                "population {found}: must be 1 to the planner's capacity {capacity}"
+            ),
+            CemConfigError::Elites { found, population } => write!(
+                f,
+                "elites {found}: must be 1 to the population {population}"
+            ),
+            CemConfigError::Horizon { found, capacity } => write!(
+                f,
+                "horizon {found}: must be 1 to the planner's capacity {capacity}"
+            ),
+            CemConfigError::ZeroCount => {
+                f.write_str("iterations, rollouts and MaskGIT steps must be at least 1")
+            }
+            CemConfigError::BadDistribution => f.write_str(
+                "the initial mean, spread or action bounds are not finite, a spread is negative, \
+                 or a bound's minimum exceeds its maximum",
+            ),
+            CemConfigError::TooManyRollouts => {
+                f.write_str("more than 65,535 rollouts per iteration")
+            }
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for CemConfigError {}
+
 /// Why a plan failed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -242,6 +274,25 @@ pub enum PlanError<E> {
     /// A history or goal token is outside the codebook.
     Token(FsqError),
 }
+
+impl<E: core::fmt::Display> core::fmt::Display for PlanError<E> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            PlanError::Model(e) => write!(f, "the world model failed: {e}"),
+            PlanError::ShapeMismatch { expected, found } => write!(
+                f,
+                "the world model does not fit the planner: {expected} needed, {found} found"
+            ),
+            PlanError::HistoryNotFull { have, need } => {
+                write!(f, "the history holds {have} frames; a plan needs {need}")
+            }
+            PlanError::Token(e) => write!(f, "a history or goal token was refused: {e}"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl<E: core::fmt::Debug + core::fmt::Display> std::error::Error for PlanError<E> {}
 
 impl<E> From<SampleError<E>> for PlanError<E> {
     fn from(e: SampleError<E>) -> Self {

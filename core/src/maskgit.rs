@@ -175,6 +175,21 @@ pub enum SampleError<E> {
     },
 }
 
+impl<E: core::fmt::Display> core::fmt::Display for SampleError<E> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            SampleError::Model(e) => write!(f, "the world model failed: {e}"),
+            SampleError::ShapeMismatch { expected, found } => write!(
+                f,
+                "the world model does not fit the sampler: {expected} needed, {found} found"
+            ),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl<E: core::fmt::Debug + core::fmt::Display> std::error::Error for SampleError<E> {}
+
 /// MaskGIT sampler: a configuration bound to a quantizer.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MaskGitSampler {

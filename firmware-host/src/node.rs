@@ -191,7 +191,7 @@ pub enum NodeSetupError {
 impl core::fmt::Display for NodeSetupError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            NodeSetupError::Cem(e) => write!(f, "CEM configuration refused: {e:?}"),
+            NodeSetupError::Cem(e) => write!(f, "CEM configuration refused: {e}"),
             NodeSetupError::ModelShape {
                 what,
                 expected,
@@ -220,6 +220,18 @@ pub enum NodeError<E> {
     /// A message did not fit the frame buffer (a bug: every message fits `MAX_FRAME_LEN`).
     Encode(wire::WireError),
 }
+
+impl<E: core::fmt::Debug> core::fmt::Display for NodeError<E> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            NodeError::Link(e) => write!(f, "writing to the link failed: {e:?}"),
+            NodeError::Encode(e) => write!(f, "a reply did not fit its frame: {e}"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl<E: core::fmt::Debug> std::error::Error for NodeError<E> {}
 
 /// The newest observation the node holds.
 #[derive(Clone, Copy, Debug)]

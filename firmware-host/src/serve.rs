@@ -178,7 +178,7 @@ where
     Wr::Error: std::fmt::Debug,
 {
     if let Err(e) = node.start(out) {
-        log::warn!("cannot write to the link: {e:?}");
+        log::warn!("cannot write to the link: {e}");
     }
     let link_down = |node: &mut PlannerNode<M, S, C, N, TAU, B, W, POP, H>, why: &str| {
         log::warn!("link down ({why}); safe stop");
@@ -199,7 +199,7 @@ where
                         .now_us()
                         .saturating_sub(at.elapsed().as_micros() as u64);
                     if let Err(e) = node.on_bytes_at(&b, arrived_us, out) {
-                        log::warn!("link write failed ({e:?})");
+                        log::warn!("{e}");
                         return link_down(node, "write failed");
                     }
                 }
@@ -212,7 +212,7 @@ where
             };
         }
         if let Err(e) = node.plan_pending(out).and_then(|()| node.poll(out)) {
-            log::warn!("link write failed ({e:?})");
+            log::warn!("{e}");
             return link_down(node, "write failed");
         }
         let s = node.stats();

@@ -299,9 +299,9 @@ fn bench<const N: usize>(
         )));
     }
     let mut planner = CemPlanner::<POP_CAPACITY, 8>::new(cem, info.fsq)
-        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e:?}")))?;
+        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
     let mut free = CemPlanner::<POP_CAPACITY, 8>::new(cem, info.fsq)
-        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e:?}")))?;
+        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
     let mut scratch = RolloutScratch::<N, 4, BATCH, 39>::boxed();
     let rows = BATCH.min(cem.population * cem.rollouts);
     let batches_per_plan = cem.iterations * (cem.population * cem.rollouts).div_ceil(BATCH);
@@ -327,7 +327,7 @@ fn bench<const N: usize>(
         let t = Instant::now();
         let plan = planner
             .plan(&mut model, &history, &goal, &mut scratch, i as u64)
-            .map_err(|e| SimError::Model(format!("{e:?}")))?;
+            .map_err(|e| SimError::Model(e.to_string()))?;
         let elapsed = t.elapsed();
         calls = plan.model_calls;
         rows_per_plan = model.rows;

@@ -298,7 +298,7 @@ pub fn run_nwm_eval(
     let (mut zero, mut random, mut pose) =
         (Errors::default(), Errors::default(), Errors::default());
     let mut planner = CemPlanner::<80, 8>::new(base, plan8_core::Fsq::default_levels())
-        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e:?}")))?;
+        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
     for (i, s) in split.samples.iter().enumerate() {
         let world = &worlds[&s.world_seed];
         let start = s
@@ -424,7 +424,7 @@ impl Ctx<'_> {
             c.maskgit = CemConfig::nwm(N).maskgit;
             c.cost = cost;
             let mut planner = CemPlanner::<80, 8>::new(c, info.fsq)
-                .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e:?}")))?;
+                .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
             let (mut learned, mut oracle) = (Errors::default(), Errors::default());
             let stage = format!("{label} {}", cost_name(cost));
             for (i, (p, (history, goal))) in self.prepared.iter().zip(&inputs).enumerate() {
@@ -432,7 +432,7 @@ impl Ctx<'_> {
                 let t = Instant::now();
                 let plan = planner
                     .plan(&mut wm, history, goal, &mut scratch, seed)
-                    .map_err(|e| SimError::Model(format!("{e:?}")))?;
+                    .map_err(|e| SimError::Model(e.to_string()))?;
                 learned.latency_ms.push(t.elapsed().as_secs_f64() * 1e3);
                 learned.add(&p.sample, plan.actions())?;
 

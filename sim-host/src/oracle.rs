@@ -226,7 +226,7 @@ impl<const N: usize> OraclePlanner<N> {
             )));
         }
         let planner = CemPlanner::new(cem, info.fsq)
-            .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e:?}")))?;
+            .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
         Ok(Self {
             cem: planner,
             scorer: Scorer {
