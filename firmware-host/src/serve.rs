@@ -143,12 +143,20 @@ where
         drop(rx);
         let _ = relay_thread.join();
         match ended {
-            Ended::Dropped if opts.reconnect => continue,
+            Ended::Dropped if opts.reconnect => {
+                // A link that drops at once (stdin at its end, a pty nobody holds) must not
+                // spin: wait a little before opening it again.
+                std::thread::sleep(RECONNECT_PAUSE);
+                continue;
+            }
             Ended::Dropped | Ended::Deadline => break,
         }
     }
     *node.stats()
 }
+
+/// Pause between a dropped link and the next attempt to open it.
+const RECONNECT_PAUSE: Duration = Duration::from_millis(200);
 
 /// One connection: feed, answer, poll, until the link drops or the deadline passes.
 fn run_link<

@@ -72,9 +72,10 @@ struct Args {
     /// What to log on stderr: error, warn (link downs, dropped sessions), info (also the
     /// handshake, goals, faults sent, and the counters at exit), debug (also every plan,
     /// rejected frame and stale stop), trace, or off. The camera can read the same counters
-    /// over the link at any time with a `StatsRequest` (docs/wire.md).
-    #[arg(long, default_value = "info")]
-    log_level: log::LevelFilter,
+    /// over the link at any time with a `StatsRequest` (docs/wire.md). Without it, `RUST_LOG`
+    /// decides (env_logger's syntax), and info when that is unset too.
+    #[arg(long)]
+    log_level: Option<log::LevelFilter>,
 }
 
 fn fail(msg: impl std::fmt::Display) -> ! {
@@ -84,10 +85,15 @@ fn fail(msg: impl std::fmt::Display) -> ! {
 
 fn main() {
     let args = Args::parse();
-    env_logger::Builder::new()
-        .filter_level(args.log_level)
-        .format_timestamp_millis()
-        .init();
+    let mut logger = match args.log_level {
+        Some(level) => {
+            let mut b = env_logger::Builder::new();
+            b.filter_level(level);
+            b
+        }
+        None => env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")),
+    };
+    logger.format_timestamp_millis().init();
     if args.lanes == 0 {
         fail("--lanes must be at least 1");
     }
@@ -167,13 +173,8 @@ fn run<const N: usize, const B: usize, const W: usize>(
             deadline,
             reconnect: true,
         },
-        |s| {
-            log::debug!(
-                "plan {} in {:.1} ms",
-                s.plans,
-                f64::from(s.last_plan_us) / 1e3
-            )
-        },
+        // serve logs every plan at debug.
+        |_| {},
     );
     log::info!("exiting; counters: {s:?}");
 }
