@@ -37,7 +37,7 @@ class MalformedError(WireError):
     """The CRC matched but the payload is no message (unknown variant, short, trailing bytes)."""
 
 
-class OverflowError_(WireError):
+class FrameOverflowError(WireError):
     """A frame grew past MAX_FRAME_LEN before its delimiter."""
 
 
@@ -348,7 +348,7 @@ class FrameDecoder:
             self._buf.clear()
             self._overflowed = False
             if overflowed:
-                out.append(OverflowError_("frame longer than MAX_FRAME_LEN"))
+                out.append(FrameOverflowError("frame longer than MAX_FRAME_LEN"))
             elif frame:
                 try:
                     out.append(decode_frame(frame))

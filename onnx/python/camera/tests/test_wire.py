@@ -91,7 +91,7 @@ def test_the_decoder_rejects_corruption_and_resynchronises_at_the_next_delimiter
     out = wire.FrameDecoder().feed(stream)
     errors = [type(o) for o in out if isinstance(o, wire.WireError)]
     assert errors == [wire.CobsError, wire.CrcError, wire.MalformedError, wire.MalformedError,
-                      wire.MalformedError, wire.OverflowError_]
+                      wire.MalformedError, wire.FrameOverflowError]
     assert out[-1] == Observation(3, 750, TOKENS8)
 
 
