@@ -5,7 +5,8 @@
 #   1. cargo fmt --check, clippy -D warnings (workspace and the Cortex-M4 firmware)
 #   2. the host tests of the whole workspace (tract parity on the shipped models included)
 #   2b. the Python smoke run (train -> export -> quantise -> parity on tiny data) and pytest,
-#       in a venv outside the clone (scripts/py-smoke.sh)
+#       in a venv outside the clone, then the Python camera client's tests against the wire
+#       spec's vectors and the real plan8-planner over a pty (scripts/py-smoke.sh)
 #   2c. cargo fuzz on the frame decoder and the planner node's messages, 60 s per target
 #       (scripts/fuzz.sh; PLAN8_FUZZ_SECONDS changes the time, PLAN8_SKIP_FUZZ=1 skips it)
 #   3. plan8-core for Cortex-M4F (thumbv7em-none-eabihf, no_std, no alloc) and the self-test
