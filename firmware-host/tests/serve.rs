@@ -26,17 +26,8 @@ struct Slow {
     calls: u64,
 }
 
-#[derive(Debug)]
-struct SlowError(AnalyticError);
-
-impl std::fmt::Display for SlowError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{:?}", self.0)
-    }
-}
-
 impl WorldModel for Slow {
-    type Error = SlowError;
+    type Error = AnalyticError;
     fn tokens(&self) -> usize {
         self.inner.tokens()
     }
@@ -46,15 +37,15 @@ impl WorldModel for Slow {
     fn head(&self) -> HeadKind {
         self.inner.head()
     }
-    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), SlowError> {
-        self.inner.set_context(history, actions).map_err(SlowError)
+    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), AnalyticError> {
+        self.inner.set_context(history, actions)
     }
-    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), SlowError> {
+    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), AnalyticError> {
         self.calls += 1;
         if !self.step.is_zero() {
             std::thread::sleep(self.step);
         }
-        self.inner.predict(targets, logits).map_err(SlowError)
+        self.inner.predict(targets, logits)
     }
 }
 

@@ -205,7 +205,8 @@ impl CameraLink {
         }
     }
 
-    /// Counters so far.
+    /// What crossed the link so far. Retries, goal resends and reply timeouts are the
+    /// protocol's, counted by the camera's session: read them from `Camera::stats`.
     pub fn stats(&self) -> &CameraStats {
         &self.stats
     }
