@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# The README's results (issue #6), from the shipped models, on worlds never used in training:
+# The results of docs/results.md and docs/performance.md (issue #6), from the shipped models, on worlds never used in training:
 #   - closed loop (`plan8-sim eval`) for goals 8, 16 and 32 steps away, clean and with
 #     `drop=0.01,flip=0.001` link faults;
 #   - plan latency (`plan8-sim bench-plan`) for 8 and 16 tokens, f32 and int8;
 #   - the open-loop NWM table (`plan8-sim nwm-eval`);
-# each command's JSON line into $PLAN8_CACHE/results/, then the two README plots into docs/
+# each command's JSON line into $PLAN8_CACHE/results/, then the two plots into docs/
 # (plan8_models.plots, matplotlib installed into the Python environment on first use).
 #
 #   scripts/results.sh [STAGE ...]    stages: eval bench nwm plots (default: all four)

@@ -1,4 +1,4 @@
-"""The README's plots, from the JSON lines that scripts/results.sh keeps:
+"""The plots of docs/results.md and docs/performance.md, from the JSON lines that scripts/results.sh keeps:
 
 - success_vs_goal.png: closed-loop success rate against goal distance (eval-k{K}-{clean,faulty}.json),
   with the issue's targets (90 % at 8 steps, 75 % at 16);

@@ -2,7 +2,7 @@
 
 Post-training int8 of the shipped encoder flips ~11 % of its tokens: a token flips when any of
 its 6 latents crosses an FSQ boundary, and static per-tensor int8 moves every latent a little
-(README, "Models"). This module trains an int8 *student* of the f32 encoder (the *teacher*):
+(docs/models.md). This module trains an int8 *student* of the f32 encoder (the *teacher*):
 a copy of the teacher whose weight MatMuls run with simulated onnxruntime QOperator int8
 (u8 asymmetric per-tensor activations with MinMax ranges, s8 symmetric per-tensor weights,
 the product requantised to u8 before the bias, as `QLinearMatMul` does), trained so that its
@@ -13,7 +13,7 @@ are unchanged; only the int8 file's weights differ from the f32 file's.
 
   python -m plan8_models.qat encoder --tokens 8 [--steps 1500] [--margin 0.1] [--lr 1e-5] [--out FILE]
 
-Measured on the shipped 8-token encoder (README, "Models"): 1,500 steps reach 89.2 % same tokens
+Measured on the shipped 8-token encoder (docs/models.md): 1,500 steps reach 89.2 % same tokens
 on the held-out frames against the shipped file's 88.7 %, far from the 95 % target; the shipped
 int8 encoder is the plain post-training one.
 
