@@ -24,6 +24,12 @@ OUT=$(mktemp -d -t plan8-smoke.XXXXXX)
 trap 'rm -rf "$OUT"' EXIT
 step "smoke pipeline -> $OUT"
 (cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.pipeline --smoke --out "$OUT")
+step "smoke: a resampler with the ranking loss on the smoke backbone, then the pipeline from it"
+(cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.train_tokenizer --preset smoke \
+   --backbone-from "$OUT/encoder_8tok.onnx" --steps 10 --rank-weight 1 --out "$OUT/tokenizer_8tok.pt" \
+ && "$VENV/bin/python" -W ignore -m plan8_models.pipeline --smoke --out "$OUT/from-checkpoint" \
+   --tokenizer 8="$OUT/tokenizer_8tok.pt" \
+ && grep -q "planning-cost ranking loss" "$OUT/from-checkpoint/encoder_8tok.md")
 step "pytest"
 (cd onnx/python && "$VENV/bin/python" -m pytest -q -p no:warnings)
 step "pytest: the camera client (plan8_camera)"

@@ -19,6 +19,9 @@ pipeline; each runs in minutes on the 2-core machine):
       [--idm-weight 1] [--train-mode-mix ...] [--margin W] [--no-rounding]
                                                     # retrain the tokens' resampler, probe
                                                     # them, quantise it to int8
+  python -m plan8_models.diagnose ranking [--encoders A.onnx,B.onnx]
+                                                    # how well each encoder's latent L1 (and
+                                                    # raw pixels) ranks frames by pose distance
 
 All read the shipped ONNX files (default onnx/models) and the simulator datasets of the
 full preset (made on first use, training seeds only for training, held-out for scores).
@@ -42,6 +45,7 @@ from . import export, fsq
 from .pipeline import (PRESETS, activation_matmuls, argmax_agreement, ort_session, quantize_encoder, run_encoder,
                        run_wm, wm_config, wm_eval_inputs)
 from .probe import idm_probe, idm_probe_codes, r2
+from .schedule import cosine_lr
 from .tokenizer import Backbone, TokenizerConfig
 from .train_tokenizer import TokenizerTrainConfig, encode, latents_to_ids, train_resampler
 from .world_model import argmax_ids
@@ -154,8 +158,7 @@ def _probe_features(ftr, fho, tr, ho, p_tr, p_te, steps, make_code=None):
         return head(torch.cat([code(x), code(z)], 1))
 
     for step in range(steps):
-        for g in opt.param_groups:
-            g["lr"] = 1e-3 * 0.5 * (1 + np.cos(np.pi * step / steps))
+        cosine_lr(opt, 1e-3, step, steps)
         j = rng.integers(0, len(p_tr), 256)
         loss = F.mse_loss(net(ftr, p_tr[j]), y[j])
         opt.zero_grad(set_to_none=True)
@@ -326,10 +329,34 @@ def resampler(backbone, steps, idm_weight, mode_mix=None, margin=0.0, rounding=T
         f"within 0.1 of a boundary; {len(np.unique(ids_ho))} distinct held-out tokens")
 
 
+def ranking(encoders, log=print):
+    """The planning-cost proxy (plan8_models.metric.ranking_report) on the held-out worlds of the
+    full preset: raw pixels, then each encoder's latent L1 on its FSQ codes."""
+    from . import metric
+    ho = simdata.load(simdata.make_dataset(PRESETS["full"].heldout))
+    log("| cost | Spearman with pose distance | pose distance of the cost's first choice (m) | nearest (m) | distinct tokens |")
+    log("|---|---|---|---|---|")
+
+    def row(name, rep, distinct=""):
+        log(f"| {name} | {rep['spearman']:.3f} | {rep['picked_pose_distance']:.3f} | "
+            f"{rep['nearest_pose_distance']:.3f} | {distinct} |")
+    row("pixels (mean abs. RGB)", metric.ranking_report(ho, metric.pixel_costs(ho.frames)))
+    for path in encoders:
+        lat = run_encoder(path, ho.frames)
+        codes = fsq.quantize(torch.from_numpy(lat)).numpy()
+        row(f"`{Path(path).parent.name}/{Path(path).name}` latent L1", metric.ranking_report(ho, metric.code_costs(codes)),
+            len(np.unique(latents_to_ids(lat))))
+    log(f"(held-out worlds {PRESETS['full'].heldout.seed_start}..{PRESETS['full'].heldout.seed_end}; an anchor every 4 "
+        "frames of every trajectory, against the frames at most 16 steps away in its trajectory; "
+        "pose distance ||dp|| + 0.5 m/rad |dyaw|)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
     ap.add_argument("what", choices=["idm-bound", "idm-bottleneck", "int8-sensitivity", "int8-margins",
-                                     "resampler"])
+                                     "resampler", "ranking"])
+    ap.add_argument("--encoders", help="ranking: comma-separated encoder ONNX files (default: the shipped 8- and "
+                    "16-token f32 encoders)")
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
     ap.add_argument("--tokens", type=int, default=8, choices=[8, 16],
                     help="int8-sensitivity, int8-margins: tokens per frame")
@@ -380,6 +407,13 @@ def main(argv=None):
                              "(python -m plan8_models.pipeline --preset full --out DIR leaves it in DIR)")
         resampler(Path(args.backbone), args.steps, args.idm_weight, args.train_mode_mix, args.margin,
                   not args.no_rounding, log)
+    elif args.what == "ranking":
+        encs = (args.encoders.split(",") if args.encoders else
+                [str(Path(args.models) / f"encoder_{n}tok.onnx") for n in (8, 16)])
+        missing = [e for e in encs if not Path(e).is_file()]
+        if missing:
+            raise SystemExit(f"ranking: no such encoder file: {', '.join(missing)}")
+        ranking(encs, log)
     elif args.what == "int8-margins":
         int8_margins(Path(args.models), args.tokens, log)
     else:

@@ -24,7 +24,8 @@ from . import data as simdata
 from . import export, fsq, planner
 from .probe import idm_probe
 from .tokenizer import TokenizerConfig
-from .train_tokenizer import TokenizerTrainConfig, encode, latents_to_ids, pretrain_backbone, train_resampler
+from .train_tokenizer import (TokenizerTrainConfig, encode, latents_to_ids, load_tokenizer, pretrain_backbone,
+                              train_resampler)
 from .train_world_model import WorldModelTrainConfig, next_frame_accuracy, train, windows
 from .world_model import WorldModel, WorldModelConfig, argmax_ids, cosine_target_mask
 
@@ -228,10 +229,40 @@ def card_encoder(N, pre, m, files):
     return short_card_prefix(N, pre, m, files) + short
 
 
+def _tokenizer_provenance(pre, m):
+    """The card's 'trained by', steps and wall-time lines, and the ranking loss's paragraph:
+    from this run, or from the train_tokenizer checkpoint the run was given."""
+    src = m.get("tokenizer_from")
+    tc = m.get("tokenizer_train_config") or {"steps": pre.tok.steps, "batch": pre.tok.batch,
+                                             "idm_weight": pre.tok.idm_weight, "rank_weight": pre.tok.rank_weight}
+    if src is None:
+        by = (f"Trained by `python -m plan8_models.pipeline --preset {pre.name}` (" +
+              ("a FIRST CUT on a reduced budget, not the 2-hour training of scripts/train-models.sh"
+               if pre.name == "first-cut" else "preset " + pre.name) + ").")
+        steps = f"MAE {pre.tok.mae_steps} x {pre.tok.mae_batch} frames; resampler {tc['steps']} x {tc['batch']} frame pairs"
+        wall = f"MAE {m['mae_wall_s']:.0f} s, resampler {m['tokenizer_wall_s']:.0f} s"
+    else:
+        by = (f"Resampler trained by `{src['command']}` on the frozen backbone of `{src['backbone_from']}` "
+              f"(tokenizer id `{src['backbone_tokenizer_id']}`, itself from the MAE stage of "
+              f"`python -m plan8_models.pipeline --preset {pre.name}`); then exported, probed and given its world model by "
+              f"`python -m plan8_models.pipeline --preset {pre.name} --tokenizer N=CHECKPOINT` (`scripts/train-models.sh rank8`).")
+        steps = f"resampler {tc['steps']} x {tc['batch']} frame pairs (backbone: the earlier run's MAE stage)"
+        wall = f"resampler {m['tokenizer_wall_s']:.0f} s"
+    rank = ""
+    if tc.get("rank_weight", 0) > 0:
+        rank = (f"\nA **planning-cost ranking loss** (weight {tc['rank_weight']}, `plan8_models.metric.rank_loss`) orders "
+                f"the codes by pose: groups of an anchor frame and {tc.get('rank_k', 8)} frames of its trajectory at most "
+                f"{tc.get('rank_window', 16)} steps away; every pair whose pose distances to the anchor "
+                f"(||dp|| + 0.5 m/rad |dyaw|) differ by more than 0.1 pays softplus((D_near - D_far) / "
+                f"{tc.get('rank_temperature', 0.1)}), D being the planner's latent L1 on the straight-through FSQ codes.\n")
+    return by, steps, wall, rank
+
+
 def short_card_prefix(N, pre, m, files):
+    by, steps, wall, rank = _tokenizer_provenance(pre, m)
     return f"""# encoder_{N}tok — plan8 tokenizer, {N} FSQ tokens per 64x64 frame
 
-Trained by `python -m plan8_models.pipeline --preset {pre.name}` ({"a FIRST CUT on a reduced budget, not the 2-hour training of scripts/train-models.sh" if pre.name == "first-cut" else "preset " + pre.name}).
+{by}
 
 | | |
 |---|---|
@@ -242,8 +273,8 @@ Trained by `python -m plan8_models.pipeline --preset {pre.name}` ({"a FIRST CUT 
 | MatMul FLOPs per frame | {m['encoder_mflop']:.1f} MFLOP |
 | training data | world seeds {pre.train.seed_start}..{pre.train.seed_end} x {pre.train.trajectories_per_world} trajectories x {pre.train.frames_per_trajectory} frames = {m['train_frames']:,} frames |
 | held-out data | world seeds {pre.heldout.seed_start}..{pre.heldout.seed_end} (never trained on), {m['heldout_frames']:,} frames |
-| steps | MAE {pre.tok.mae_steps} x {pre.tok.mae_batch} frames; resampler {pre.tok.steps} x {pre.tok.batch} frame pairs |
-| wall time | MAE {m['mae_wall_s']:.0f} s, resampler {m['tokenizer_wall_s']:.0f} s ({m['host']} of torch on a shared 2-core machine; {m.get('total_wall_s', 0) / 60:.0f} min from the pipeline's start to this model) |
+| steps | {steps} |
+| wall time | {wall} ({m['host']} of torch on a shared 2-core machine; {m.get('total_wall_s', 0) / 60:.0f} min from the pipeline's start to this model) |
 
 ## Architecture
 - Backbone: ViT, patch 8 (64 patch tokens), width {m['tok_cfg']['d']}, {m['tok_cfg']['depth']} blocks, {m['tok_cfg']['heads']} heads; pretrained as a masked
@@ -262,7 +293,7 @@ added from the start (not after a failed reconstruction-only run; there was no b
 both) because the planner needs tokens that move with the robot's pose, which a blurry
 reconstruction of a 64x64 frame from {16 * N} bits rewards only weakly. The backbone stays frozen.
 Both training heads are discarded; only backbone + resampler are exported.
-
+{rank}
 ## Metrics (held-out worlds {pre.heldout.seed_start}..{pre.heldout.seed_end})
 | metric | value | target |
 |---|---|---|
@@ -452,7 +483,12 @@ def finish(preset, N, m, out, fixtures, tr, ho, ids_tr, ids_ho, wcfg, ev, log=pr
     (out / f"metrics_{N}tok.json").write_text(json.dumps(m, indent=1))
 
 
-def run(preset: Preset, out: Path, fixtures: Path | None, log=print):
+def run(preset: Preset, out: Path, fixtures: Path | None, log=print, tokenizers=None, variants=None):
+    """The whole pipeline for `variants` (default: the preset's). `tokenizers` maps N to a
+    checkpoint of `python -m plan8_models.train_tokenizer`: that N's MAE and resampler stages
+    are taken from it instead of trained here."""
+    tokenizers = tokenizers or {}
+    variants = tuple(variants or preset.variants)
     torch.set_num_threads(2)
     out.mkdir(parents=True, exist_ok=True)
     host = f"{platform.machine()}, {torch.get_num_threads()} threads"
@@ -462,17 +498,29 @@ def run(preset: Preset, out: Path, fixtures: Path | None, log=print):
     ho = simdata.load(simdata.make_dataset(preset.heldout))
     log(f"  train {len(tr.frames)} frames, held-out {len(ho.frames)} frames")
     base_cfg = TokenizerConfig(**preset.tok_cfg)
-    log(f"[{preset.name}] MAE pretraining of the backbone")
-    backbone, mae_stats = pretrain_backbone(base_cfg, preset.tok, tr.frames, log)
-    torch.save(backbone.state_dict(), out / "backbone_mae.pt")  # staging only, for experiments
+    backbone, mae_stats = None, {}
+    if any(N not in tokenizers for N in variants):
+        log(f"[{preset.name}] MAE pretraining of the backbone")
+        backbone, mae_stats = pretrain_backbone(base_cfg, preset.tok, tr.frames, log)
+        torch.save(backbone.state_dict(), out / "backbone_mae.pt")  # staging only, for experiments
     summary = {}
-    for N in preset.variants:
+    for N in variants:
         m = {"preset": preset.name, "host": host, **mae_stats, "train_frames": int(len(tr.frames)),
              "heldout_frames": int(len(ho.frames))}
         cfg = replace(base_cfg, tokens=N)
         m["tok_cfg"] = asdict(cfg)
-        log(f"[{preset.name}] tokenizer, {N} tokens")
-        tok, st = train_resampler(cfg, preset.tok, backbone, tr, log)
+        if N in tokenizers:
+            log(f"[{preset.name}] tokenizer, {N} tokens, from {tokenizers[N]}")
+            tok, st, prov, tcfg = load_tokenizer(tokenizers[N])
+            if tok.cfg.tokens != N:
+                raise SystemExit(f"{tokenizers[N]}: a {tok.cfg.tokens}-token tokenizer given for N={N}")
+            cfg = tok.cfg
+            m["tok_cfg"] = asdict(cfg)
+            m["tokenizer_from"] = prov
+            m["tokenizer_train_config"] = tcfg
+        else:
+            log(f"[{preset.name}] tokenizer, {N} tokens")
+            tok, st = train_resampler(cfg, preset.tok, backbone, tr, log)
         m.update(st)
         m["params_backbone"] = sum(p.numel() for p in tok.encoder.backbone.parameters())
         m["params_resampler"] = sum(p.numel() for p in tok.encoder.resampler.parameters())
@@ -607,6 +655,10 @@ def main(argv=None):
     ap.add_argument("--world-model-only", action="store_true",
                     help="no tokenizer training: train the world models anew on the encoders in --out")
     ap.add_argument("--wm-cfg", help="world-model config override, e.g. d=32,heads=2,depth=2")
+    ap.add_argument("--variants", help="tokens per frame to train, comma-separated (default: the preset's, e.g. 8,16)")
+    ap.add_argument("--tokenizer", action="append", default=[], metavar="N=CKPT",
+                    help="take N's tokenizer from a `python -m plan8_models.train_tokenizer` checkpoint instead of "
+                    "training it (no MAE stage when every variant has one); repeatable")
     args = ap.parse_args(argv)
     preset = PRESETS["smoke" if args.smoke else args.preset]
     out = Path(args.out).resolve()
@@ -623,7 +675,14 @@ def main(argv=None):
         if args.wm_cfg:
             wm_cfg = {k: int(v) for k, v in (kv.split("=") for kv in args.wm_cfg.split(","))}
         return retrain_world_model(preset, out, fx, log, wm_cfg)
-    run(preset, out, fx, log)
+    variants = tuple(int(v) for v in args.variants.split(",")) if args.variants else None
+    tokenizers = {}
+    for spec in args.tokenizer:
+        n, _, path = spec.partition("=")
+        if not n.isdigit() or not Path(path).is_file():
+            raise SystemExit(f"--tokenizer {spec}: expected N=CHECKPOINT with an existing file")
+        tokenizers[int(n)] = Path(path)
+    run(preset, out, fx, log, tokenizers, variants)
 
 
 if __name__ == "__main__":

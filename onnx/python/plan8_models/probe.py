@@ -7,6 +7,7 @@ import torch
 import torch.nn.functional as F
 
 from . import fsq
+from .schedule import cosine_lr
 from .tokenizer import IDMHead
 
 
@@ -37,8 +38,7 @@ def idm_probe_codes(train_codes, train_data, test_codes, test_data, steps=3000, 
     net = IDMHead(N, D, hidden)
     opt = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-4)
     for step in range(steps):
-        for g in opt.param_groups:
-            g["lr"] = 1e-3 * 0.5 * (1 + np.cos(np.pi * step / steps))
+        cosine_lr(opt, 1e-3, step, steps)
         j = rng.integers(0, len(p_tr), batch)
         i = torch.from_numpy(p_tr[j])
         loss = F.mse_loss(net(codes_tr[i], codes_tr[i + 1]), y_tr[j])

@@ -201,7 +201,7 @@ class Tokenizer(nn.Module):
         uint8 frames they came from. `rounding` False trains on the unrounded bounded latents
         (a diagnostic: what the resampler carries without the quantiser)."""
         B = img_a.shape[0]
-        feats = torch.cat([feats_a, feats_b]).float()
+        feats = torch.cat([feats_a.float(), feats_b.float()])
         z = self.encoder.resampler(feats)
         if rounding:
             codes = fsq.quantize(z, self.cfg.levels)

@@ -6,12 +6,13 @@
 """
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
-from . import fsq
+from . import fsq, metric
+from .schedule import cosine_lr
 from .tokenizer import MAE, Tokenizer, TokenizerConfig
 
 
@@ -26,14 +27,16 @@ class TokenizerTrainConfig:
     idm_weight: float = 1.0
     margin_weight: float = 0.0   # pull the bounded latents to their FSQ levels (int8 robustness); 0 = off
     rounding: bool = True        # False: train on unrounded latents (diagnose resampler --no-rounding)
+    # Planning-cost ranking (metric.rank_loss): groups of an anchor and rank_k frames of its
+    # trajectory within rank_window steps, whose latent L1 order should follow pose distance.
+    rank_weight: float = 0.0     # 0 = off
+    rank_groups: int = 32
+    rank_k: int = 8
+    rank_window: int = 16
+    rank_temperature: float = 0.1
+    bf16: bool = False           # bf16 autocast for the resampler stage (AMX on this CPU)
     seed: int = 0
     log_every: int = 100
-
-
-def _cosine_lr(opt, base, step, total, warmup):
-    lr = base * min(1.0, (step + 1) / warmup) * 0.5 * (1 + np.cos(np.pi * min(1.0, step / total)))
-    for g in opt.param_groups:
-        g["lr"] = lr
 
 
 def pretrain_backbone(cfg: TokenizerConfig, tc: TokenizerTrainConfig, frames, log=print):
@@ -43,7 +46,7 @@ def pretrain_backbone(cfg: TokenizerConfig, tc: TokenizerTrainConfig, frames, lo
     opt = torch.optim.AdamW(mae.parameters(), lr=tc.mae_lr, betas=(0.9, 0.95), weight_decay=0.05)
     t0 = time.time()
     for step in range(tc.mae_steps):
-        _cosine_lr(opt, tc.mae_lr, step, tc.mae_steps, max(1, tc.mae_steps // 20))
+        cosine_lr(opt, tc.mae_lr, step, tc.mae_steps, max(1, tc.mae_steps // 20))
         idx = rng.integers(0, len(frames), tc.mae_batch)
         loss = mae(torch.from_numpy(frames[idx]))
         opt.zero_grad(set_to_none=True)
@@ -63,36 +66,48 @@ def backbone_features(backbone, frames, batch=256):
     return out
 
 
-def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, data, log=print):
-    """data: a data.Trajectories of training frames. Returns the Tokenizer and its stats."""
+def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, data, log=print, feats=None):
+    """data: a data.Trajectories of training frames; feats: their backbone features if already
+    computed (`backbone_features`). Returns the Tokenizer and its stats."""
     torch.manual_seed(tc.seed + 1)
     rng = np.random.default_rng(tc.seed + 1)
     tok = Tokenizer(cfg)
     tok.encoder.backbone.load_state_dict(backbone.state_dict())
     tok.encoder.backbone.requires_grad_(False)
     t0 = time.time()
-    feats = backbone_features(tok.encoder.backbone, data.frames)
-    log(f"  backbone features of {len(feats)} frames in {time.time() - t0:.0f} s")
+    if feats is None:
+        feats = backbone_features(tok.encoder.backbone, data.frames)
+        log(f"  backbone features of {len(feats)} frames in {time.time() - t0:.0f} s")
     pairs = data.windows(2)
     a_mean, a_std = data.actions[pairs].mean(0), data.actions[pairs].std(0) + 1e-6
     params = [p for p in tok.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=tc.lr, betas=(0.9, 0.95), weight_decay=0.01)
     for step in range(tc.steps):
-        _cosine_lr(opt, tc.lr, step, tc.steps, max(1, tc.steps // 20))
+        cosine_lr(opt, tc.lr, step, tc.steps, max(1, tc.steps // 20))
         i = pairs[rng.integers(0, len(pairs), tc.batch)]
         act = torch.from_numpy((data.actions[i] - a_mean) / a_std).float()
-        loss, rec, idm = tok.loss(torch.from_numpy(feats[i]), torch.from_numpy(feats[i + 1]),
-                                  torch.from_numpy(data.frames[i]), torch.from_numpy(data.frames[i + 1]),
-                                  act, tc.idm_weight, tc.margin_weight, tc.rounding)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=tc.bf16):
+            loss, rec, idm = tok.loss(torch.from_numpy(feats[i]), torch.from_numpy(feats[i + 1]),
+                                      torch.from_numpy(data.frames[i]), torch.from_numpy(data.frames[i + 1]),
+                                      act, tc.idm_weight, tc.margin_weight, tc.rounding)
+            rank = torch.zeros(())
+            if tc.rank_weight > 0:
+                g = metric.group_indices(data, tc.rank_groups, tc.rank_k, tc.rank_window, rng)
+                z = tok.encoder.resampler(torch.from_numpy(feats[g.reshape(-1)]).float())
+                codes = fsq.quantize(z.float(), cfg.levels).reshape(*g.shape, cfg.tokens, len(cfg.levels))
+                p = torch.from_numpy(data.poses[g])
+                rank = metric.rank_loss(codes, metric.pose_distance(p[:, :1], p[:, 1:]),
+                                        temperature=tc.rank_temperature)
+                loss = loss + tc.rank_weight * rank
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         if step % tc.log_every == 0 or step == tc.steps - 1:
             log(f"  tokenizer step {step:5d}/{tc.steps} recon {rec.item():.4f} idm {idm.item():.3f} "
-                f"({time.time() - t0:.0f} s)")
+                f"rank {rank.item():.3f} ({time.time() - t0:.0f} s)")
     tok.eval()
     return tok, {"recon_mse_train": float(rec.item()), "idm_aux_train": float(idm.item()),
-                 "tokenizer_wall_s": time.time() - t0}
+                 "rank_aux_train": float(rank.item()), "tokenizer_wall_s": time.time() - t0}
 
 
 @torch.no_grad()
@@ -105,3 +120,86 @@ def encode(encoder, frames, batch=256):
 
 def latents_to_ids(latents, levels=fsq.LEVELS):
     return fsq.latents_to_indices(torch.from_numpy(latents), levels).numpy()
+
+
+def backbone_from_onnx(path, cfg: TokenizerConfig):
+    """The frozen backbone of an exported plan8 encoder (its `backbone.*` initializers), so that
+    a new resampler can be trained on the backbone a shipped tokenizer already uses."""
+    import onnx
+    from onnx import numpy_helper
+
+    from .tokenizer import Backbone
+    weights = {i.name[len("backbone."):]: torch.from_numpy(numpy_helper.to_array(i).copy())
+               for i in onnx.load(str(path)).graph.initializer if i.name.startswith("backbone.")}
+    backbone = Backbone(cfg)
+    missing, unexpected = backbone.load_state_dict(weights, strict=False)
+    if missing or unexpected:
+        raise SystemExit(f"{path}: not a plan8 encoder with this backbone config "
+                         f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+    return backbone
+
+
+def save_tokenizer(path, tok, cfg: TokenizerConfig, tc: TokenizerTrainConfig, stats, provenance):
+    """A tokenizer checkpoint that `pipeline --tokenizer N=PATH` picks up."""
+    from dataclasses import asdict
+    torch.save({"config": asdict(cfg), "train_config": asdict(tc), "state_dict": tok.state_dict(),
+                "stats": stats, "provenance": provenance}, str(path))
+
+
+def load_tokenizer(path):
+    """(Tokenizer, stats, provenance) from a `save_tokenizer` checkpoint."""
+    from .tokenizer import Tokenizer
+    ck = torch.load(str(path), map_location="cpu", weights_only=False)
+    cfg = TokenizerConfig(**{**ck["config"], "levels": tuple(ck["config"]["levels"])})
+    tok = Tokenizer(cfg)
+    tok.load_state_dict(ck["state_dict"])
+    tok.eval()
+    return tok, ck["stats"], ck["provenance"], ck["train_config"]
+
+
+def main(argv=None):
+    """python -m plan8_models.train_tokenizer: trains a resampler (stage 2) on the frozen
+    backbone of an exported encoder and saves a checkpoint for `pipeline --tokenizer`."""
+    import argparse
+    from pathlib import Path
+
+    from . import data as simdata
+    from .pipeline import PRESETS
+    ap = argparse.ArgumentParser(
+        description="Train plan8's resampler + FSQ on the frozen backbone of an exported encoder "
+                    "(the backbone's MAE stage runs in `python -m plan8_models.pipeline`). The data, "
+                    "steps and batch are the preset's; the checkpoint goes to --out, for "
+                    "`python -m plan8_models.pipeline --tokenizer N=OUT`.")
+    ap.add_argument("--backbone-from", required=True, help="an exported plan8 encoder (.onnx) whose backbone to use")
+    ap.add_argument("--tokens", type=int, default=8, help="tokens per frame N (default 8)")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="full", help="data and step budget (default full)")
+    ap.add_argument("--steps", type=int, help="resampler steps (default: the preset's)")
+    ap.add_argument("--rank-weight", type=float, default=0.0,
+                    help="weight of the planning-cost ranking loss (plan8_models.metric.rank_loss); 0 = off")
+    ap.add_argument("--idm-weight", type=float, help="weight of the inverse-dynamics loss (default: the preset's)")
+    ap.add_argument("--bf16", action="store_true",
+                    help="bf16 autocast (measured slower here: 1.3 s against 0.55 s per step at these sizes)")
+    ap.add_argument("--out", required=True, help="checkpoint to write (.pt)")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(2)
+    preset = PRESETS[args.preset]
+    cfg = TokenizerConfig(**{**preset.tok_cfg, "tokens": args.tokens})
+    tc = replace(preset.tok, rank_weight=args.rank_weight, bf16=args.bf16,
+                 **({"steps": args.steps} if args.steps else {}),
+                 **({"idm_weight": args.idm_weight} if args.idm_weight is not None else {}))
+    print(tc, flush=True)
+    backbone = backbone_from_onnx(args.backbone_from, cfg)
+    data = simdata.load(simdata.make_dataset(preset.train))
+    tok, stats = train_resampler(cfg, tc, backbone, data, log=lambda s: print(s, flush=True))
+    from . import export
+    import onnx
+    provenance = {"backbone_from": Path(args.backbone_from).name,
+                  "backbone_tokenizer_id": export.metadata(onnx.load(args.backbone_from))["plan8.tokenizer_id"],
+                  "command": "python -m plan8_models.train_tokenizer " + " ".join(
+                      a if not a.startswith("/") else Path(a).name for a in (argv or __import__("sys").argv[1:]))}
+    save_tokenizer(args.out, tok, cfg, tc, stats, provenance)
+    print(f"wrote {args.out}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

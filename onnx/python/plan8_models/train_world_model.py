@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from . import fsq
+from .schedule import cosine_lr
 from .world_model import WorldModel, WorldModelConfig, argmax_ids, cosine_target_mask, history_mask
 
 
@@ -38,9 +39,7 @@ def train(cfg: WorldModelConfig, tc: WorldModelTrainConfig, ids, data, log=print
     t0 = time.time()
     warm = max(1, tc.steps // 20)
     for step in range(tc.steps):
-        lr = tc.lr * min(1.0, (step + 1) / warm) * 0.5 * (1 + np.cos(np.pi * step / tc.steps))
-        for g in opt.param_groups:
-            g["lr"] = lr
+        cosine_lr(opt, tc.lr, step, tc.steps, warm)
         j = torch.from_numpy(rng.integers(0, len(tgt), tc.batch))
         B = len(j)
         h = hist[j]
