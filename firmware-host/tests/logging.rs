@@ -2,8 +2,8 @@
 //! events reach the `log` facade that `plan8-planner --log-level` filters.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-use common::*;
+use plan8_tests::camera::*;
+use plan8_tests::{ManualClock, profiles::TinyNode};
 
 use std::cell::Cell;
 use std::rc::Rc;
@@ -44,12 +44,12 @@ fn handshake_faults_rejected_frames_and_link_timeouts_are_logged() {
         elites: 2,
         ..CemConfig::closed_loop(8)
     };
-    let mut node: PlannerNode<_, _, _, 8, 4, 12, 39, 4, 8> = PlannerNode::new(
+    let mut node: TinyNode<_, _> = PlannerNode::new(
         NodeConfig::new(fsq, TOKENIZER),
         cem,
         AnalyticWorldModel::<8, 4, 12>::new(fsq, HeadKind::Factorized, 4.0),
         RolloutScratch::<8, 4, 12, 39>::boxed(),
-        TestClock(time.clone()),
+        ManualClock(time.clone()),
     )
     .unwrap();
     let mut out = Vec::new();

@@ -2,8 +2,8 @@
 //! the analytic world model and a clock the test moves by hand.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
-use common::*;
+use plan8_tests::camera::*;
+use plan8_tests::{ManualClock, profiles::TestNode};
 
 use std::cell::Cell;
 use std::rc::Rc;
@@ -12,19 +12,9 @@ use plan8_core::analytic::AnalyticWorldModel;
 use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{self, FaultCode, Goal, Message, Observation, PlanStatus, Role, Tokens};
 use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame, selftest};
-use plan8_firmware_host::{LinkState, NodeConfig, PlannerNode};
+use plan8_firmware_host::{LinkState, NodeConfig};
 
-type Node = PlannerNode<
-    AnalyticWorldModel<8, 4, 48>,
-    Box<RolloutScratch<8, 4, 48, 39>>,
-    TestClock,
-    8,
-    4,
-    48,
-    39,
-    16,
-    8,
->;
+type Node = TestNode<AnalyticWorldModel<8, 4, 48>, ManualClock>;
 
 fn node() -> (Node, Rc<Cell<u64>>) {
     node_with(|_| {})
@@ -46,7 +36,7 @@ fn node_with(edit: impl FnOnce(&mut NodeConfig)) -> (Node, Rc<Cell<u64>>) {
         cem,
         model,
         RolloutScratch::boxed(),
-        TestClock(time.clone()),
+        ManualClock(time.clone()),
     )
     .unwrap();
     (n, time)
@@ -275,7 +265,7 @@ fn heartbeats_are_sent_on_their_period_once_ready() {
 #[test]
 fn a_model_that_does_not_fit_the_node_is_refused_at_construction() {
     let fsq = Fsq::default_levels();
-    let t = TestClock(Rc::new(Cell::new(0)));
+    let t = ManualClock(Rc::new(Cell::new(0)));
     let joint = AnalyticWorldModel::<8, 4, 48>::new(fsq, HeadKind::Joint, 4.0);
     let r = Node::new(
         NodeConfig::new(fsq, 1),

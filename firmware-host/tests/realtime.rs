@@ -4,52 +4,27 @@
 //! plan takes a known simulated time.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
-use common::*;
+use plan8_tests::camera::*;
+use plan8_tests::{Hooked, ManualClock, profiles::TestNode};
 
 use std::cell::Cell;
 use std::rc::Rc;
 
-use plan8_core::action::Action;
-use plan8_core::analytic::{AnalyticError, AnalyticWorldModel};
+use plan8_core::analytic::AnalyticWorldModel;
 use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{
     ActionReply, Fault, FaultCode, Goal, Heartbeat, Message, PlanStatus, Role, Tokens,
 };
-use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame, WorldModel, selftest};
+use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame, selftest};
 use plan8_firmware_host::node::{
     FAULT_ACTION_FROM_CAMERA, FAULT_NOT_READY, FAULT_SESSION_DROPPED, FAULT_WRONG_ROLE,
 };
-use plan8_firmware_host::{LinkState, NodeConfig, PlannerNode};
+use plan8_firmware_host::{LinkState, NodeConfig};
 
-/// The analytic world model, moving the shared clock by `step_us` per prediction.
-struct Timed {
-    inner: AnalyticWorldModel<8, 4, 48>,
-    time: Rc<Cell<u64>>,
-    step_us: Rc<Cell<u64>>,
-}
+/// The analytic world model, moving the shared clock by a set step per prediction.
+type Timed = Hooked<AnalyticWorldModel<8, 4, 48>, Box<dyn FnMut()>>;
 
-impl WorldModel for Timed {
-    type Error = AnalyticError;
-    fn tokens(&self) -> usize {
-        self.inner.tokens()
-    }
-    fn history_len(&self) -> usize {
-        self.inner.history_len()
-    }
-    fn head(&self) -> HeadKind {
-        self.inner.head()
-    }
-    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), AnalyticError> {
-        self.inner.set_context(history, actions)
-    }
-    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), AnalyticError> {
-        self.time.set(self.time.get() + self.step_us.get());
-        self.inner.predict(targets, logits)
-    }
-}
-
-type Node = PlannerNode<Timed, Box<RolloutScratch<8, 4, 48, 39>>, TestClock, 8, 4, 48, 39, 16, 8>;
+type Node = TestNode<Timed, ManualClock>;
 
 struct Rig {
     node: Node,
@@ -79,17 +54,19 @@ fn rig(plan_ms: u64, edit: impl FnOnce(&mut NodeConfig)) -> Rig {
         population: 16,
         ..CemConfig::nwm(8)
     };
-    let model = Timed {
-        inner: AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
-        time: time.clone(),
-        step_us: step_us.clone(),
+    let model = {
+        let (time, step_us) = (time.clone(), step_us.clone());
+        Timed::new(
+            AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
+            Box::new(move || time.set(time.get() + step_us.get())),
+        )
     };
     let mut node = Node::new(
         cfg,
         cem,
         model,
         RolloutScratch::boxed(),
-        TestClock(time.clone()),
+        ManualClock(time.clone()),
     )
     .unwrap();
     let mut out = Vec::new();

@@ -3,51 +3,23 @@
 //! plan, so it costs one plan, on its newest observation, answered within 1.5 plan times.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
-use common::*;
+use plan8_tests::camera::*;
+use plan8_tests::{Hooked, profiles::TestNode};
 
 use std::io::{Read, Write};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use plan8_core::action::Action;
-use plan8_core::analytic::{AnalyticError, AnalyticWorldModel};
+use plan8_core::analytic::AnalyticWorldModel;
 use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{FrameDecoder, MAX_FRAME_LEN, Message, PlanStatus};
-use plan8_core::{CemConfig, Fsq, HeadKind, WorldModel, selftest};
+use plan8_core::{CemConfig, Fsq, HeadKind, selftest};
+use plan8_firmware_host::NodeConfig;
 use plan8_firmware_host::link::Link;
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
-use plan8_firmware_host::{NodeConfig, PlannerNode};
 
-/// The analytic world model, sleeping `step` per prediction.
-struct Slow {
-    inner: AnalyticWorldModel<8, 4, 48>,
-    step: Duration,
-    calls: u64,
-}
-
-impl WorldModel for Slow {
-    type Error = AnalyticError;
-    fn tokens(&self) -> usize {
-        self.inner.tokens()
-    }
-    fn history_len(&self) -> usize {
-        self.inner.history_len()
-    }
-    fn head(&self) -> HeadKind {
-        self.inner.head()
-    }
-    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), AnalyticError> {
-        self.inner.set_context(history, actions)
-    }
-    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), AnalyticError> {
-        self.calls += 1;
-        if !self.step.is_zero() {
-            std::thread::sleep(self.step);
-        }
-        self.inner.predict(targets, logits)
-    }
-}
+/// The analytic world model, sleeping a set step per prediction.
+type Slow = Hooked<AnalyticWorldModel<8, 4, 48>, Box<dyn FnMut() + Send>>;
 
 /// Plays `script` (bytes at times after the first read), then ends the link after `tail`.
 struct Script {
@@ -93,7 +65,7 @@ impl Write for Recorder {
     }
 }
 
-type Node = PlannerNode<Slow, Box<RolloutScratch<8, 4, 48, 39>>, StdClock, 8, 4, 48, 39, 16, 8>;
+type Node = TestNode<Slow, StdClock>;
 
 fn node(step: Duration) -> Node {
     let fsq = Fsq::default_levels();
@@ -101,11 +73,14 @@ fn node(step: Duration) -> Node {
         population: 16,
         ..CemConfig::nwm(8)
     };
-    let model = Slow {
-        inner: AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
-        step,
-        calls: 0,
-    };
+    let model = Slow::new(
+        AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
+        Box::new(move || {
+            if !step.is_zero() {
+                std::thread::sleep(step);
+            }
+        }),
+    );
     // Staleness and the link timeout are tested on a simulated clock (tests/realtime.rs); here,
     // on the wall clock of a possibly loaded machine, a slow plan must not turn into a stale
     // stop or a dropped link.

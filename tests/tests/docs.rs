@@ -1,5 +1,6 @@
 //! The documentation's shape: the README stays a front page (under 150 lines, the two commands
 //! first) and every relative link in it and in `docs/` points at a file of the checkout.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::path::{Path, PathBuf};
 
@@ -32,13 +33,22 @@ fn relative_links(text: &str) -> Vec<String> {
 fn readme_is_a_front_page_with_the_two_commands_first() {
     let readme = read(&root().join("README.md"));
     let lines = readme.lines().count();
-    assert!(lines < 150, "README.md has {lines} lines; the rest belongs in docs/");
+    assert!(
+        lines < 150,
+        "README.md has {lines} lines; the rest belongs in docs/"
+    );
     let first_block = readme
         .split("```")
         .nth(1)
         .expect("README.md has no code block");
-    assert!(first_block.contains("bash scripts/demo.sh"), "{first_block}");
-    assert!(first_block.contains("bash scripts/test.sh"), "{first_block}");
+    assert!(
+        first_block.contains("bash scripts/demo.sh"),
+        "{first_block}"
+    );
+    assert!(
+        first_block.contains("bash scripts/test.sh"),
+        "{first_block}"
+    );
     let ci = read(&root().join(".ci/run"));
     assert!(
         ci.contains("scripts/test.sh"),

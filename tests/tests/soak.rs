@@ -14,12 +14,13 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use plan8_core::analytic::AnalyticWorldModel;
 use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{
-    self, FrameDecoder, Goal, Heartbeat, Hello, MAX_FRAME_LEN, Message, Observation,
-    PROTOCOL_VERSION, PlanStatus, Role, Tokens,
+    self, FrameDecoder, Goal, Heartbeat, MAX_FRAME_LEN, Message, Observation, PlanStatus, Tokens,
 };
 use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame};
-use plan8_firmware_host::{Clock, LinkState, NodeConfig, PlannerNode};
+use plan8_firmware_host::{LinkState, NodeConfig};
 use plan8_sim_host::link::{LinkConfig, LinkSim};
+use plan8_tests::camera::camera_hello;
+use plan8_tests::{ManualClock, profiles::TestNode};
 
 /// Counts the bytes alive on the heap and their peak.
 struct Counting;
@@ -51,26 +52,7 @@ static ALLOC: Counting = Counting;
 
 const TOKENIZER: u64 = 0x50a6_0000_0000_0001;
 
-#[derive(Clone)]
-struct TestClock(Rc<Cell<u64>>);
-
-impl Clock for TestClock {
-    fn now_us(&mut self) -> u64 {
-        self.0.get()
-    }
-}
-
-type Node = PlannerNode<
-    AnalyticWorldModel<8, 4, 48>,
-    Box<RolloutScratch<8, 4, 48, 39>>,
-    TestClock,
-    8,
-    4,
-    48,
-    39,
-    16,
-    8,
->;
+type Node = TestNode<AnalyticWorldModel<8, 4, 48>, ManualClock>;
 
 fn encode(m: &Message, buf: &mut [u8; MAX_FRAME_LEN]) -> usize {
     wire::encode(m, buf).unwrap().len()
@@ -96,7 +78,7 @@ fn ten_thousand_frames_over_a_faulty_link_keep_the_planner_heap_flat() {
         cem,
         AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
         RolloutScratch::boxed(),
-        TestClock(time.clone()),
+        ManualClock(time.clone()),
     )
     .unwrap();
     let faults = "drop=0.0005,flip=0.0005,dup=0.02,truncate=0.01,garbage=0.01"
@@ -127,15 +109,7 @@ fn ten_thousand_frames_over_a_faulty_link_keep_the_planner_heap_flat() {
         link.carry(&frame[..n], wire_bytes);
         node.on_bytes(wire_bytes, out).unwrap();
     };
-    let mut levels = heapless::Vec::new();
-    levels.extend_from_slice(&[8, 8, 8, 5, 5, 5]).unwrap();
-    let hello = Message::Hello(Hello {
-        protocol_version: PROTOCOL_VERSION,
-        role: Role::Camera,
-        token_count: 8,
-        levels,
-        tokenizer_id: TOKENIZER,
-    });
+    let hello = camera_hello(8, TOKENIZER);
     let goal = Message::Goal(Goal {
         goal_id: 1,
         tokens: Tokens::T8(TokenFrame::new(tokens(0))),

@@ -15,34 +15,15 @@ use std::rc::Rc;
 use libfuzzer_sys::fuzz_target;
 use plan8_core::analytic::AnalyticWorldModel;
 use plan8_core::maskgit::RolloutScratch;
-use plan8_core::wire::{
-    FRAME_CRC, FrameDecoder, Goal, Hello, MAX_FRAME_LEN, Message, PROTOCOL_VERSION, Role, Tokens,
-    encode,
-};
+use plan8_core::wire::{FRAME_CRC, FrameDecoder, Goal, MAX_FRAME_LEN, Message, Tokens, encode};
 use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame};
+use plan8_firmware_host::NodeConfig;
+use plan8_tests::camera::camera_hello;
+use plan8_tests::{ManualClock, profiles::TinyNode};
 
 const TOKENIZER: u64 = 0x0123_4567_89ab_cdef;
-use plan8_firmware_host::{Clock, NodeConfig, PlannerNode};
 
-struct FuzzClock(Rc<Cell<u64>>);
-
-impl Clock for FuzzClock {
-    fn now_us(&mut self) -> u64 {
-        self.0.get()
-    }
-}
-
-type Node = PlannerNode<
-    AnalyticWorldModel<8, 4, 12>,
-    Box<RolloutScratch<8, 4, 12, 39>>,
-    FuzzClock,
-    8,
-    4,
-    12,
-    39,
-    4,
-    8,
->;
+type Node = TinyNode<AnalyticWorldModel<8, 4, 12>, ManualClock>;
 
 fuzz_target!(|data: &[u8]| {
     let fsq = Fsq::default_levels();
@@ -59,23 +40,13 @@ fuzz_target!(|data: &[u8]| {
         cem,
         AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
         RolloutScratch::boxed(),
-        FuzzClock(time.clone()),
+        ManualClock(time.clone()),
     )
     .expect("a valid node");
     let mut out = Vec::new();
     node.start(&mut out).expect("writes to a Vec");
     if data.first().is_some_and(|b| b & 1 == 1) {
-        let mut levels = heapless::Vec::new();
-        levels
-            .extend_from_slice(&[8, 8, 8, 5, 5, 5])
-            .expect("6 levels fit");
-        let hello = Message::Hello(Hello {
-            protocol_version: PROTOCOL_VERSION,
-            role: Role::Camera,
-            token_count: 8,
-            levels,
-            tokenizer_id: TOKENIZER,
-        });
+        let hello = camera_hello(8, TOKENIZER);
         let goal = Message::Goal(Goal {
             goal_id: 1,
             tokens: Tokens::T8(TokenFrame::new([7; 8])),

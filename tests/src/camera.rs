@@ -1,37 +1,28 @@
-//! Helpers shared by the node, real-time and serve tests: the test tokenizer id, a clock the
-//! test moves by hand, and builders and codecs of the camera's messages.
-#![allow(dead_code, clippy::unwrap_used)]
-
-use std::cell::Cell;
-use std::rc::Rc;
+//! The camera side of a node test: the test tokenizer id, and builders and codecs of the
+//! camera's messages.
 
 use plan8_core::TokenFrame;
 use plan8_core::wire::{
     self, FrameDecoder, Goal, Hello, MAX_FRAME_LEN, Message, Observation, PROTOCOL_VERSION, Role,
     Tokens,
 };
-use plan8_firmware_host::Clock;
 
 /// The tokenizer id both ends agree on.
 pub const TOKENIZER: u64 = 0x1234_5678_9abc_def0;
 
-/// A clock that reads the microseconds the test set.
-#[derive(Clone)]
-pub struct TestClock(pub Rc<Cell<u64>>);
-
-impl Clock for TestClock {
-    fn now_us(&mut self) -> u64 {
-        self.0.get()
-    }
-}
-
 /// `m` as one frame on the wire.
+///
+/// # Panics
+/// If `m` does not fit a frame (no message of the protocol is that long).
 pub fn frame(m: &Message) -> Vec<u8> {
     let mut buf = [0u8; MAX_FRAME_LEN];
     wire::encode(m, &mut buf).unwrap().to_vec()
 }
 
-/// Every message in `bytes` (all frames must decode).
+/// Every message in `bytes`.
+///
+/// # Panics
+/// If a frame does not decode: the node must only write valid frames.
 pub fn decode(bytes: &[u8]) -> Vec<Message> {
     let mut d = FrameDecoder::<MAX_FRAME_LEN>::new();
     bytes
@@ -42,6 +33,9 @@ pub fn decode(bytes: &[u8]) -> Vec<Message> {
 }
 
 /// The camera's Hello for `tokens` tokens of the default FSQ and tokenizer `id`.
+///
+/// # Panics
+/// Never: the 6 default levels fit the Hello.
 pub fn camera_hello(tokens: u8, id: u64) -> Message {
     let mut levels = heapless::Vec::new();
     levels.extend_from_slice(&[8, 8, 8, 5, 5, 5]).unwrap();
