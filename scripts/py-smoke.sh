@@ -30,6 +30,10 @@ step "smoke: a resampler with the ranking loss on the smoke backbone, then the p
  && "$VENV/bin/python" -W ignore -m plan8_models.pipeline --smoke --out "$OUT/from-checkpoint" \
    --tokenizer 8="$OUT/tokenizer_8tok.pt" \
  && grep -q "planning-cost ranking loss" "$OUT/from-checkpoint/encoder_8tok.md")
+step "smoke: a world model alone on the smoke encoder's tokens"
+(cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.train_world_model --preset smoke \
+   --encoder "$OUT/encoder_8tok.onnx" --steps 10 --out "$OUT/world-model-only" \
+ && test -s "$OUT/world-model-only/world_model_8tok.onnx")
 step "pytest"
 (cd onnx/python && "$VENV/bin/python" -m pytest -q -p no:warnings)
 step "pytest: the camera client (plan8_camera)"

@@ -65,6 +65,16 @@ def rank_loss(codes, dpose, margin=0.1, temperature=0.1):
     return (F.softplus(diff) * closer).sum() / n
 
 
+def spread_loss(z, levels, floor=0.4):
+    """Keeps the code from collapsing (VICReg's variance term on the FSQ codes): z [F, N, D]
+    pre-quantisation latents of F frames; the mean over (token, dimension) of
+    relu(floor - std over the frames of the bounded latent / (L // 2))."""
+    import torch
+    from . import fsq
+    b = fsq.bound(z, levels) / fsq.half_width(levels, z)
+    return torch.relu(floor - b.std(0)).mean()
+
+
 def _spearman(x, y):
     rx = np.argsort(np.argsort(x)).astype(np.float64)
     ry = np.argsort(np.argsort(y)).astype(np.float64)

@@ -34,6 +34,7 @@ class TokenizerTrainConfig:
     rank_k: int = 8
     rank_window: int = 16
     rank_temperature: float = 0.1
+    spread_weight: float = 0.0   # metric.spread_loss on the rank groups' latents; 0 = off
     bf16: bool = False           # bf16 autocast for the resampler stage (AMX on this CPU)
     seed: int = 0
     log_every: int = 100
@@ -95,6 +96,8 @@ def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, da
                 g = metric.group_indices(data, tc.rank_groups, tc.rank_k, tc.rank_window, rng)
                 z = tok.encoder.resampler(torch.from_numpy(feats[g.reshape(-1)]).float())
                 codes = fsq.quantize(z.float(), cfg.levels).reshape(*g.shape, cfg.tokens, len(cfg.levels))
+                if tc.spread_weight > 0:
+                    loss = loss + tc.spread_weight * metric.spread_loss(z.float(), cfg.levels)
                 p = torch.from_numpy(data.poses[g])
                 rank = metric.rank_loss(codes, metric.pose_distance(p[:, :1], p[:, 1:]),
                                         temperature=tc.rank_temperature)
@@ -177,6 +180,9 @@ def main(argv=None):
     ap.add_argument("--rank-weight", type=float, default=0.0,
                     help="weight of the planning-cost ranking loss (plan8_models.metric.rank_loss); 0 = off")
     ap.add_argument("--idm-weight", type=float, help="weight of the inverse-dynamics loss (default: the preset's)")
+    ap.add_argument("--spread-weight", type=float, default=0.0,
+                    help="weight of the term that keeps the codes spread (plan8_models.metric.spread_loss; with "
+                    "--rank-weight); 0 = off")
     ap.add_argument("--bf16", action="store_true",
                     help="bf16 autocast (measured slower here: 1.3 s against 0.55 s per step at these sizes)")
     ap.add_argument("--out", required=True, help="checkpoint to write (.pt)")
@@ -184,7 +190,7 @@ def main(argv=None):
     torch.set_num_threads(2)
     preset = PRESETS[args.preset]
     cfg = TokenizerConfig(**{**preset.tok_cfg, "tokens": args.tokens})
-    tc = replace(preset.tok, rank_weight=args.rank_weight, bf16=args.bf16,
+    tc = replace(preset.tok, rank_weight=args.rank_weight, bf16=args.bf16, spread_weight=args.spread_weight,
                  **({"steps": args.steps} if args.steps else {}),
                  **({"idm_weight": args.idm_weight} if args.idm_weight is not None else {}))
     print(tc, flush=True)

@@ -82,3 +82,54 @@ def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=102
     out["copy_acc_token"] = float((hist[:, -1] == tgt).mean())
     out["windows"] = int(len(tgt))
     return out
+
+
+def main(argv=None):
+    """python -m plan8_models.train_world_model: trains a world model on the tokens of an
+    exported encoder and exports it next to the checkpoint (no int8, cards or fixtures: the
+    pipeline's `--world-model-only` does those)."""
+    import argparse
+    from dataclasses import asdict
+    from pathlib import Path
+
+    import onnx
+
+    from . import data as simdata
+    from . import export
+    from .pipeline import PRESETS, run_encoder
+    from .train_tokenizer import latents_to_ids
+    ap = argparse.ArgumentParser(
+        description="Train plan8's world model on the tokens of an exported encoder (the data, size and "
+                    "steps are the preset's) and write world_model_<N>tok.onnx and .pt into --out, with the "
+                    "encoder's tokenizer id and the next-frame accuracy on the held-out worlds.")
+    ap.add_argument("--encoder", required=True, help="the exported f32 encoder (.onnx) whose tokens to model")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="full", help="data, size and steps (default full)")
+    ap.add_argument("--steps", type=int, help="training steps (default: the preset's)")
+    ap.add_argument("--out", required=True, help="folder to write into")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(2)
+    preset = PRESETS[args.preset]
+    meta = export.metadata(onnx.load(args.encoder))
+    if meta.get("plan8.kind") != "encoder":
+        raise SystemExit(f"{args.encoder}: not a plan8 encoder (plan8.kind {meta.get('plan8.kind')!r})")
+    N, tok_id = int(meta["plan8.tokens"]), meta["plan8.tokenizer_id"]
+    levels = tuple(int(v) for v in meta["plan8.levels"].split(","))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tr = simdata.load(simdata.make_dataset(preset.train))
+    ho = simdata.load(simdata.make_dataset(preset.heldout))
+    ids_tr, ids_ho = (latents_to_ids(run_encoder(args.encoder, d.frames), levels) for d in (tr, ho))
+    cfg = WorldModelConfig(tokens=N, levels=levels, **preset.wm_cfg)
+    tc = WorldModelTrainConfig(**{**asdict(preset.wm), **({"steps": args.steps} if args.steps else {})})
+    wm, stats = train(cfg, tc, ids_tr, tr, log=lambda s: print(s, flush=True))
+    export.export_world_model(wm, out / f"world_model_{N}tok.onnx", tok_id)
+    torch.save({"config": asdict(cfg), "state_dict": wm.state_dict(), "tokenizer_id": tok_id},
+               out / f"world_model_{N}tok.pt")
+    acc = next_frame_accuracy(wm, ids_ho, ho)
+    print(f"wrote world_model_{N}tok.onnx and .pt to {out}: whole-token next-frame accuracy "
+          f"{100 * acc['acc_token']:.1f} % (copy-last-frame {100 * acc['copy_acc_token']:.1f} %), "
+          f"{stats['wm_wall_s']:.0f} s", flush=True)
+
+
+if __name__ == "__main__":
+    main()

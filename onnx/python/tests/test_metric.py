@@ -78,3 +78,14 @@ def test_ranking_report_is_perfect_for_the_pose_cost_and_worse_for_a_shuffled_on
     assert noise["spearman"] < 0.5
     assert noise["picked_pose_distance"] > exact["picked_pose_distance"]
     assert exact["anchors"] == noise["anchors"] == 20
+
+
+def test_spread_loss_is_high_for_a_collapsed_code_and_zero_for_a_spread_one():
+    from plan8_models import fsq
+    collapsed = torch.zeros(64, 8, 6)
+    spread = torch.randn(64, 8, 6, generator=torch.Generator().manual_seed(0)) * 3
+    assert metric.spread_loss(collapsed, fsq.LEVELS) > 0.35
+    assert metric.spread_loss(spread, fsq.LEVELS) < 0.02
+    z = collapsed.clone().requires_grad_(True)
+    metric.spread_loss(z + 0.01 * torch.randn(64, 8, 6), fsq.LEVELS).backward()
+    assert z.grad.abs().sum() > 0
