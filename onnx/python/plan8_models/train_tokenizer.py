@@ -152,7 +152,13 @@ def save_tokenizer(path, tok, cfg: TokenizerConfig, tc: TokenizerTrainConfig, st
 def load_tokenizer(path):
     """(Tokenizer, stats, provenance) from a `save_tokenizer` checkpoint."""
     from .tokenizer import Tokenizer
-    ck = torch.load(str(path), map_location="cpu", weights_only=False)
+    try:
+        ck = torch.load(str(path), map_location="cpu", weights_only=False)
+        keys = {"config", "state_dict", "stats", "provenance", "train_config"}
+        if not isinstance(ck, dict) or not keys <= set(ck):
+            raise ValueError(f"expected the keys {sorted(keys)}")
+    except Exception as e:  # a torch pickle error, a truncated file, another checkpoint
+        raise SystemExit(f"{path}: not a checkpoint of python -m plan8_models.train_tokenizer ({e})") from e
     cfg = TokenizerConfig(**{**ck["config"], "levels": tuple(ck["config"]["levels"])})
     tok = Tokenizer(cfg)
     tok.load_state_dict(ck["state_dict"])

@@ -89,3 +89,17 @@ def test_spread_loss_is_high_for_a_collapsed_code_and_zero_for_a_spread_one():
     z = collapsed.clone().requires_grad_(True)
     metric.spread_loss(z + 0.01 * torch.randn(64, 8, 6), fsq.LEVELS).backward()
     assert z.grad.abs().sum() > 0
+
+
+def test_a_file_that_is_not_a_tokenizer_checkpoint_is_refused_with_its_name(tmp_path):
+    import pytest
+
+    from plan8_models.train_tokenizer import load_tokenizer
+    bad = tmp_path / "not_a_checkpoint.pt"
+    bad.write_bytes(b"\x00garbage")
+    with pytest.raises(SystemExit, match="not_a_checkpoint.pt: not a checkpoint"):
+        load_tokenizer(bad)
+    other = tmp_path / "other.pt"
+    torch.save({"state_dict": {}}, str(other))
+    with pytest.raises(SystemExit, match="expected the keys"):
+        load_tokenizer(other)
