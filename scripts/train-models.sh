@@ -33,7 +33,7 @@ if [ "$PRESET" = rank8 ]; then
   # The backbone is frozen: the committed 8-token encoder carries the "full" preset's MAE
   # backbone (run of 2026-12-14, tokenizer id cfcdf641f6d12509).
   BACKBONE="$STAGE/backbone_encoder_8tok.onnx"
-  cp "${PLAN8_BACKBONE:-onnx/models/encoder_8tok.onnx}" "$BACKBONE"
+  cp onnx/models/encoder_8tok.onnx "$BACKBONE"
   step "resampler with the ranking loss on the backbone of $(basename "$BACKBONE") into $STAGE"
   (cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.train_tokenizer --preset full \
      --backbone-from "$BACKBONE" --tokens 8 --rank-weight 1 --out "$STAGE/tokenizer_8tok.pt")

@@ -24,32 +24,10 @@ use plan8_firmware_host::Clock;
 pub mod camera;
 pub mod profiles;
 
-/// A clock that reads the microseconds the test set; clones share the reading.
+/// A clock that reads the microseconds the test set in its shared cell; clones share the
+/// reading.
 #[derive(Clone, Debug, Default)]
 pub struct ManualClock(pub Rc<Cell<u64>>);
-
-impl ManualClock {
-    /// A clock reading `us`.
-    pub fn at(us: u64) -> Self {
-        Self(Rc::new(Cell::new(us)))
-    }
-    /// The shared reading, for a world model or link that moves it.
-    pub fn handle(&self) -> Rc<Cell<u64>> {
-        self.0.clone()
-    }
-    /// Sets the reading.
-    pub fn set(&self, us: u64) {
-        self.0.set(us);
-    }
-    /// Moves the reading forward by `us`.
-    pub fn advance(&self, us: u64) {
-        self.0.set(self.0.get() + us);
-    }
-    /// The reading.
-    pub fn get(&self) -> u64 {
-        self.0.get()
-    }
-}
 
 impl Clock for ManualClock {
     fn now_us(&mut self) -> u64 {
