@@ -4,15 +4,16 @@
 //! Run: `cargo bench -p plan8-core --bench core` (add `-- --quick` for a short run).
 #![allow(missing_docs, clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+#[path = "../tests/support/mod.rs"]
+mod support;
+
+use plan8_core::profile::{HostScratch, NwmPlanner};
 use std::hint::black_box;
+use support::FixedLogits;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{self, FrameDecoder, MAX_FRAME_LEN, Message, Observation, Tokens};
-use plan8_core::{
-    Action, CemConfig, CemPlanner, Fsq, GoalCodes, HeadKind, HistoryWindow, LatentCost, Rng,
-    TokenFrame, WorldModel,
-};
+use plan8_core::{CemConfig, Fsq, GoalCodes, HistoryWindow, LatentCost, Rng, TokenFrame};
 
 fn fsq_and_cost(c: &mut Criterion) {
     let fsq = Fsq::default_levels();
@@ -56,33 +57,10 @@ fn wire_frames(c: &mut Criterion) {
     g.finish();
 }
 
-/// A world model that does nothing: the logits stay as they are (zeros), so the sampler sees a
-/// uniform distribution. What remains is the planner's and the sampler's own work.
-struct Idle;
-
-impl WorldModel for Idle {
-    type Error = ();
-    fn tokens(&self) -> usize {
-        8
-    }
-    fn history_len(&self) -> usize {
-        4
-    }
-    fn head(&self) -> HeadKind {
-        HeadKind::Factorized
-    }
-    fn set_context(&mut self, _: &[u16], _: &[Action]) -> Result<(), ()> {
-        Ok(())
-    }
-    fn predict(&mut self, _: &[u16], _: &mut [f32]) -> Result<(), ()> {
-        Ok(())
-    }
-}
-
 fn cem_overhead(c: &mut Criterion) {
     let fsq = Fsq::default_levels();
-    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
-    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let mut planner = NwmPlanner::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut scratch = HostScratch::<8>::boxed();
     let history = HistoryWindow::filled_with([1000; 8]);
     let goal = TokenFrame::new([2000; 8]);
     let mut g = c.benchmark_group("cem");
@@ -96,7 +74,13 @@ fn cem_overhead(c: &mut Criterion) {
             },
             |s| {
                 planner
-                    .plan(&mut Idle, &history, &goal, &mut scratch, s)
+                    .plan(
+                        &mut FixedLogits(Vec::new()),
+                        &history,
+                        &goal,
+                        &mut scratch,
+                        s,
+                    )
                     .unwrap()
             },
             BatchSize::SmallInput,

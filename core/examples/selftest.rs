@@ -38,7 +38,7 @@ fn main() {
     );
     println!(
         "plan8-selftest fingerprint {:016x} cost {:08x}",
-        plan.fingerprint(),
+        selftest::fingerprint(&plan),
         plan.cost.to_bits()
     );
 }

@@ -9,7 +9,7 @@
 //! ([`cost`]), token frames and the serial wire protocol ([`frame`], [`wire`]), the camera's end
 //! of that protocol as a state machine without I/O ([`camera`]), a small seedable
 //! PRNG ([`rng`]), the MaskGIT sampler ([`maskgit`]), the world-model interface
-//! ([`world_model`]), the cross-entropy-method planner ([`cem`]) and the logging shim that
+//! ([`world_model`]), the cross-entropy-method planner ([`cem`]), its capacity profiles ([`profile`]) and the logging shim that
 //! routes to defmt or log ([`fmt`]).
 //!
 //! What is not here: running neural networks (that is `plan8-onnx`, on tract), serial ports and
@@ -30,6 +30,7 @@ pub mod cost;
 pub mod frame;
 pub mod fsq;
 pub mod maskgit;
+pub mod profile;
 pub mod rng;
 pub mod selftest;
 pub mod wire;
@@ -41,4 +42,4 @@ pub use frame::{HistoryWindow, TokenFrame, TokenFrame8, TokenFrame16};
 pub use fsq::{Fsq, FsqError};
 pub use maskgit::{MaskGitConfig, MaskGitSampler, MaskSchedule, RolloutScratch};
 pub use rng::Rng;
-pub use world_model::{HeadKind, WorldModel};
+pub use world_model::{HeadKind, Observed, Observer, WorldModel};

@@ -1,10 +1,15 @@
-//! A small seedable PRNG whose output is bit-identical on every target.
+//! The two small seedable PRNGs of plan8, bit-identical on every target.
 //!
-//! xoshiro128++ (32-bit state words, so it is as fast on a Cortex-M4 as on x86), seeded through
-//! SplitMix64. Floats are made from the top 24 bits; the Gaussian uses Box–Muller with `libm`,
-//! whose software `logf`/`sinf`/`cosf`/`sqrtf` give the same bits everywhere. We keep our own
-//! generator instead of `rand`: a plan must reproduce from its seed across crate upgrades, and
-//! `rand_distr`'s samplers do not promise stable output between versions.
+//! - [`Rng`]: xoshiro128++ (32-bit state words, so it is as fast on a Cortex-M4 as on x86),
+//!   seeded through SplitMix64, for the planner's sampling. Floats are made from the top 24
+//!   bits; the Gaussian uses Box–Muller with `libm`, whose software `logf`/`sinf`/`cosf`/`sqrtf`
+//!   give the same bits everywhere.
+//! - [`SplitMix64`] (Steele, Lea, Flood 2014): seeding, stream derivation, and the simulator's
+//!   procedural content (worlds, trajectories, evaluation splits, link faults).
+//!
+//! We keep our own generators instead of `rand`: a plan, a world or a dataset must reproduce
+//! from its seed across crate upgrades, and `rand`'s algorithms and `rand_distr`'s samplers do
+//! not promise stable output between versions.
 
 /// xoshiro128++ state.
 ///
@@ -15,13 +20,80 @@ pub struct Rng {
     s: [u32; 4],
 }
 
-/// One SplitMix64 step (used for seeding and for deriving stream seeds).
-pub fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
+/// SplitMix64's increment (the golden ratio in 64-bit fixed point).
+const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// The SplitMix64 output function: a strong 64-bit mixer.
+pub fn mix64(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// SplitMix64 pseudo-random number generator: tiny, passes BigCrush, good enough for seeding
+/// and procedural content.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SplitMix64 {
+    state: u64,
+}
+
+impl SplitMix64 {
+    /// A generator whose stream is fully determined by `seed`.
+    pub const fn new(seed: u64) -> Self {
+        Self { state: seed }
+    }
+
+    /// A generator for one named sub-stream of `seed` (e.g. "the landmarks of world 7" or
+    /// "trajectory 3 of world 7"), statistically independent of other `stream` values.
+    pub fn for_stream(seed: u64, stream: u64) -> Self {
+        Self::new(mix64(seed ^ mix64(stream.wrapping_add(GOLDEN_GAMMA))))
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(GOLDEN_GAMMA);
+        mix64(self.state)
+    }
+
+    /// A uniform `f32` in `[0, 1)` (24 random bits, exactly representable).
+    pub fn unit_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 * (1.0 / (1u64 << 24) as f32)
+    }
+
+    /// A uniform `f32` in `[lo, hi)`; returns `lo` when `hi <= lo`.
+    pub fn range_f32(&mut self, lo: f32, hi: f32) -> f32 {
+        if hi <= lo {
+            return lo;
+        }
+        let v = lo + (hi - lo) * self.unit_f32();
+        // Rounding can land exactly on `hi`; keep the interval half-open.
+        if v >= hi { lo } else { v }
+    }
+
+    /// A uniform integer in `[0, n)`; returns 0 when `n == 0`. Unbiased (Lemire's method with
+    /// rejection).
+    pub fn below(&mut self, n: u64) -> u64 {
+        if n == 0 {
+            return 0;
+        }
+        let threshold = n.wrapping_neg() % n;
+        loop {
+            let m = u128::from(self.next_u64()) * u128::from(n);
+            if (m as u64) >= threshold {
+                return (m >> 64) as u64;
+            }
+        }
+    }
+
+    /// True with probability `p` (clamped to `[0, 1]`).
+    pub fn chance(&mut self, p: f32) -> bool {
+        self.unit_f32() < p
+    }
+
+    /// A uniformly chosen element of `items`, or `None` when it is empty.
+    pub fn pick<'a, T>(&mut self, items: &'a [T]) -> Option<&'a T> {
+        items.get(self.below(items.len() as u64) as usize)
+    }
 }
 
 impl Rng {
@@ -32,9 +104,9 @@ impl Rng {
 
     /// A generator seeded from `seed` (any value, 0 included).
     pub fn new(seed: u64) -> Self {
-        let mut sm = seed;
-        let a = splitmix64(&mut sm);
-        let b = splitmix64(&mut sm);
+        let mut sm = SplitMix64::new(seed);
+        let a = sm.next_u64();
+        let b = sm.next_u64();
         let mut s = [a as u32, (a >> 32) as u32, b as u32, (b >> 32) as u32];
         if s == [0; 4] {
             s[0] = 1; // the all-zero state is a fixed point
@@ -96,6 +168,37 @@ impl Rng {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn splitmix_matches_reference_output_for_seed_zero() {
+        // Reference values of SplitMix64 seeded with 0 (Vigna's splitmix64.c).
+        let mut r = SplitMix64::new(0);
+        assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(r.next_u64(), 0x6E78_9E6A_A1B9_65F4);
+        assert_eq!(r.next_u64(), 0x06C4_5D18_8009_454F);
+    }
+
+    #[test]
+    fn splitmix_unit_and_range_stay_in_their_half_open_intervals() {
+        let mut r = SplitMix64::new(42);
+        for _ in 0..10_000 {
+            let u = r.unit_f32();
+            assert!((0.0..1.0).contains(&u));
+            let v = r.range_f32(-2.0, 3.0);
+            assert!((-2.0..3.0).contains(&v));
+            assert!(r.below(7) < 7);
+        }
+        assert_eq!(r.below(0), 0);
+        assert_eq!(r.range_f32(1.0, 1.0), 1.0);
+        assert_eq!(r.pick::<u8>(&[]), None);
+    }
+
+    #[test]
+    fn different_streams_of_one_seed_differ() {
+        let a = SplitMix64::for_stream(5, 0).next_u64();
+        let b = SplitMix64::for_stream(5, 1).next_u64();
+        assert_ne!(a, b);
+    }
 
     #[test]
     fn same_seed_same_stream_and_reference_values() {

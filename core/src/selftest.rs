@@ -1,5 +1,5 @@
 //! The cross-target self-test: one fixed plan with the analytic world model and the NWM
-//! configuration, whose [`Plan::fingerprint`] must be the same on x86_64, aarch64 and a
+//! configuration, whose [`fingerprint`] must be the same on x86_64, aarch64 and a
 //! Cortex-M4. The host test, the aarch64 test under qemu-user and the Cortex-M4 firmware under
 //! qemu-system-arm all print it.
 
@@ -61,3 +61,29 @@ pub fn model<const B: usize>() -> AnalyticWorldModel<TOKENS, HISTORY, B> {
 
 /// The fingerprint of the self-test plan on every target (pinned by the host test).
 pub const EXPECTED_FINGERPRINT: u64 = 0x0ae8_de36_d757_f1a7;
+
+/// A 64-bit FNV-1a hash of the plan's actions, cost and elite statistics (their f32 bits):
+/// equal on two targets exactly when the plans are bit-identical.
+pub fn fingerprint<const H: usize>(plan: &Plan<H>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |x: f32| {
+        for b in x.to_bits().to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    for a in plan.actions() {
+        a.to_array().into_iter().for_each(&mut eat);
+    }
+    eat(plan.cost);
+    for k in 0..plan.elites.params {
+        plan.elites.mean[k]
+            .to_array()
+            .into_iter()
+            .for_each(&mut eat);
+        plan.elites.std[k].to_array().into_iter().for_each(&mut eat);
+    }
+    eat(plan.elites.cost_mean);
+    eat(plan.elites.cost_max);
+    h
+}

@@ -91,3 +91,65 @@ impl<T: WorldModel + ?Sized> WorldModel for &mut T {
         (**self).for_each_chunk(rows, work)
     }
 }
+
+/// What an [`Observed`] world model tells its observer around each call of the model inside.
+/// Every method does nothing unless the observer overrides it.
+pub trait Observer {
+    /// Before [`WorldModel::set_context`].
+    fn before_context(&mut self) {}
+    /// After [`WorldModel::set_context`].
+    fn after_context(&mut self) {}
+    /// Before [`WorldModel::predict`] of `rows` rollouts.
+    fn before_predict(&mut self, rows: usize) {
+        let _ = rows;
+    }
+    /// After [`WorldModel::predict`].
+    fn after_predict(&mut self) {}
+}
+
+/// A world model that lets an [`Observer`] see every call of the model inside — to time a
+/// plan's stages, count calls, or move a test's clock — and predicts exactly what `inner`
+/// predicts.
+#[derive(Clone, Debug, Default)]
+pub struct Observed<M, O> {
+    /// The model that predicts.
+    pub inner: M,
+    /// Told about every call.
+    pub observer: O,
+}
+
+impl<M, O> Observed<M, O> {
+    /// `inner`, watched by `observer`.
+    pub fn new(inner: M, observer: O) -> Self {
+        Self { inner, observer }
+    }
+}
+
+impl<M: WorldModel, O: Observer> WorldModel for Observed<M, O> {
+    type Error = M::Error;
+    fn tokens(&self) -> usize {
+        self.inner.tokens()
+    }
+    fn history_len(&self) -> usize {
+        self.inner.history_len()
+    }
+    fn head(&self) -> HeadKind {
+        self.inner.head()
+    }
+    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error> {
+        self.observer.before_context();
+        let r = self.inner.set_context(history, actions);
+        self.observer.after_context();
+        r
+    }
+    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
+        self.observer
+            .before_predict(targets.len() / self.inner.tokens().max(1));
+        let r = self.inner.predict(targets, logits);
+        self.observer.after_predict();
+        r
+    }
+    fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
+        self.inner.for_each_chunk(rows, work)
+    }
+}

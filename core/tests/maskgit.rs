@@ -6,6 +6,10 @@ use plan8_core::maskgit::{
 };
 use plan8_core::{Action, Fsq, HeadKind, Rng, WorldModel};
 
+mod support;
+
+use support::FixedLogits;
+
 const MASK: u16 = 64_000;
 
 /// Records masked counts and always prefers digit `k` = token position % level.
@@ -169,31 +173,6 @@ fn model_errors_and_oversized_batches_are_reported() {
     ));
 }
 
-/// A model whose logits are whatever the test says, NaN and infinities included.
-struct Arbitrary(Vec<f32>);
-
-impl WorldModel for Arbitrary {
-    type Error = ();
-    fn tokens(&self) -> usize {
-        8
-    }
-    fn history_len(&self) -> usize {
-        4
-    }
-    fn head(&self) -> HeadKind {
-        HeadKind::Factorized
-    }
-    fn set_context(&mut self, _: &[u16], _: &[Action]) -> Result<(), ()> {
-        Ok(())
-    }
-    fn predict(&mut self, _: &[u16], logits: &mut [f32]) -> Result<(), ()> {
-        for (o, v) in logits.iter_mut().zip(self.0.iter().cycle()) {
-            *o = *v;
-        }
-        Ok(())
-    }
-}
-
 fn logit() -> impl proptest::strategy::Strategy<Value = f32> {
     use proptest::prelude::*;
     prop_oneof![
@@ -221,7 +200,7 @@ proptest::proptest! {
         for i in 0..4 {
             s.rngs[i] = Rng::new(seed ^ i as u64);
         }
-        let calls = sampler.sample(&mut Arbitrary(logits), &mut s, 4).unwrap();
+        let calls = sampler.sample(&mut FixedLogits(logits), &mut s, 4).unwrap();
         proptest::prop_assert_eq!(calls, u32::from(steps));
         for t in &s.targets {
             proptest::prop_assert!(t.iter().all(|&x| x < MASK), "{:?}", t);

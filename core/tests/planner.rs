@@ -4,6 +4,7 @@
 use plan8_core::analytic::AnalyticWorldModel;
 use plan8_core::cem::{CemConfig, CemPlanner, Parametrisation, PlanError};
 use plan8_core::maskgit::{MaskGitConfig, RolloutScratch};
+use plan8_core::profile::{HostScratch, NwmPlanner};
 use plan8_core::selftest;
 use plan8_core::{Action, Fsq, HeadKind, HistoryWindow, TokenFrame};
 
@@ -31,12 +32,12 @@ fn straight_line_plan_finds_a_goal_reached_by_a_straight_line() {
     let mut model: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
     let goal = line_goal(&model, 2.0, 0.6, 0.2);
     let history = HistoryWindow::filled_with(start());
-    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let mut scratch = HostScratch::<8>::boxed();
     let cfg = CemConfig {
         iterations: 4,
         ..CemConfig::nwm(8)
     };
-    let mut planner = CemPlanner::<80, 8>::new(cfg, fsq).unwrap();
+    let mut planner = NwmPlanner::new(cfg, fsq).unwrap();
     let plan = planner
         .plan(&mut model, &history, &goal, &mut scratch, 7)
         .unwrap();
@@ -80,16 +81,16 @@ fn plan_does_not_depend_on_the_rollout_batch_size() {
     let mut big: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
     let mut small: Model<7> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
     let goal = line_goal(&big, 1.0, -0.5, -0.3);
-    let mut s_big = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let mut s_big = HostScratch::<8>::boxed();
     let mut s_small = RolloutScratch::<8, 4, 7, 39>::boxed();
-    let mut p1 = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
-    let mut p2 = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut p1 = NwmPlanner::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut p2 = NwmPlanner::new(CemConfig::nwm(8), fsq).unwrap();
     let a = p1.plan(&mut big, &history, &goal, &mut s_big, 99).unwrap();
     let b = p2
         .plan(&mut small, &history, &goal, &mut s_small, 99)
         .unwrap();
     assert_eq!(a.actions, b.actions);
-    assert_eq!(a.fingerprint(), b.fingerprint());
+    assert_eq!(selftest::fingerprint(&a), selftest::fingerprint(&b));
     assert_eq!(b.model_calls, 240usize.div_ceil(7) as u32 * 8 * 4);
 }
 
@@ -99,8 +100,8 @@ fn same_seed_gives_the_same_plan_and_another_seed_another() {
     let mut model: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
     let goal = line_goal(&model, 1.5, 0.0, 0.0);
     let history = HistoryWindow::filled_with(start());
-    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
-    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut scratch = HostScratch::<8>::boxed();
+    let mut planner = NwmPlanner::new(CemConfig::nwm(8), fsq).unwrap();
     let a = planner
         .plan(&mut model, &history, &goal, &mut scratch, 1)
         .unwrap();
@@ -111,7 +112,7 @@ fn same_seed_gives_the_same_plan_and_another_seed_another() {
         .plan(&mut model, &history, &goal, &mut scratch, 2)
         .unwrap();
     assert_eq!(a, b);
-    assert_ne!(a.fingerprint(), c.fingerprint());
+    assert_ne!(selftest::fingerprint(&a), selftest::fingerprint(&c));
 }
 
 #[test]
@@ -127,8 +128,8 @@ fn per_step_plan_with_warm_start_improves_on_a_cold_start_over_replans() {
     };
     let goal = line_goal(&model, 2.4, 0.0, 0.0);
     let history = HistoryWindow::filled_with(start());
-    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
-    let mut planner = CemPlanner::<80, 8>::new(cfg, fsq).unwrap();
+    let mut scratch = HostScratch::<8>::boxed();
+    let mut planner = NwmPlanner::new(cfg, fsq).unwrap();
     let first = planner
         .plan(&mut model, &history, &goal, &mut scratch, 5)
         .unwrap();
@@ -191,7 +192,7 @@ fn bad_inputs_are_errors_not_panics() {
     let fsq = Fsq::default_levels();
     let mut model: Model<8> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
     let mut scratch = RolloutScratch::<8, 4, 8, 39>::boxed();
-    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut planner = NwmPlanner::new(CemConfig::nwm(8), fsq).unwrap();
     let goal = TokenFrame::new(start());
 
     let mut partial = HistoryWindow::<8, 4>::new();
@@ -249,15 +250,15 @@ fn selftest_plan_fingerprint() {
     let plan = selftest::reference_plan(&mut planner, &mut model, &mut scratch).unwrap();
     println!(
         "plan8-selftest fingerprint {:016x} cost {:08x}",
-        plan.fingerprint(),
+        selftest::fingerprint(&plan),
         plan.cost.to_bits()
     );
     // Pinned: a change here means plans changed on every target; update it deliberately.
     assert_eq!(
-        plan.fingerprint(),
+        selftest::fingerprint(&plan),
         selftest::EXPECTED_FINGERPRINT,
         "got {:016x}",
-        plan.fingerprint()
+        selftest::fingerprint(&plan)
     );
 }
 

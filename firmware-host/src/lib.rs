@@ -20,5 +20,22 @@ pub mod serve;
 
 pub use node::{Clock, LinkState, NodeConfig, NodeError, NodeSetupError, NodeStats, PlannerNode};
 
+/// A host planner node for `N`-token frames with room for `POP` candidates, its rollout buffers
+/// on the heap: the host profile's history, batch, width and horizon
+/// ([`plan8_core::profile`]). `POP` is [`plan8_core::profile::NWM_POPULATION`] or
+/// [`plan8_core::profile::WIDE_POPULATION`].
+#[cfg(feature = "std")]
+pub type HostNode<M, C, const N: usize, const POP: usize> = PlannerNode<
+    M,
+    std::boxed::Box<plan8_core::profile::HostScratch<N>>,
+    C,
+    N,
+    { plan8_core::profile::HISTORY },
+    { plan8_core::profile::HOST_BATCH },
+    { plan8_core::profile::FACTORIZED_WIDTH },
+    POP,
+    { plan8_core::profile::HORIZON },
+>;
+
 /// The wire protocol version this node speaks.
 pub const PROTOCOL_VERSION: u16 = plan8_core::wire::PROTOCOL_VERSION;

@@ -233,6 +233,9 @@ impl<E: core::fmt::Debug> core::fmt::Display for NodeError<E> {
 #[cfg(feature = "std")]
 impl<E: core::fmt::Debug> std::error::Error for NodeError<E> {}
 
+#[cfg(feature = "std")]
+impl std::error::Error for NodeSetupError {}
+
 /// The newest observation the node holds.
 #[derive(Clone, Copy, Debug)]
 struct Newest {

@@ -3,17 +3,15 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use plan8_tests::camera::*;
-use plan8_tests::{ManualClock, profiles::TinyNode};
+use plan8_tests::profiles::tiny_node;
 
 use std::cell::Cell;
 use std::rc::Rc;
 use std::sync::Mutex;
 
 use log::{Level, LevelFilter, Log, Metadata, Record};
-use plan8_core::analytic::AnalyticWorldModel;
-use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, Fsq, HeadKind};
-use plan8_firmware_host::{NodeConfig, PlannerNode};
+use plan8_core::{CemConfig, Fsq};
+use plan8_firmware_host::NodeConfig;
 
 /// Keeps every record it is given.
 struct Capture(Mutex<Vec<(Level, String)>>);
@@ -44,14 +42,7 @@ fn handshake_faults_rejected_frames_and_link_timeouts_are_logged() {
         elites: 2,
         ..CemConfig::closed_loop(8)
     };
-    let mut node: TinyNode<_, _> = PlannerNode::new(
-        NodeConfig::new(fsq, TOKENIZER),
-        cem,
-        AnalyticWorldModel::<8, 4, 12>::new(fsq, HeadKind::Factorized, 4.0),
-        RolloutScratch::<8, 4, 12, 39>::boxed(),
-        ManualClock(time.clone()),
-    )
-    .unwrap();
+    let mut node = tiny_node(NodeConfig::new(fsq, TOKENIZER), cem, &time);
     let mut out = Vec::new();
     node.start(&mut out).unwrap();
     node.on_bytes(&frame(&camera_hello(16, TOKENIZER)), &mut out)

@@ -2,8 +2,9 @@
 //! the analytic world model and a clock the test moves by hand.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+use plan8_tests::ManualClock;
 use plan8_tests::camera::*;
-use plan8_tests::{ManualClock, profiles::TestNode};
+use plan8_tests::profiles::{TestNode, test_node};
 
 use std::cell::Cell;
 use std::rc::Rc;
@@ -30,16 +31,7 @@ fn node_with(edit: impl FnOnce(&mut NodeConfig)) -> (Node, Rc<Cell<u64>>) {
         population: 16,
         ..CemConfig::nwm(8)
     };
-    let model = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
-    let n = Node::new(
-        cfg,
-        cem,
-        model,
-        RolloutScratch::boxed(),
-        ManualClock(time.clone()),
-    )
-    .unwrap();
-    (n, time)
+    (test_node(cfg, cem, &time), time)
 }
 
 /// Sends `m` to the node and returns what it answered.

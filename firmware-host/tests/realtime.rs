@@ -5,17 +5,17 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use plan8_tests::camera::*;
-use plan8_tests::{Hooked, ManualClock, profiles::TestNode};
+use plan8_tests::profiles::{TestNode, analytic, test_node_with};
+use plan8_tests::{Hooked, ManualClock, hooked};
 
 use std::cell::Cell;
 use std::rc::Rc;
 
 use plan8_core::analytic::AnalyticWorldModel;
-use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{
     ActionReply, Fault, FaultCode, Goal, Heartbeat, Message, PlanStatus, Role, Tokens,
 };
-use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame, selftest};
+use plan8_core::{CemConfig, Fsq, TokenFrame, selftest};
 use plan8_firmware_host::node::{
     FAULT_ACTION_FROM_CAMERA, FAULT_NOT_READY, FAULT_SESSION_DROPPED, FAULT_WRONG_ROLE,
 };
@@ -54,21 +54,14 @@ fn rig(plan_ms: u64, edit: impl FnOnce(&mut NodeConfig)) -> Rig {
         population: 16,
         ..CemConfig::nwm(8)
     };
-    let model = {
+    let model: Timed = {
         let (time, step_us) = (time.clone(), step_us.clone());
-        Timed::new(
-            AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
+        hooked(
+            analytic(fsq),
             Box::new(move || time.set(time.get() + step_us.get())),
         )
     };
-    let mut node = Node::new(
-        cfg,
-        cem,
-        model,
-        RolloutScratch::boxed(),
-        ManualClock(time.clone()),
-    )
-    .unwrap();
+    let mut node: Node = test_node_with(cfg, cem, model, &time);
     let mut out = Vec::new();
     node.start(&mut out).unwrap();
     let hello = exchange(&mut node, &camera_hello(8, TOKENIZER));

@@ -4,7 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use plan8_tests::camera::*;
-use plan8_tests::{Hooked, profiles::TestNode};
+use plan8_tests::profiles::TestNode;
+use plan8_tests::{Hooked, hooked};
 
 use std::io::{Read, Write};
 use std::sync::{Arc, Mutex};
@@ -73,7 +74,7 @@ fn node(step: Duration) -> Node {
         population: 16,
         ..CemConfig::nwm(8)
     };
-    let model = Slow::new(
+    let model: Slow = hooked(
         AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
         Box::new(move || {
             if !step.is_zero() {
@@ -102,7 +103,7 @@ fn predictions_per_plan() -> u64 {
         feed(&mut n, &obs(s, start));
     }
     assert_eq!(n.stats().plans, 1);
-    n.model().calls
+    n.model().observer.calls
 }
 
 #[test]

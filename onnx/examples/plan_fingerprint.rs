@@ -12,10 +12,10 @@
 
 mod common;
 
+use plan8_core::profile::{HostScratch, NwmPlanner};
 use std::time::Instant;
 
-use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, CemPlanner};
+use plan8_core::CemConfig;
 use plan8_onnx::LoadOptions;
 
 fn main() {
@@ -39,11 +39,11 @@ fn main() {
     let mut wm = common::load_or_exit(path, options);
     let fsq = wm.info().fsq;
     let (history, goal) = common::random_inputs(&fsq);
-    let mut planner = CemPlanner::<80, 8>::new(cem, fsq).unwrap_or_else(|e| {
+    let mut planner = NwmPlanner::new(cem, fsq).unwrap_or_else(|e| {
         eprintln!("{candidates} candidates: {e:?}");
         std::process::exit(2);
     });
-    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let mut scratch = HostScratch::<8>::boxed();
     let t = Instant::now();
     let plan = planner
         .plan(&mut wm, &history, &goal, &mut scratch, seed)

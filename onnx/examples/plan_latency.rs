@@ -11,10 +11,10 @@
 
 mod common;
 
+use plan8_core::profile::{HostScratch, NwmPlanner};
 use std::time::Instant;
 
-use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, CemPlanner};
+use plan8_core::CemConfig;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -44,8 +44,8 @@ fn main() {
     );
     let fsq = wm.info().fsq;
     let (history, goal) = common::random_inputs(&fsq);
-    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
-    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let mut planner = NwmPlanner::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut scratch = HostScratch::<8>::boxed();
     let mut times = Vec::new();
     for k in 0..plans {
         let t = Instant::now();

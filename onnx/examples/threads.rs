@@ -12,10 +12,10 @@
 
 mod common;
 
+use plan8_core::profile::{HostScratch, NwmPlanner};
 use std::time::Instant;
 
-use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, CemPlanner};
+use plan8_core::CemConfig;
 use plan8_onnx::LoadOptions;
 use tract_linalg::multithread::{Executor, set_default_executor};
 
@@ -41,8 +41,8 @@ fn main() {
     let mut many = load(n);
     let fsq = one.info().fsq;
     let (history, goal) = common::random_inputs(&fsq);
-    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), fsq).unwrap();
-    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let mut planner = NwmPlanner::new(CemConfig::nwm(8), fsq).unwrap();
+    let mut scratch = HostScratch::<8>::boxed();
     let pool = Executor::multithread(n);
     let names = [
         "1 lane".to_string(),

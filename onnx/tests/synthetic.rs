@@ -3,10 +3,10 @@
 //! tract-backed encoder and world model plug into the core planner.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+use plan8_core::profile::{HostScratch, NwmPlanner};
 use std::path::PathBuf;
 
-use plan8_core::maskgit::RolloutScratch;
-use plan8_core::{CemConfig, CemPlanner, HistoryWindow, TokenFrame, WorldModel};
+use plan8_core::{CemConfig, HistoryWindow, TokenFrame, WorldModel};
 use plan8_onnx::synthetic::{encoder_proto, set_meta, to_bytes, vi, world_model_proto, write_temp};
 use plan8_onnx::{Encoder, ModelError, OnnxWorldModel, load_pair};
 use tract_onnx::pb::{ModelProto, tensor_proto::DataType};
@@ -39,8 +39,8 @@ fn contract_conforming_models_load_encode_and_plan() {
         history.push(tokens[..8].try_into().unwrap());
     }
     let goal = TokenFrame::new(dark_tokens.try_into().unwrap());
-    let mut planner = CemPlanner::<80, 8>::new(CemConfig::nwm(8), world_model.info().fsq).unwrap();
-    let mut scratch = RolloutScratch::<8, 4, 240, 39>::boxed();
+    let mut planner = NwmPlanner::new(CemConfig::nwm(8), world_model.info().fsq).unwrap();
+    let mut scratch = HostScratch::<8>::boxed();
     let plan = planner
         .plan(&mut world_model, &history, &goal, &mut scratch, 1)
         .unwrap();

@@ -13,7 +13,7 @@ use std::collections::HashSet;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use plan8_core::camera::{CameraConfig, CameraError, CameraEvent, CameraSession};
+use plan8_core::camera::{CameraConfig, CameraEvent, CameraSession};
 use plan8_core::wire::{
     self, ActionReply, FrameDecoder, MAX_FRAME_LEN, Message, PlanStatus, Tokens,
 };
@@ -21,12 +21,13 @@ use plan8_core::{Action, Fsq, TokenFrame};
 use plan8_firmware_host::link::{Incoming, Link};
 use plan8_firmware_host::node::plan_seed;
 
-use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
+use crate::eval::episode::EpisodeSpec;
+use crate::eval::stats::{closed_loop_success, position_error_m, yaw_error_rad};
 use crate::link::LinkSim;
-use crate::metrics::{closed_loop_success, position_error_m, yaw_error_rad};
 use crate::render::Renderer;
-use crate::robot::{Pose, Robot};
+use crate::robot::Robot;
+use crate::world::Pose;
 use crate::world::World;
 
 /// Turns one RGB frame into tokens.
@@ -54,8 +55,7 @@ impl FrameTokenizer for plan8_onnx::Encoder {
     fn tokenize(&mut self, rgb: &[u8], out: &mut Vec<u16>) -> Result<()> {
         out.clear();
         out.resize(self.info().tokens, 0);
-        self.encode(rgb, 1, out)
-            .map_err(|e| SimError::Model(e.to_string()))
+        self.encode(rgb, 1, out).map_err(SimError::from)
     }
 }
 
@@ -96,7 +96,7 @@ pub struct CameraStats {
 /// The byte stream between a camera and its planner, and the clock the camera's timers run on.
 ///
 /// [`OsTransport`] is a real link (pipe, pty, serial port) on the wall clock; an evaluation in
-/// lockstep (`crate::lockstep`) drives the planner node in the caller's thread on a simulated
+/// lockstep (`crate::eval::lockstep`) drives the planner node in the caller's thread on a simulated
 /// clock that only moves while the camera waits, so results do not depend on the machine's load.
 pub trait CameraTransport {
     /// Writes `bytes` to the planner.
@@ -128,11 +128,11 @@ impl CameraTransport for OsTransport {
         self.link
             .writer
             .write_all(bytes)
-            .map_err(|e| SimError::Link(format!("write to the planner failed: {e}")))?;
+            .map_err(|e| SimError::link_io("write to the planner", e))?;
         self.link
             .writer
             .flush()
-            .map_err(|e| SimError::Link(format!("flush to the planner failed: {e}")))
+            .map_err(|e| SimError::link_io("flush to the planner", e))
     }
 
     fn read(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>> {
@@ -228,7 +228,7 @@ impl CameraLink {
     pub fn send(&mut self, msg: &Message) -> Result<()> {
         let mut buf = [0u8; MAX_FRAME_LEN];
         let frame = wire::encode(msg, &mut buf)
-            .map_err(|e| SimError::Link(e.to_string()))?
+            .map_err(SimError::from)?
             .to_vec();
         self.stats.frames_sent += 1;
         if let Message::Observation(_) = msg {
@@ -461,14 +461,14 @@ impl<T: FrameTokenizer> Camera<T> {
             })?;
             let now = self.link.now_ms();
             if now >= at {
-                self.session.handle_timeout(now).map_err(session_error)?;
+                self.session.handle_timeout(now).map_err(SimError::from)?;
                 continue;
             }
             match self.link.recv(Duration::from_millis(at - now))? {
                 Some(m) => self.session.handle_message(m, self.link.now_ms()),
                 None => self.session.handle_timeout(self.link.now_ms()),
             }
-            .map_err(session_error)?;
+            .map_err(SimError::from)?;
         }
     }
 
@@ -499,7 +499,7 @@ impl<T: FrameTokenizer> Camera<T> {
     pub fn handshake(&mut self) -> Result<()> {
         self.session
             .greet(self.link.now_ms())
-            .map_err(session_error)?;
+            .map_err(SimError::from)?;
         self.greeted()
     }
 
@@ -540,7 +540,7 @@ impl<T: FrameTokenizer> Camera<T> {
         let elapsed = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         self.session
             .observe(tokens, ts, self.link.now_ms())
-            .map_err(session_error)?;
+            .map_err(SimError::from)?;
         loop {
             match self.next_event()? {
                 CameraEvent::Reply(a) => return Ok((Some(a), elapsed(sent_at))),
@@ -568,7 +568,7 @@ impl<T: FrameTokenizer> Camera<T> {
         let goal_tokens = self.tokens_of(spec.goal)?;
         self.session
             .set_goal(self.goal_id, goal_tokens)
-            .map_err(session_error)?;
+            .map_err(SimError::from)?;
         self.transmit()?;
         let robot = Robot::new(&self.world, spec.start)?;
         // The robot has stood still for the history window: observations without steps.
@@ -662,11 +662,6 @@ impl<T: FrameTokenizer> Camera<T> {
             stops,
         })
     }
-}
-
-/// A refusal of the camera session as the simulator's error.
-fn session_error(e: CameraError) -> SimError {
-    SimError::Link(format!("camera session: {e}"))
 }
 
 /// What one control tick decided: actions to execute (`None`: stop), the decision's latency in

@@ -9,9 +9,38 @@ pub enum SimError {
     /// The link to the other node failed or the peer refused us.
     #[error("{0}")]
     Link(String),
-    /// A model (tokenizer or world model) failed or does not fit.
+    /// A model (tokenizer or world model) does not fit what the caller needs.
     #[error("model: {0}")]
     Model(String),
+    /// Loading or running an ONNX model failed.
+    #[error("model: {0}")]
+    Onnx(#[from] plan8_onnx::ModelError),
+    /// The planner failed (its world model, a shape, a configuration).
+    #[error("planning: {0}")]
+    Plan(#[from] plan8_core::PlanError<plan8_onnx::ModelError>),
+    /// A token frame or goal that does not fit the tokenizer's FSQ code.
+    #[error("tokens: {0}")]
+    Fsq(#[from] plan8_core::FsqError),
+    /// A CEM configuration outside what the planner supports.
+    #[error("search: {0}")]
+    Cem(#[from] plan8_core::cem::CemConfigError),
+    /// The camera's protocol state machine refused a message or gave up on the planner.
+    #[error("camera session: {0}")]
+    Camera(#[from] plan8_core::camera::CameraError),
+    /// A message that cannot be framed for the wire.
+    #[error("wire: {0}")]
+    Wire(#[from] plan8_core::wire::WireError),
+    /// The planner node cannot be built from its models and configuration.
+    #[error("planner node: {0}")]
+    NodeSetup(#[from] plan8_firmware_host::NodeSetupError),
+    /// An operating-system link (pipe, pty, process) failed.
+    #[error("{what}: {source}")]
+    LinkIo {
+        /// What was being done.
+        what: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
     /// A `--link-faults` or link specification that cannot be parsed.
     #[error("invalid link spec `{spec}`: {reason}")]
     InvalidLinkSpec {
@@ -150,6 +179,14 @@ pub enum SimError {
 }
 
 impl SimError {
+    /// Wraps an I/O error of a link with what was being done.
+    pub fn link_io(what: impl Into<String>, source: std::io::Error) -> Self {
+        Self::LinkIo {
+            what: what.into(),
+            source,
+        }
+    }
+
     /// Wraps an I/O error with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Self::Io {

@@ -5,9 +5,10 @@
 
 use plan8_core::{Action, ActionBounds};
 
-use crate::rng::SplitMix64;
-use crate::robot::{Pose, ROBOT_RADIUS_M};
+use crate::robot::ROBOT_RADIUS_M;
+use crate::world::Pose;
 use crate::world::World;
+use plan8_core::rng::SplitMix64;
 
 /// What the explorer is currently doing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -18,7 +18,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use crate::error::{Result, SimError};
-use crate::rng::SplitMix64;
+use plan8_core::rng::SplitMix64;
 
 /// Fault rates of a link (all in `[0, 1]`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

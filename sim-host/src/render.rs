@@ -19,7 +19,8 @@
 
 use crate::error::{Result, SimError};
 use crate::frame::Frame;
-use crate::robot::{CAMERA_HEIGHT_M, Pose};
+use crate::robot::CAMERA_HEIGHT_M;
+use crate::world::Pose;
 use crate::world::{Appearance, Rgb, Shape, WALL_HEIGHT_M, WORLD_SIZE_M, World, to_u8};
 
 /// Distance in metres over which things fade to `1 - 1/e` of the way to the horizon colour.
@@ -59,6 +60,19 @@ impl CameraConfig {
             width,
             height,
             ..Self::default()
+        }
+    }
+
+    /// The default camera at the resolution an encoder takes: `image` is its (height, width)
+    /// in pixels, `None` (an encoder that does not say) meaning 64 × 64.
+    pub fn for_encoder_image(image: Option<(usize, usize)>) -> Result<Self> {
+        let (h, w) = image.unwrap_or((64, 64));
+        match (u32::try_from(w), u32::try_from(h)) {
+            (Ok(width), Ok(height)) => Ok(Self::with_resolution(width, height)),
+            _ => Err(SimError::InvalidResolution {
+                width: u32::MAX,
+                height: u32::MAX,
+            }),
         }
     }
 

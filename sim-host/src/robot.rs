@@ -12,10 +12,9 @@
 //! the robot cannot tunnel through an obstacle and never ends a step in collision.
 
 use plan8_core::{Action, ActionBounds};
-use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
-use crate::world::World;
+use crate::world::{Pose, World, wrap_angle_rad};
 
 /// Duration of one control step in seconds.
 pub const STEP_DT_S: f32 = 0.25;
@@ -28,92 +27,6 @@ pub const MAX_SUBSTEP_M: f32 = 0.02;
 /// Bisection rounds used to find the contact point after a blocked sub-step
 /// (`MAX_SUBSTEP_M / 2^5` ≈ 0.6 mm).
 const CONTACT_BISECTIONS: u32 = 5;
-
-/// A planar pose in the world frame: position in metres, heading counter-clockwise from east.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Pose {
-    /// East coordinate in metres.
-    pub x_m: f32,
-    /// North coordinate in metres.
-    pub y_m: f32,
-    /// Heading in radians, counter-clockwise from east; kept in `(-π, π]` by the robot.
-    pub yaw_rad: f32,
-}
-
-impl Pose {
-    /// A pose from its components.
-    pub const fn new(x_m: f32, y_m: f32, yaw_rad: f32) -> Self {
-        Self { x_m, y_m, yaw_rad }
-    }
-
-    /// True when every component is finite.
-    pub fn is_finite(&self) -> bool {
-        self.x_m.is_finite() && self.y_m.is_finite() && self.yaw_rad.is_finite()
-    }
-
-    /// `Ok(self)` when finite, else [`SimError::NonFinitePose`].
-    pub fn check_finite(self) -> Result<Self> {
-        if self.is_finite() {
-            Ok(self)
-        } else {
-            Err(SimError::NonFinitePose {
-                x_m: self.x_m,
-                y_m: self.y_m,
-                yaw_rad: self.yaw_rad,
-            })
-        }
-    }
-
-    /// `[x_m, y_m, yaw_rad]`.
-    pub fn to_array(self) -> [f32; 3] {
-        [self.x_m, self.y_m, self.yaw_rad]
-    }
-
-    /// The pose reached by applying `action` without obstacles: translation in this pose's
-    /// frame, then rotation, heading wrapped to `(-π, π]`.
-    pub fn moved_by(self, action: Action) -> Pose {
-        let (s, c) = (libm::sinf(self.yaw_rad), libm::cosf(self.yaw_rad));
-        Pose {
-            x_m: self.x_m + c * action.dx_m - s * action.dy_m,
-            y_m: self.y_m + s * action.dx_m + c * action.dy_m,
-            yaw_rad: wrap_angle_rad(self.yaw_rad + action.dyaw_rad),
-        }
-    }
-
-    /// This pose expressed in the frame of `origin` (x forward, y left of `origin`).
-    pub fn relative_to(self, origin: Pose) -> Pose {
-        let (s, c) = (libm::sinf(origin.yaw_rad), libm::cosf(origin.yaw_rad));
-        let (dx, dy) = (self.x_m - origin.x_m, self.y_m - origin.y_m);
-        Pose {
-            x_m: c * dx + s * dy,
-            y_m: -s * dx + c * dy,
-            yaw_rad: wrap_angle_rad(self.yaw_rad - origin.yaw_rad),
-        }
-    }
-
-    /// Inverse of [`Pose::relative_to`]: a pose given in the frame of `origin`, in the world.
-    pub fn in_world_from(self, origin: Pose) -> Pose {
-        let (s, c) = (libm::sinf(origin.yaw_rad), libm::cosf(origin.yaw_rad));
-        Pose {
-            x_m: origin.x_m + c * self.x_m - s * self.y_m,
-            y_m: origin.y_m + s * self.x_m + c * self.y_m,
-            yaw_rad: wrap_angle_rad(origin.yaw_rad + self.yaw_rad),
-        }
-    }
-}
-
-/// Wraps an angle to `(-π, π]`. Non-finite input is returned unchanged.
-pub fn wrap_angle_rad(a: f32) -> f32 {
-    use std::f32::consts::PI;
-    if !a.is_finite() {
-        return a;
-    }
-    let mut w = libm::remainderf(a, 2.0 * PI);
-    if w <= -PI {
-        w += 2.0 * PI;
-    }
-    w
-}
 
 /// What happened during one [`Robot::step`].
 #[derive(Clone, Copy, Debug, PartialEq)]

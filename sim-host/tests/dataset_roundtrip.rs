@@ -8,7 +8,7 @@ use plan8_sim_host::dataset::{
     DatasetConfig, FORMAT_NAME, FORMAT_VERSION, read_manifest, read_trajectory, record_trajectory,
     write_dataset,
 };
-use plan8_sim_host::eval_split::{EvalSplit, EvalSplitConfig, split_from_dataset};
+use plan8_sim_host::eval::split::{EvalSplit, EvalSplitConfig, split_from_dataset};
 use plan8_sim_host::{CameraConfig, Renderer, World};
 
 fn scratch_dir(name: &str) -> PathBuf {

@@ -3,7 +3,7 @@
 //! to run this test).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use plan8_sim_host::metrics::{Position, ate_m, rpe_m};
+use plan8_sim_host::eval::stats::{Position, ate_m, rpe_m};
 use serde::Deserialize;
 
 #[derive(Deserialize)]

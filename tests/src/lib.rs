@@ -7,8 +7,8 @@
 //!
 //! - [`ManualClock`]: a clock the test moves by hand;
 //! - [`profiles`]: the node capacity profiles the tests use, named once;
-//! - [`Hooked`]: a world model that runs a closure on every prediction (to move a clock or
-//!   sleep);
+//! - [`Hooked`] ([`hooked`]): a world model that runs a closure on every prediction (to move a
+//!   clock or sleep);
 //! - [`camera`]: the camera's messages and the frame codec, as a test writes them.
 #![deny(missing_docs)]
 // A test-support library: a helper that fails is a failed test, so it may unwrap and panic.
@@ -17,8 +17,7 @@
 use std::cell::Cell;
 use std::rc::Rc;
 
-use plan8_core::action::Action;
-use plan8_core::{HeadKind, WorldModel};
+use plan8_core::{Observed, Observer};
 use plan8_firmware_host::Clock;
 
 pub mod camera;
@@ -35,45 +34,26 @@ impl Clock for ManualClock {
     }
 }
 
-/// A world model that calls `hook` before each of `inner`'s predictions and counts them:
-/// the real-time tests move a [`ManualClock`] in it, the serve tests sleep.
-pub struct Hooked<M, F> {
-    /// The model that predicts.
-    pub inner: M,
+/// An [`Observer`] that calls `f` before each prediction and counts the predictions.
+pub struct Hook<F> {
     /// Runs before every `predict`.
-    pub hook: F,
+    pub f: F,
     /// Predictions so far.
     pub calls: u64,
 }
 
-impl<M, F: FnMut()> Hooked<M, F> {
-    /// `inner` with `hook` before each prediction.
-    pub fn new(inner: M, hook: F) -> Self {
-        Self {
-            inner,
-            hook,
-            calls: 0,
-        }
+impl<F: FnMut()> Observer for Hook<F> {
+    fn before_predict(&mut self, _rows: usize) {
+        self.calls += 1;
+        (self.f)();
     }
 }
 
-impl<M: WorldModel, F: FnMut()> WorldModel for Hooked<M, F> {
-    type Error = M::Error;
-    fn tokens(&self) -> usize {
-        self.inner.tokens()
-    }
-    fn history_len(&self) -> usize {
-        self.inner.history_len()
-    }
-    fn head(&self) -> HeadKind {
-        self.inner.head()
-    }
-    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), M::Error> {
-        self.inner.set_context(history, actions)
-    }
-    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), M::Error> {
-        self.calls += 1;
-        (self.hook)();
-        self.inner.predict(targets, logits)
-    }
+/// A world model that calls a closure before each of its predictions and counts them: the
+/// real-time tests move a [`ManualClock`] in it, the serve tests sleep.
+pub type Hooked<M, F> = Observed<M, Hook<F>>;
+
+/// `inner` with `f` before each prediction.
+pub fn hooked<M, F: FnMut()>(inner: M, f: F) -> Hooked<M, F> {
+    Observed::new(inner, Hook { f, calls: 0 })
 }

@@ -3,6 +3,8 @@
 //! the link and real ptys — not the quality of the plans.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+use plan8_core::profile::NWM_POPULATION;
+use plan8_firmware_host::HostNode;
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -15,10 +17,10 @@ use plan8_firmware_host::{NodeConfig, PlannerNode};
 use plan8_onnx::synthetic::{encoder_proto, to_bytes, world_model_proto};
 use plan8_onnx::{Encoder, OnnxWorldModel};
 use plan8_sim_host::camera::{Camera, CameraLink, LoopOptions};
-use plan8_sim_host::episode::EpisodeSpec;
+use plan8_sim_host::eval::episode::EpisodeSpec;
+use plan8_sim_host::eval::oracle::{CostKind, Dynamics};
 use plan8_sim_host::eval::{EvalConfig, run_eval};
 use plan8_sim_host::link::{LinkConfig, LinkFaults};
-use plan8_sim_host::oracle::{CostKind, Dynamics};
 use plan8_sim_host::{CameraConfig, Renderer, World};
 
 fn models(tag: &str) -> (PathBuf, PathBuf) {
@@ -225,7 +227,7 @@ fn camera_and_planner_talk_over_a_real_pty_pair() {
     let wm = OnnxWorldModel::load(&wm_path).unwrap();
     let info = wm.info().clone();
     let planner = std::thread::spawn(move || {
-        let mut node: PlannerNode<_, _, _, 8, 4, 240, 39, 80, 8> = PlannerNode::new(
+        let mut node: HostNode<_, _, 8, NWM_POPULATION> = PlannerNode::new(
             NodeConfig::new(info.fsq, info.tokenizer_id),
             CemConfig::nwm(8),
             wm,

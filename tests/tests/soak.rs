@@ -12,15 +12,15 @@ use std::rc::Rc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use plan8_core::analytic::AnalyticWorldModel;
-use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{
     self, FrameDecoder, Goal, Heartbeat, MAX_FRAME_LEN, Message, Observation, PlanStatus, Tokens,
 };
-use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame};
+use plan8_core::{CemConfig, Fsq, TokenFrame};
 use plan8_firmware_host::{LinkState, NodeConfig};
 use plan8_sim_host::link::{LinkConfig, LinkSim};
+use plan8_tests::ManualClock;
 use plan8_tests::camera::camera_hello;
-use plan8_tests::{ManualClock, profiles::TestNode};
+use plan8_tests::profiles::{TestNode, test_node};
 
 /// Counts the bytes alive on the heap and their peak.
 struct Counting;
@@ -73,14 +73,7 @@ fn ten_thousand_frames_over_a_faulty_link_keep_the_planner_heap_flat() {
         population: 16,
         ..CemConfig::closed_loop(8)
     };
-    let mut node = Node::new(
-        cfg,
-        cem,
-        AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
-        RolloutScratch::boxed(),
-        ManualClock(time.clone()),
-    )
-    .unwrap();
+    let mut node: Node = test_node(cfg, cem, &time);
     let faults = "drop=0.0005,flip=0.0005,dup=0.02,truncate=0.01,garbage=0.01"
         .parse()
         .unwrap();

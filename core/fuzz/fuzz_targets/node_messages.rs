@@ -14,12 +14,12 @@ use std::rc::Rc;
 
 use libfuzzer_sys::fuzz_target;
 use plan8_core::analytic::AnalyticWorldModel;
-use plan8_core::maskgit::RolloutScratch;
 use plan8_core::wire::{FRAME_CRC, FrameDecoder, Goal, MAX_FRAME_LEN, Message, Tokens, encode};
-use plan8_core::{CemConfig, Fsq, HeadKind, TokenFrame};
+use plan8_core::{CemConfig, Fsq, TokenFrame};
 use plan8_firmware_host::NodeConfig;
 use plan8_tests::camera::camera_hello;
-use plan8_tests::{ManualClock, profiles::TinyNode};
+use plan8_tests::ManualClock;
+use plan8_tests::profiles::{TinyNode, tiny_node};
 
 const TOKENIZER: u64 = 0x0123_4567_89ab_cdef;
 
@@ -35,14 +35,7 @@ fuzz_target!(|data: &[u8]| {
         horizon: 2,
         ..CemConfig::closed_loop(8)
     };
-    let mut node = Node::new(
-        NodeConfig::new(fsq, TOKENIZER),
-        cem,
-        AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
-        RolloutScratch::boxed(),
-        ManualClock(time.clone()),
-    )
-    .expect("a valid node");
+    let mut node: Node = tiny_node(NodeConfig::new(fsq, TOKENIZER), cem, &time);
     let mut out = Vec::new();
     node.start(&mut out).expect("writes to a Vec");
     if data.first().is_some_and(|b| b & 1 == 1) {

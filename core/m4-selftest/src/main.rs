@@ -72,7 +72,7 @@ fn main() -> ! {
         Ok(plan) => {
             hprintln!(
                 "plan8-selftest fingerprint {:016x} cost {:08x}",
-                plan.fingerprint(),
+                selftest::fingerprint(&plan),
                 plan.cost.to_bits()
             );
             hprintln!(
@@ -81,7 +81,7 @@ fn main() -> ! {
                 plan8_core::CemPlanner::<80, 8>::footprint_bytes(),
                 stack_high_water(lo, hi)
             );
-            let ok = plan.fingerprint() == selftest::EXPECTED_FINGERPRINT;
+            let ok = selftest::fingerprint(&plan) == selftest::EXPECTED_FINGERPRINT;
             debug::exit(if ok {
                 debug::EXIT_SUCCESS
             } else {

@@ -12,6 +12,10 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use plan8_core::maskgit::RolloutScratch;
+use plan8_core::profile::{
+    FACTORIZED_WIDTH, HISTORY, HORIZON, HOST_BATCH, JOINT_BATCH_8, JOINT_BATCH_16, JOINT_WIDTH,
+    NWM_POPULATION,
+};
 use plan8_core::{CemConfig, HeadKind, Parametrisation, WorldModel};
 use plan8_firmware_host::link::{Link, LinkSpec};
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
@@ -132,11 +136,11 @@ fn main() {
     cfg.link_timeout_ms = args.link_timeout_ms;
     cfg.reply_steps = args.reply_steps;
     match (info.tokens, wm.head()) {
-        (8, HeadKind::Factorized) => run::<8, 240, 39>(&args, cfg, wm),
-        (16, HeadKind::Factorized) => run::<16, 240, 39>(&args, cfg, wm),
+        (8, HeadKind::Factorized) => run::<8, HOST_BATCH, FACTORIZED_WIDTH>(&args, cfg, wm),
+        (16, HeadKind::Factorized) => run::<16, HOST_BATCH, FACTORIZED_WIDTH>(&args, cfg, wm),
         // The joint head has 64,000 logits per token: small batches bound the memory.
-        (8, HeadKind::Joint) => run::<8, 8, 64_000>(&args, cfg, wm),
-        (16, HeadKind::Joint) => run::<16, 4, 64_000>(&args, cfg, wm),
+        (8, HeadKind::Joint) => run::<8, JOINT_BATCH_8, JOINT_WIDTH>(&args, cfg, wm),
+        (16, HeadKind::Joint) => run::<16, JOINT_BATCH_16, JOINT_WIDTH>(&args, cfg, wm),
         (n, _) => fail(format!(
             "{}: {n} tokens per frame; this planner is built for 8 or 16",
             info.path.display()
@@ -149,7 +153,7 @@ fn run<const N: usize, const B: usize, const W: usize>(
     cfg: NodeConfig,
     wm: OnnxWorldModel,
 ) {
-    if W == 39 && cfg.fsq.factorized_width() != 39 {
+    if W == FACTORIZED_WIDTH && cfg.fsq.factorized_width() != FACTORIZED_WIDTH {
         fail(format!(
             "{}: FSQ levels {:?} are not the default; this planner is built for 8,8,8,5,5,5",
             wm.info().path.display(),
@@ -158,9 +162,9 @@ fn run<const N: usize, const B: usize, const W: usize>(
     }
     let mut cem = CemConfig::closed_loop(N);
     cem.parametrisation = args.parametrisation;
-    let scratch = RolloutScratch::<N, 4, B, W>::boxed();
+    let scratch = RolloutScratch::<N, HISTORY, B, W>::boxed();
     let clock = StdClock::new();
-    let mut node: PlannerNode<_, _, _, N, 4, B, W, 80, 8> =
+    let mut node: PlannerNode<_, _, _, N, HISTORY, B, W, NWM_POPULATION, HORIZON> =
         PlannerNode::new(cfg, cem, wm, scratch, clock).unwrap_or_else(|e| fail(e));
     let deadline =
         (args.run_seconds > 0).then(|| Instant::now() + Duration::from_secs(args.run_seconds));

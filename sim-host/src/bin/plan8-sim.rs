@@ -89,7 +89,7 @@ struct ModelArgs {
     /// Model precision (selects the shipped models).
     #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
     precision: String,
-    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx);
+    /// Folder of the models (`encoder_{N}tok[_int8].onnx`, `world_model_{N}tok[_int8].onnx`);
     /// default: $PLAN8_MODELS, else onnx/models under the working directory, else the
     /// checkout plan8-sim was built from.
     #[arg(long)]
@@ -200,12 +200,12 @@ struct EvalArgs {
     /// What predicts each candidate's outcome: model (the world model, over the link: the
     /// deployed planner) or oracle (each candidate executed in the true world).
     #[arg(long, default_value = "model")]
-    dynamics: plan8_sim_host::oracle::Dynamics,
+    dynamics: plan8_sim_host::eval::oracle::Dynamics,
     /// How each candidate's final state is scored against the goal: tokens (latent cost of
     /// the encoded final frame), pixels (mean absolute RGB difference; oracle only) or pose
     /// (distance to the goal pose; oracle only).
     #[arg(long, default_value = "tokens")]
-    cost: plan8_sim_host::oracle::CostKind,
+    cost: plan8_sim_host::eval::oracle::CostKind,
     /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
     /// oracle/pixels and oracle/pose on the same episodes and seeds; prints a Markdown table
     /// (and with --json one JSON object per row).
@@ -296,7 +296,7 @@ struct NwmEvalArgs {
     /// Latent costs, comma-separated: l1 (the paper's), l2 (the reference code's).
     #[arg(long, default_value = "l1,l2", value_delimiter = ',', value_parser = ["l1", "l2"])]
     costs: Vec<String>,
-    /// Folder of the models (encoder_{N}tok[_int8].onnx, world_model_{N}tok[_int8].onnx);
+    /// Folder of the models (`encoder_{N}tok[_int8].onnx`, `world_model_{N}tok[_int8].onnx`);
     /// default: $PLAN8_MODELS, else onnx/models under the working directory, else the
     /// checkout plan8-sim was built from.
     #[arg(long)]
@@ -706,7 +706,7 @@ fn model_paths(dir: &Option<PathBuf>, tokens: u16, precision: &str) -> Result<(P
 }
 
 fn cmd_bench(a: &BenchArgs) -> Result<()> {
-    use plan8_sim_host::bench::{BenchConfig, run_bench};
+    use plan8_sim_host::eval::bench::{BenchConfig, run_bench};
     if a.world_seed >= plan8_sim_host::HELD_OUT_SEED_START {
         return Err(SimError::InvalidConfig(
             "world seeds from 1000000 up are reserved for the final held-out evaluation".into(),
@@ -752,56 +752,18 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
     );
     let r = run_bench(&cfg, |i, n| eprint!("\r  plan {i}/{n}"))?;
     eprintln!();
-    println!("machine: {}", r.machine);
-    println!(
-        "plan latency ({}): median {:.1} ms, p95 {:.1} ms over {} plans ({} world-model calls of {} rows each)",
-        r.search,
-        r.plan_latency_ms.median,
-        r.plan_latency_ms.p95,
-        r.plans,
-        r.model_calls_per_plan,
-        r.rows_per_call
-    );
-    println!(
-        "  world model {:.1} ms ({:.1} set_context + {:.1} predict; {:.2} ms per call)",
-        r.rollout_model_ms.median,
-        r.model_context_ms.median,
-        r.model_predict_ms.median,
-        r.model_call_ms.median
-    );
-    println!(
-        "  the rest {:.1} ms: MaskGIT sampling {:.1}, latent cost {:.2}, CEM sampling + refit {:.2} (medians)",
-        r.sampling_and_cem_ms.median,
-        r.maskgit_sampling_ms.median,
-        r.cost_per_plan_ms.median,
-        r.cem_sampling_and_refit_ms.median
-    );
-    println!(
-        "  encoder {:.2} ms per frame; latent cost of 240 frames {:.3} ms",
-        r.encode_ms.median, r.cost_batch_ms.median
-    );
-    println!(
-        "  {:.2} GFLOP per plan -> {:.1} GFLOP/s in the world model, {:.0} % of the {:.1} GFLOP/s matmul peak on {} thread(s)",
-        r.gflop_per_plan,
-        r.achieved_gflop_per_s,
-        100.0 * r.fraction_of_peak,
-        r.matmul_peak_gflop_per_s,
-        r.lanes
-    );
+    println!("{r}");
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string(&r).map_err(|e| SimError::InvalidConfig(e.to_string()))?
-        );
+        println!("{}", plan8_sim_host::eval::report::json_line(&r)?);
     }
     Ok(())
 }
 
 fn cmd_nwm_eval(a: &NwmEvalArgs) -> Result<()> {
     use plan8_core::LatentCost;
+    use plan8_sim_host::eval::nwm::{ModelPair, NwmEvalConfig, run_nwm_eval};
     use plan8_sim_host::eval::parse_seed_range;
-    use plan8_sim_host::eval_split::EvalSplitConfig;
-    use plan8_sim_host::nwm_eval::{ModelPair, NwmEvalConfig, run_nwm_eval};
+    use plan8_sim_host::eval::split::EvalSplitConfig;
     let world_seeds = parse_seed_range(&a.world_seeds)?;
     if let Some(t) = a.tokens.iter().find(|t| **t != 8 && **t != 16) {
         return Err(SimError::InvalidConfig(format!(
@@ -870,56 +832,18 @@ fn cmd_nwm_eval(a: &NwmEvalArgs) -> Result<()> {
         eprint!("\r  {stage}: sample {i}/{n}");
     })?;
     eprintln!();
-    println!(
-        "machine: {}\nworlds {}: {} trajectories, {} samples, history {}, horizon {} steps, {} candidates",
-        r.machine,
-        r.world_seeds,
-        r.trajectories,
-        r.samples,
-        r.history_frames,
-        r.horizon_steps,
-        r.parametrisation
-    );
-    println!(
-        "{:<16} {:>6} {:>9} {:>4} {:>8} {:>8} {:>12}",
-        "planner", "tokens", "precision", "cost", "ATE m", "RPE m", "latency ms"
-    );
-    for row in &r.rows {
-        let dash = || "-".to_string();
-        println!(
-            "{:<16} {:>6} {:>9} {:>4} {:>8.3} {:>8.3} {:>12}",
-            row.planner,
-            row.tokens.map_or_else(dash, |t| t.to_string()),
-            row.precision.clone().unwrap_or_else(dash),
-            row.cost.clone().unwrap_or_else(dash),
-            row.ate_m,
-            row.rpe_m,
-            row.plan_latency_ms
-                .map_or_else(dash, |p| format!("{:.0} (p95 {:.0})", p.median, p.p95))
-        );
-    }
-    for c in &r.comparisons {
-        println!(
-            "  {}: {:.3} (target {}): {}",
-            c.what,
-            c.ratio,
-            c.target,
-            if c.met { "met" } else { "MISSED" }
-        );
-    }
+    println!("{r}");
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string(&r).map_err(|e| SimError::InvalidConfig(e.to_string()))?
-        );
+        println!("{}", plan8_sim_host::eval::report::json_line(&r)?);
     }
     Ok(())
 }
 
 fn cmd_eval(a: &EvalArgs) -> Result<()> {
+    use plan8_sim_host::eval::oracle::{CostKind, Dynamics};
+    use plan8_sim_host::eval::report::{DECOMPOSITION, decomposition_table, json_line};
     use plan8_sim_host::eval::{EvalConfig, parse_seed_range, run_eval};
     use plan8_sim_host::link::{LinkConfig, LinkFaults};
-    use plan8_sim_host::oracle::{CostKind, Dynamics};
     let world_seeds = parse_seed_range(&a.world_seeds)?;
     if *world_seeds.end() >= plan8_sim_host::HELD_OUT_SEED_START {
         eprintln!(
@@ -956,12 +880,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         realtime: a.realtime,
     };
     let runs: Vec<(Dynamics, CostKind)> = if a.decompose {
-        vec![
-            (Dynamics::Model, CostKind::Tokens),
-            (Dynamics::Oracle, CostKind::Tokens),
-            (Dynamics::Oracle, CostKind::Pixels),
-            (Dynamics::Oracle, CostKind::Pose),
-        ]
+        DECOMPOSITION.to_vec()
     } else {
         vec![(a.dynamics, a.cost)]
     };
@@ -1006,248 +925,36 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
                 o.stops
             );
         })?;
-        println!(
-            "{} dynamics, {} cost: success {}/{} ({:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
-            summary.dynamics,
-            summary.cost,
-            summary.successes,
-            summary.episodes,
-            summary.success_rate * 100.0,
-            summary.mean_final_position_error_m,
-            summary.mean_final_yaw_error_rad,
-            summary.plan_latency_ms.median,
-            summary.plan_latency_ms.p95,
-            summary.reply_latency_ms.median
-        );
-        if dynamics == Dynamics::Model {
-            println!(
-                "link: {} frames sent, {} rejected, {} corrupt accepted, {:.1} bytes per observation (max {})",
-                summary.frames_sent,
-                summary.frames_rejected,
-                summary.corrupt_frames_accepted,
-                summary.bytes_per_observation,
-                summary.max_observation_frame_bytes
-            );
-        }
+        println!("{summary}");
         summaries.push(summary);
     }
     if a.decompose {
         println!();
-        println!("| dynamics | cost | success | final error | plan median |");
-        println!("|---|---|---|---|---|");
-        for s in &summaries {
-            println!(
-                "| {} | {} | {} / {} ({:.0} %) | {:.2} m, {:.2} rad | {:.0} ms |",
-                s.dynamics,
-                s.cost,
-                s.successes,
-                s.episodes,
-                s.success_rate * 100.0,
-                s.mean_final_position_error_m,
-                s.mean_final_yaw_error_rad,
-                s.plan_latency_ms.median
-            );
-        }
+        print!("{}", decomposition_table(&summaries));
     }
     if a.json {
         for s in &summaries {
-            let j = serde_json::to_string(s).map_err(|e| SimError::InvalidConfig(e.to_string()))?;
-            println!("{j}");
+            println!("{}", json_line(s)?);
         }
     }
     Ok(())
 }
 
-/// Peak resident memory of process `pid` in kB (`VmHWM` of /proc), if readable.
-fn peak_rss_kb(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    line.split_whitespace().nth(1)?.parse().ok()
-}
-
 fn cmd_demo(a: &DemoArgs) -> Result<()> {
-    use plan8_firmware_host::link::Link;
-    use plan8_sim_host::camera::{Camera, CameraLink, LoopOptions};
-    use plan8_sim_host::episode::EpisodeSpec;
-    use plan8_sim_host::link::{LinkConfig, LinkFaults, LinkSim};
-    use serialport::SerialPort;
-
-    if a.world_seed >= plan8_sim_host::HELD_OUT_SEED_START {
-        return Err(SimError::InvalidConfig(
-            "world seeds from 1000000 up are reserved for the final held-out evaluation".into(),
-        ));
-    }
-    let (enc_path, wm_path) = model_paths(&a.models, 8, &a.precision)?;
-    let faults: LinkFaults = a.link_faults.parse()?;
-    let encoder =
-        plan8_onnx::Encoder::load(&enc_path).map_err(|e| SimError::Model(e.to_string()))?;
-    let planner = match &a.planner {
-        Some(p) => p.clone(),
-        None => std::env::current_exe()
-            .map_err(|e| SimError::io("plan8-sim", e))?
-            .with_file_name("plan8-planner"),
-    };
-    if !planner.exists() {
-        return Err(SimError::InvalidConfig(format!(
-            "planner binary {} not found; build it with `cargo build --release -p plan8-firmware-host` or pass --planner",
-            planner.display()
-        )));
-    }
-    let (master, slave) = serialport::TTYPort::pair()
-        .map_err(|e| SimError::Link(format!("cannot create a pty pair: {e}")))?;
-    let slave_path = slave
-        .name()
-        .ok_or_else(|| SimError::Link("the pty has no name".into()))?;
-    println!(
-        "camera ⇄ planner over pty {slave_path} at 115200 baud; planner: {}",
-        planner.display()
-    );
-    let mut child = std::process::Command::new(&planner)
-        .args(["--link", &format!("pty:{slave_path}"), "--world-model"])
-        .arg(&wm_path)
-        .env(
-            "RUST_LOG",
-            std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()),
-        )
-        .spawn()
-        .map_err(|e| SimError::Link(format!("cannot start {}: {e}", planner.display())))?;
-    let pid = child.id();
-    let reader = master
-        .try_clone_native()
-        .map_err(|e| SimError::Link(format!("cannot clone the pty: {e}")))?;
-    let link = Link::from_parts(Box::new(reader), Box::new(master));
-    let cfg = LinkConfig {
-        faults,
-        ..LinkConfig::DEFAULT
-    };
-    let cam_link = CameraLink::new(
-        link,
-        Some(LinkSim::new(cfg, 1)?),
-        Some(LinkSim::new(cfg, 2)?),
-        true,
-        None,
-    );
-    let world = World::generate(a.world_seed);
-    let renderer = Renderer::new(CameraConfig::default())?;
-    let mut camera = Camera::new(
-        world.clone(),
-        renderer,
+    use plan8_sim_host::demo::{DemoConfig, planner_next_to_this_binary, run_demo};
+    let (encoder, world_model) = model_paths(&a.models, 8, &a.precision)?;
+    let cfg = DemoConfig {
+        world_seed: a.world_seed,
+        episodes: a.episodes,
+        goal_steps: a.goal_steps,
         encoder,
-        cam_link,
-        LoopOptions::default(),
-    );
-    let result = (|| -> Result<()> {
-        camera.handshake()?;
-        println!("handshake done (tokenizer and world model agree)");
-        let mut outcomes = Vec::new();
-        for e in 0..a.episodes {
-            let spec = EpisodeSpec::new(&world, e, a.goal_steps)?;
-            println!(
-                "episode {}: start ({:.2}, {:.2}) goal ({:.2}, {:.2}) {} steps away",
-                e + 1,
-                spec.start.x_m,
-                spec.start.y_m,
-                spec.goal.x_m,
-                spec.goal.y_m,
-                a.goal_steps
-            );
-            let out = camera.run_episode(spec, |step, pose, reply| {
-                let what = match reply {
-                    Some(r) => format!("{:?} cost {:.3}", r.status, r.cost),
-                    None => "no reply".to_string(),
-                };
-                let d = plan8_sim_host::metrics::position_error_m(pose, spec.goal);
-                println!(
-                    "  step {step:2}: at ({:.2}, {:.2}) {:.2} m from goal, {what}",
-                    pose.x_m, pose.y_m, d
-                );
-            })?;
-            println!(
-                "  -> {} in {} steps, {:.2} m / {:.2} rad from the goal",
-                if out.success { "reached" } else { "missed" },
-                out.steps,
-                out.position_error_m,
-                out.yaw_error_rad
-            );
-            outcomes.push(out);
-        }
-        let s = camera.stats();
-        let reply: Vec<f64> = outcomes
-            .iter()
-            .flat_map(|o| o.reply_ms.iter().copied())
-            .collect();
-        let lat = plan8_sim_host::eval::Percentiles::of(&reply);
-        let ok = outcomes.iter().filter(|o| o.success).count();
-        let rss = peak_rss_kb(pid);
-        println!("summary: {ok}/{} episodes reached the goal", outcomes.len());
-        println!(
-            "  mean final distance {:.2} m",
-            outcomes.iter().map(|o| o.position_error_m).sum::<f32>() / outcomes.len().max(1) as f32
-        );
-        println!(
-            "  observation → action latency median {:.1} ms, p95 {:.1} ms ({} plans)",
-            lat.median, lat.p95, lat.n
-        );
-        println!(
-            "  wire: {:.1} bytes per observation frame (max {}), {} frames sent, {} rejected by the planner, {} rejected here",
-            s.observation_bytes as f64 / s.observations_sent.max(1) as f64,
-            s.max_observation_frame_bytes,
-            s.frames_sent,
-            s.frames_rejected_by_planner,
-            s.frames_rejected
-        );
-        if let Some(kb) = rss {
-            println!("  planner process peak RSS {:.1} MB", kb as f64 / 1024.0);
-        }
-        // The picture: the map with every episode's path (the earlier ones numbered E1, E2, ...),
-        // the last episode's goal image and its last view.
-        let last = outcomes
-            .last()
-            .ok_or_else(|| SimError::InvalidConfig("--episodes must be at least 1".into()))?;
-        let executed: Vec<Pose> = last.executed.clone();
-        let earlier: Vec<view::EpisodeTrack<'_>> = outcomes[..outcomes.len() - 1]
-            .iter()
-            .map(|o| view::EpisodeTrack {
-                executed: &o.executed,
-                start: o.spec.start,
-                goal: o.spec.goal,
-            })
-            .collect();
-        let mut r = Renderer::new(CameraConfig::default())?;
-        let goal_img = r.render(&world, last.spec.goal)?;
-        let last_img = r.render(&world, last.final_pose)?;
-        let layers = MapLayers {
-            ground_truth: None,
-            planned: None,
-            executed: Some(&executed),
-            start: Some(last.spec.start),
-            goal: Some(last.spec.goal),
-            title: Some(format!(
-                "plan8 demo: world {}, {ok}/{} reached",
-                a.world_seed,
-                outcomes.len()
-            )),
-            episodes: &earlier,
-        };
-        let strip = [
-            StripFrame {
-                frame: &goal_img,
-                pose: Some(last.spec.goal),
-            },
-            StripFrame {
-                frame: &last_img,
-                pose: Some(last.final_pose),
-            },
-        ];
-        view::draw_view(&world, &layers, &strip)?.write_png(&a.out)?;
-        println!(
-            "wrote {} (map: executed paths in blue, goal rings in red, earlier episodes numbered E1, E2, ... at their start; frames of the last episode: 1 = goal image, 2 = last camera image)",
-            a.out.display()
-        );
-        Ok(())
-    })();
-    let _ = child.kill();
-    let _ = child.wait();
-    drop(slave);
-    result
+        world_model,
+        planner: match &a.planner {
+            Some(p) => p.clone(),
+            None => planner_next_to_this_binary()?,
+        },
+        link_faults: a.link_faults.parse()?,
+        out: a.out.clone(),
+    };
+    run_demo(&cfg, &mut std::io::stdout()).map(|_| ())
 }

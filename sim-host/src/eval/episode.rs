@@ -3,9 +3,10 @@
 
 use crate::error::Result;
 use crate::explore::Explorer;
-use crate::rng::{SplitMix64, mix64};
-use crate::robot::{Pose, ROBOT_RADIUS_M, Robot};
+use crate::robot::{ROBOT_RADIUS_M, Robot};
+use crate::world::Pose;
 use crate::world::World;
+use plan8_core::rng::{SplitMix64, mix64};
 
 /// Stream of episode starts and goals, apart from the dataset's trajectory streams.
 const STREAM_EPISODE: u64 = 0x6570_6973;

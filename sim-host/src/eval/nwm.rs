@@ -2,7 +2,7 @@
 //! exploration trajectories of worlds the models never saw, for every shipped model pair and
 //! latent cost asked for, beside baselines on the same samples.
 //!
-//! Each sample (see [`crate::eval_split`]) gives four history frames ending at the start and a
+//! Each sample (see [`crate::eval::split`]) gives four history frames ending at the start and a
 //! goal frame 8 steps later. A planner returns 8 actions; the poses it claims to reach are those
 //! actions integrated from the true start pose without obstacles ([`Pose::moved_by`]), and
 //! they are scored against the ground truth with ATE and RPE. The planners:
@@ -30,29 +30,25 @@ use std::ops::RangeInclusive;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use plan8_core::maskgit::RolloutScratch;
+use plan8_core::profile::{HOST_BATCH, HostScratch, NwmPlanner};
 use plan8_core::{
-    Action, CemConfig, CemPlanner, GoalCodes, HeadKind, HistoryWindow, LatentCost, Parametrisation,
-    TokenFrame, WorldModel,
+    Action, CemConfig, GoalCodes, HeadKind, HistoryWindow, LatentCost, Parametrisation, TokenFrame,
+    WorldModel,
 };
 use plan8_onnx::{Encoder, LoadOptions, OnnxWorldModel};
 use serde::Serialize;
 
-use crate::bench::machine_description;
 use crate::dataset::record_motion;
 use crate::error::{Result, SimError};
 use crate::eval::Percentiles;
-use crate::eval_split::{EvalSample, EvalSplitConfig, TrajectoryMotion, sample_split};
+use crate::eval::bench::machine_description;
+use crate::eval::split::{EvalSample, EvalSplitConfig, TrajectoryMotion, sample_split};
+use crate::eval::stats::{position_error_m, yaw_error_rad};
 use crate::frame::Frame;
-use crate::metrics::{position_error_m, yaw_error_rad};
 use crate::render::{CameraConfig, Renderer};
-use crate::robot::{Pose, Robot};
+use crate::robot::Robot;
+use crate::world::Pose;
 use crate::world::World;
-
-/// Rollouts per world-model call (80 candidates × 3 rollouts).
-const BATCH: usize = 240;
-/// Metres of position error that one radian of heading error counts as in the pose oracle.
-const POSE_ORACLE_M_PER_RAD: f32 = 0.5;
 
 /// One encoder and world-model pair to evaluate.
 #[derive(Clone, Debug)]
@@ -143,10 +139,6 @@ pub struct NwmEvalReport {
     pub comparisons: Vec<Comparison>,
 }
 
-fn model_err(e: impl std::fmt::Display) -> SimError {
-    SimError::Model(e.to_string())
-}
-
 fn cost_name(c: LatentCost) -> &'static str {
     match c {
         LatentCost::L1 => "l1",
@@ -234,13 +226,13 @@ pub fn run_nwm_eval(
     // Every model is loaded and checked before any work.
     let options = LoadOptions {
         lanes: cfg.lanes,
-        batch: Some(BATCH),
+        batch: Some(HOST_BATCH),
         ..Default::default()
     };
     let mut loaded = Vec::new();
     for pair in &cfg.models {
         let (encoder, wm) = plan8_onnx::load_pair_with(&pair.encoder, &pair.world_model, options)
-            .map_err(model_err)?;
+            .map_err(SimError::from)?;
         if wm.head() != HeadKind::Factorized {
             return Err(SimError::Model(format!(
                 "{}: nwm-eval runs factorized-head world models",
@@ -297,7 +289,7 @@ pub fn run_nwm_eval(
     // Baselines that need no model.
     let (mut zero, mut random, mut pose) =
         (Errors::default(), Errors::default(), Errors::default());
-    let mut planner = CemPlanner::<80, 8>::new(base, plan8_core::Fsq::default_levels())
+    let mut planner = NwmPlanner::new(base, plan8_core::Fsq::default_levels())
         .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
     for (i, s) in split.samples.iter().enumerate() {
         let world = &worlds[&s.world_seed];
@@ -311,7 +303,8 @@ pub fn run_nwm_eval(
         random.add(s, r.actions())?;
         let p = planner.plan_with_cost(seed, |a| {
             let end = simulate(world, start, a)?;
-            let d = position_error_m(end, goal) + POSE_ORACLE_M_PER_RAD * yaw_error_rad(end, goal);
+            let d = position_error_m(end, goal)
+                + crate::eval::oracle::POSE_COST_M_PER_RAD * yaw_error_rad(end, goal);
             Ok::<f32, SimError>(d)
         })?;
         pose.add(s, p.actions())?;
@@ -323,9 +316,7 @@ pub fn run_nwm_eval(
 
     for (pair, (mut encoder, wm)) in cfg.models.iter().zip(loaded) {
         // Every sample's frames at this encoder's resolution (a few hundred renders: cheap).
-        let (h, w) = encoder.info().image.unwrap_or((64, 64));
-        let side = u32::try_from(w.max(h)).map_err(model_err)?;
-        let mut r = Renderer::new(CameraConfig::with_resolution(side, side))?;
+        let mut r = Renderer::new(CameraConfig::for_encoder_image(encoder.info().image)?)?;
         let mut prepared = Vec::with_capacity(split.samples.len());
         for s in &split.samples {
             let world = &worlds[&s.world_seed];
@@ -404,7 +395,7 @@ impl Ctx<'_> {
             let mut t = [0u16; N];
             encoder
                 .encode(frame.as_bytes(), 1, &mut t)
-                .map_err(model_err)?;
+                .map_err(SimError::from)?;
             Ok(t)
         };
         let mut inputs = Vec::with_capacity(self.prepared.len());
@@ -415,7 +406,7 @@ impl Ctx<'_> {
             }
             inputs.push((history, TokenFrame::new(encode(&p.goal)?)));
         }
-        let mut scratch = RolloutScratch::<N, 4, BATCH, 39>::boxed();
+        let mut scratch = HostScratch::<N>::boxed();
         let model = Some((N, info.precision.as_str()));
         let mut rows = Vec::new();
         let total = self.prepared.len();
@@ -423,7 +414,7 @@ impl Ctx<'_> {
             let mut c = self.base;
             c.maskgit = CemConfig::nwm(N).maskgit;
             c.cost = cost;
-            let mut planner = CemPlanner::<80, 8>::new(c, info.fsq)
+            let mut planner = NwmPlanner::new(c, info.fsq)
                 .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
             let (mut learned, mut oracle) = (Errors::default(), Errors::default());
             let stage = format!("{label} {}", cost_name(cost));
@@ -432,17 +423,18 @@ impl Ctx<'_> {
                 let t = Instant::now();
                 let plan = planner
                     .plan(&mut wm, history, goal, &mut scratch, seed)
-                    .map_err(|e| SimError::Model(e.to_string()))?;
+                    .map_err(SimError::from)?;
                 learned.latency_ms.push(t.elapsed().as_secs_f64() * 1e3);
                 learned.add(&p.sample, plan.actions())?;
 
                 let world = &self.worlds[&p.sample.world_seed];
                 let start = p.sample.start_pose().unwrap_or(Pose::new(0.0, 0.0, 0.0));
-                let codes = GoalCodes::new(&info.fsq, cost, &goal.tokens).map_err(model_err)?;
+                let codes =
+                    GoalCodes::new(&info.fsq, cost, &goal.tokens).map_err(SimError::from)?;
                 let plan = planner.plan_with_cost(seed, |a| {
                     let end = simulate(world, start, a)?;
                     let frame = renderer.render(world, end)?;
-                    codes.frame_cost(&encode(&frame)?).map_err(model_err)
+                    codes.frame_cost(&encode(&frame)?).map_err(SimError::from)
                 })?;
                 oracle.add(&p.sample, plan.actions())?;
                 progress(&stage, i + 1, total);

@@ -21,9 +21,9 @@ use std::path::Path;
 
 use crate::dataset::{read_manifest, read_trajectory_motion};
 use crate::error::{Result, SimError};
-use crate::metrics::{ate_m, closed_loop_success, positions, rpe_m};
-use crate::rng::{SplitMix64, mix64};
-use crate::robot::Pose;
+use crate::eval::stats::{ate_m, closed_loop_success, positions, rpe_m};
+use crate::world::Pose;
+use plan8_core::rng::{SplitMix64, mix64};
 
 /// How samples are drawn.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -4,12 +4,12 @@
 //!
 //! Three ways to run the planner:
 //! - **lockstep** (the default): the planner node runs in the camera's thread on a simulated
-//!   clock ([`crate::lockstep`]): simulated time waits for every plan, so the episodes are the
+//!   clock ([`crate::eval::lockstep`]): simulated time waits for every plan, so the episodes are the
 //!   same however loaded the machine is; plan latency is still measured in wall time;
 //! - **realtime**: the node runs on its own thread behind OS pipes on the wall clock, as on a
 //!   robot: a plan slower than the camera's retry time makes it resend, and outcomes change
 //!   with the machine's load;
-//! - **oracle dynamics** ([`crate::oracle`]): the same CEM in the camera's process, each
+//! - **oracle dynamics** ([`crate::eval::oracle`]): the same CEM in the camera's process, each
 //!   candidate executed in the true world and scored by tokens, pixels or the pose, to tell
 //!   which part of the planner loses an episode.
 
@@ -20,11 +20,11 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use plan8_core::maskgit::RolloutScratch;
+use plan8_core::profile::{HOST_BATCH, HostScratch, WIDE_POPULATION};
 use plan8_core::{CemConfig, HeadKind, WorldModel};
 use plan8_firmware_host::link::Link;
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
-use plan8_firmware_host::{NodeConfig, PlannerNode};
+use plan8_firmware_host::{HostNode, NodeConfig};
 use plan8_onnx::{Encoder, OnnxWorldModel};
 use serde::Serialize;
 
@@ -32,11 +32,11 @@ use crate::camera::{
     Camera, CameraLink, CameraTransport, EpisodeOutcome, FrameOracle, LocalPlanner, LoopOptions,
     OsTransport,
 };
-use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
+use crate::eval::episode::EpisodeSpec;
+use crate::eval::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
+use crate::eval::oracle::{CostKind, Dynamics, OraclePlanner};
 use crate::link::{LinkConfig, LinkSim};
-use crate::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
-use crate::oracle::{CostKind, Dynamics, HORIZON_CAPACITY, OraclePlanner, POP_CAPACITY};
 use crate::render::{CameraConfig, Renderer};
 use crate::world::World;
 
@@ -202,16 +202,25 @@ impl<W: Write> Write for RecordingWriter<W> {
     }
 }
 
-/// Rollouts per world-model call: the NWM configuration's 80 candidates × 3 rollouts.
-const ROLLOUT_BATCH: usize = 240;
-
-/// The node's configuration for a camera that executes `reply_steps` actions of each plan.
-fn node_config(wm: &OnnxWorldModel, reply_steps: usize) -> NodeConfig {
+/// The planner node of the evaluation on `clock`, for a camera that executes `reply_steps`
+/// actions of each plan.
+fn host_node<const N: usize, C: plan8_firmware_host::Clock>(
+    wm: OnnxWorldModel,
+    cem: CemConfig,
+    reply_steps: usize,
+    clock: C,
+) -> Result<HostNode<OnnxWorldModel, C, N, WIDE_POPULATION>> {
     let info = wm.info();
     let mut cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
     // The camera executes this many actions of each plan: send no more.
     cfg.reply_steps = u8::try_from(reply_steps.max(1)).unwrap_or(0);
-    cfg
+    Ok(HostNode::new(
+        cfg,
+        cem,
+        wm,
+        HostScratch::<N>::boxed(),
+        clock,
+    )?)
 }
 
 /// A planner node for the lockstep transport, on `clock`.
@@ -221,11 +230,7 @@ fn lockstep_node<const N: usize>(
     reply_steps: usize,
     clock: SimClock,
 ) -> Result<Box<dyn LockstepNode>> {
-    let cfg = node_config(&wm, reply_steps);
-    let node: PlannerNode<_, _, _, N, 4, ROLLOUT_BATCH, 39, POP_CAPACITY, HORIZON_CAPACITY> =
-        PlannerNode::new(cfg, cem, wm, RolloutScratch::boxed(), clock)
-            .map_err(|e| SimError::Model(e.to_string()))?;
-    Ok(Box::new(node))
+    Ok(Box::new(host_node::<N, _>(wm, cem, reply_steps, clock)?))
 }
 
 /// An oracle-dynamics planner for `N`-token frames.
@@ -246,10 +251,7 @@ fn planner_thread<const N: usize>(
     cem: CemConfig,
     reply_steps: usize,
 ) -> Result<std::thread::JoinHandle<Vec<f64>>> {
-    let cfg = node_config(&wm, reply_steps);
-    let mut node: PlannerNode<_, _, _, N, 4, ROLLOUT_BATCH, 39, POP_CAPACITY, HORIZON_CAPACITY> =
-        PlannerNode::new(cfg, cem, wm, RolloutScratch::boxed(), StdClock::new())
-            .map_err(|e| SimError::Model(e.to_string()))?;
+    let mut node = host_node::<N, _>(wm, cem, reply_steps, StdClock::new())?;
     Ok(std::thread::spawn(move || {
         let mut link = Some(link);
         let mut times = Vec::new();
@@ -317,11 +319,11 @@ pub fn run_eval(
     let (encoder, cam_link, clock, mut local, tokens, precision) = match cfg.dynamics {
         Dynamics::Model => {
             let options = plan8_onnx::LoadOptions {
-                batch: Some(ROLLOUT_BATCH),
+                batch: Some(HOST_BATCH),
                 ..Default::default()
             };
             let (encoder, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
-                .map_err(|e| SimError::Model(e.to_string()))?;
+                .map_err(SimError::from)?;
             if wm.head() != HeadKind::Factorized {
                 return Err(SimError::Model(format!(
                     "{}: eval runs factorized-head world models",
@@ -332,7 +334,7 @@ pub fn run_eval(
             let (link, clock) = if cfg.realtime {
                 let pipe = |what: &str| {
                     std::io::pipe()
-                        .map_err(|e| SimError::Link(format!("cannot create the {what} pipe: {e}")))
+                        .map_err(|e| SimError::link_io(format!("cannot create the {what} pipe"), e))
                 };
                 let (to_cam_r, to_cam_w) = pipe("planner→camera")?;
                 let (to_planner_r, to_planner_w) = pipe("camera→planner")?;
@@ -372,13 +374,10 @@ pub fn run_eval(
             (encoder, link, clock, None, info.tokens, info.precision)
         }
         Dynamics::Oracle => {
-            let encoder =
-                Encoder::load(&cfg.encoder).map_err(|e| SimError::Model(e.to_string()))?;
-            let scorer_encoder =
-                Encoder::load(&cfg.encoder).map_err(|e| SimError::Model(e.to_string()))?;
+            let encoder = Encoder::load(&cfg.encoder).map_err(SimError::from)?;
+            let scorer_encoder = Encoder::load(&cfg.encoder).map_err(SimError::from)?;
             let info = encoder.info().clone();
-            let (h, w) = info.image.unwrap_or((64, 64));
-            let renderer = Renderer::new(CameraConfig::with_resolution(w as u32, h as u32))?;
+            let renderer = Renderer::new(CameraConfig::for_encoder_image(info.image)?)?;
             let planner = match info.tokens {
                 8 => oracle_planner::<8>(cfg.cem, cfg.cost, renderer, scorer_encoder)?,
                 16 => oracle_planner::<16>(cfg.cem, cfg.cost, renderer, scorer_encoder)?,
@@ -395,8 +394,7 @@ pub fn run_eval(
             )
         }
     };
-    let (h, w) = encoder.info().image.unwrap_or((64, 64));
-    let renderer = Renderer::new(CameraConfig::with_resolution(w as u32, h as u32))?;
+    let renderer = Renderer::new(CameraConfig::for_encoder_image(encoder.info().image)?)?;
     let worlds: Vec<u64> = cfg.world_seeds.clone().collect();
     let total = worlds.len() * cfg.episodes_per_world as usize;
     let mut outcomes = Vec::with_capacity(total);

@@ -16,25 +16,19 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use plan8_core::maskgit::RolloutScratch;
+use plan8_core::profile::{HOST_BATCH, HostScratch, WidePlanner};
 use plan8_core::{
-    Action, CemConfig, CemPlanner, GoalCodes, HeadKind, HistoryWindow, LatentCost, TokenFrame,
+    CemConfig, GoalCodes, HeadKind, HistoryWindow, LatentCost, Observed, Observer, TokenFrame,
     WorldModel,
 };
 use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxWorldModel};
 use serde::Serialize;
 
-use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
 use crate::eval::Percentiles;
+use crate::eval::episode::EpisodeSpec;
 use crate::render::{CameraConfig, Renderer};
 use crate::world::World;
-
-/// Rollouts per world-model call (80 candidates × 3 rollouts), as `plan8-planner` loads it.
-const BATCH: usize = 240;
-
-/// Most candidates a benchmarked search may have.
-const POP_CAPACITY: usize = 320;
 
 /// What to benchmark.
 #[derive(Clone, Debug)]
@@ -138,64 +132,47 @@ pub struct BenchReport {
     pub fraction_of_peak: f64,
 }
 
-/// A world model that adds up the time spent inside it, and counts its calls.
-struct Timed<M> {
-    inner: M,
+/// Adds up the time spent inside a world model, split by phase, and counts its calls.
+#[derive(Default)]
+struct StageTimes {
     context: Duration,
     predict: Duration,
     calls: u32,
     /// Rows predicted (rollouts summed over calls).
     rows: usize,
+    started: Option<Instant>,
 }
 
-impl<M> Timed<M> {
+impl StageTimes {
     fn reset(&mut self) {
-        self.context = Duration::ZERO;
-        self.predict = Duration::ZERO;
-        self.calls = 0;
-        self.rows = 0;
+        *self = Self::default();
     }
 
     fn spent(&self) -> Duration {
         self.context + self.predict
     }
+
+    fn lap(&mut self) -> Duration {
+        self.started.take().map_or(Duration::ZERO, |t| t.elapsed())
+    }
 }
 
-impl<M: WorldModel> WorldModel for Timed<M> {
-    type Error = M::Error;
-    fn tokens(&self) -> usize {
-        self.inner.tokens()
+impl Observer for StageTimes {
+    fn before_context(&mut self) {
+        self.started = Some(Instant::now());
     }
-    fn history_len(&self) -> usize {
-        self.inner.history_len()
+    fn after_context(&mut self) {
+        let t = self.lap();
+        self.context += t;
     }
-    fn head(&self) -> HeadKind {
-        self.inner.head()
-    }
-    fn set_context(
-        &mut self,
-        history: &[u16],
-        actions: &[Action],
-    ) -> core::result::Result<(), M::Error> {
-        let t = Instant::now();
-        let r = self.inner.set_context(history, actions);
-        self.context += t.elapsed();
-        r
-    }
-    fn predict(
-        &mut self,
-        targets: &[u16],
-        logits: &mut [f32],
-    ) -> core::result::Result<(), M::Error> {
-        let t = Instant::now();
-        let r = self.inner.predict(targets, logits);
-        self.predict += t.elapsed();
+    fn before_predict(&mut self, rows: usize) {
         self.calls += 1;
-        self.rows += targets.len() / self.inner.tokens().max(1);
-        r
+        self.rows += rows;
+        self.started = Some(Instant::now());
     }
-    fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
-        self.inner.for_each_chunk(rows, work)
+    fn after_predict(&mut self) {
+        let t = self.lap();
+        self.predict += t;
     }
 }
 
@@ -214,10 +191,6 @@ pub fn machine_description() -> String {
     format!("{cpu}, {cores} logical cores")
 }
 
-fn model_err(e: impl std::fmt::Display) -> SimError {
-    SimError::Model(e.to_string())
-}
-
 /// Renders and encodes the four history frames (the start pose repeated, as a robot that has
 /// just woken up sees) and the goal frame of an episode, timing each encoding.
 fn frames<const N: usize>(
@@ -233,7 +206,7 @@ fn frames<const N: usize>(
         let t = Instant::now();
         encoder
             .encode(frame.as_bytes(), 1, &mut tokens)
-            .map_err(model_err)?;
+            .map_err(SimError::from)?;
         encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
         Ok(tokens)
     };
@@ -250,11 +223,11 @@ fn frames<const N: usize>(
 pub fn run_bench(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> Result<BenchReport> {
     let options = LoadOptions {
         lanes: cfg.lanes,
-        batch: Some(BATCH),
+        batch: Some(HOST_BATCH),
         arithmetic: cfg.arithmetic,
     };
-    let (mut encoder, wm) =
-        plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options).map_err(model_err)?;
+    let (mut encoder, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
+        .map_err(SimError::from)?;
     if wm.head() != HeadKind::Factorized {
         return Err(SimError::Model(format!(
             "{}: bench-plan runs factorized-head world models",
@@ -279,32 +252,24 @@ fn bench<const N: usize>(
 ) -> Result<BenchReport> {
     let info = wm.info().clone();
     let world = World::generate(cfg.world_seed);
-    let (h, w) = encoder.info().image.unwrap_or((64, 64));
-    let side = u32::try_from(w.max(h)).map_err(model_err)?;
-    let mut renderer = Renderer::new(CameraConfig::with_resolution(side, side))?;
+    let mut renderer = Renderer::new(CameraConfig::for_encoder_image(encoder.info().image)?)?;
     let fma_per_row = wm.fma_per_row();
     let lanes = wm.lanes();
     let arithmetic = wm.arithmetic();
-    let mut model = Timed {
-        inner: wm,
-        context: Duration::ZERO,
-        predict: Duration::ZERO,
-        calls: 0,
-        rows: 0,
-    };
+    let mut model = Observed::new(wm, StageTimes::default());
     let cem = cfg.cem;
     if cem.maskgit.steps != CemConfig::nwm(N).maskgit.steps {
         return Err(SimError::InvalidConfig(format!(
             "the search was made for another token count than the model's {N}"
         )));
     }
-    let mut planner = CemPlanner::<POP_CAPACITY, 8>::new(cem, info.fsq)
+    let mut planner = WidePlanner::new(cem, info.fsq)
         .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
-    let mut free = CemPlanner::<POP_CAPACITY, 8>::new(cem, info.fsq)
+    let mut free = WidePlanner::new(cem, info.fsq)
         .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
-    let mut scratch = RolloutScratch::<N, 4, BATCH, 39>::boxed();
-    let rows = BATCH.min(cem.population * cem.rollouts);
-    let batches_per_plan = cem.iterations * (cem.population * cem.rollouts).div_ceil(BATCH);
+    let mut scratch = HostScratch::<N>::boxed();
+    let rows = HOST_BATCH.min(cem.population * cem.rollouts);
+    let batches_per_plan = cem.iterations * (cem.population * cem.rollouts).div_ceil(HOST_BATCH);
     let (mut plan_ms, mut model_ms, mut rest_ms, mut encode_ms, mut cost_ms) =
         (vec![], vec![], vec![], vec![], vec![]);
     let (mut context_ms, mut predict_ms, mut call_ms, mut plan_cost_ms, mut cem_ms, mut mg_ms) =
@@ -323,14 +288,14 @@ fn bench<const N: usize>(
                 timed: i >= cfg.warmup,
             });
         }
-        model.reset();
+        model.observer.reset();
         let t = Instant::now();
         let plan = planner
             .plan(&mut model, &history, &goal, &mut scratch, i as u64)
-            .map_err(|e| SimError::Model(e.to_string()))?;
+            .map_err(SimError::from)?;
         let elapsed = t.elapsed();
         calls = plan.model_calls;
-        rows_per_plan = model.rows;
+        rows_per_plan = model.observer.rows;
         // The CEM alone: the same search with a cost that costs nothing.
         let tf = Instant::now();
         free.plan_with_batch_cost(i as u64, |_, _, costs| {
@@ -340,21 +305,24 @@ fn bench<const N: usize>(
         .map_err(|()| SimError::Model("free cost".into()))?;
         let cem_elapsed = tf.elapsed();
         // The latent cost of a batch of final frames, alone: 240 copies of the history's frames.
-        let codes = GoalCodes::new(&info.fsq, LatentCost::L1, &goal.tokens).map_err(model_err)?;
-        let finals = [*history.latest().unwrap_or(&goal.tokens); BATCH];
-        let mut costs = [0f32; BATCH];
+        let codes =
+            GoalCodes::new(&info.fsq, LatentCost::L1, &goal.tokens).map_err(SimError::from)?;
+        let finals = [*history.latest().unwrap_or(&goal.tokens); HOST_BATCH];
+        let mut costs = [0f32; HOST_BATCH];
         let tc = Instant::now();
-        codes.frame_costs(&finals, &mut costs).map_err(model_err)?;
+        codes
+            .frame_costs(&finals, &mut costs)
+            .map_err(SimError::from)?;
         let cost_elapsed = tc.elapsed();
         if i >= cfg.warmup {
             let ms = |d: Duration| d.as_secs_f64() * 1e3;
-            let rest = ms(elapsed - model.spent().min(elapsed));
+            let rest = ms(elapsed - model.observer.spent().min(elapsed));
             let cost = ms(cost_elapsed) * batches_per_plan as f64;
             plan_ms.push(ms(elapsed));
-            model_ms.push(ms(model.spent()));
-            context_ms.push(ms(model.context));
-            predict_ms.push(ms(model.predict));
-            call_ms.push(ms(model.spent()) / f64::from(model.calls.max(1)));
+            model_ms.push(ms(model.observer.spent()));
+            context_ms.push(ms(model.observer.context));
+            predict_ms.push(ms(model.observer.predict));
+            call_ms.push(ms(model.observer.spent()) / f64::from(model.observer.calls.max(1)));
             rest_ms.push(rest);
             plan_cost_ms.push(cost);
             cem_ms.push(ms(cem_elapsed));
@@ -371,7 +339,7 @@ fn bench<const N: usize>(
     } else {
         0.0
     };
-    let peak = plan8_onnx::peak::matmul_peak(lanes, cfg.peak_probe).map_err(model_err)?;
+    let peak = plan8_onnx::peak::matmul_peak(lanes, cfg.peak_probe).map_err(SimError::from)?;
     let peak_gflop = 2.0 * peak.gfma_per_s;
     Ok(BenchReport {
         machine: machine_description(),

@@ -16,7 +16,7 @@
 //! definition used here.
 
 use crate::error::{Result, SimError};
-use crate::robot::{Pose, wrap_angle_rad};
+use crate::world::{Pose, wrap_angle_rad};
 
 /// A 2-D position in metres (`[x, y]`).
 pub type Position = [f64; 2];

@@ -18,22 +18,20 @@
 
 use std::str::FromStr;
 
-use plan8_core::{Action, CemConfig, CemPlanner, Fsq, GoalCodes, TokenFrame};
+use plan8_core::profile::{WIDE_POPULATION, WidePlanner};
+use plan8_core::{Action, CemConfig, Fsq, GoalCodes, TokenFrame};
 use plan8_onnx::Encoder;
 use serde::Serialize;
 
 use crate::camera::LocalPlanner;
 use crate::error::{Result, SimError};
+use crate::eval::stats::{position_error_m, yaw_error_rad};
 use crate::frame::Frame;
-use crate::metrics::{position_error_m, yaw_error_rad};
 use crate::render::Renderer;
-use crate::robot::{Pose, Robot};
+use crate::robot::Robot;
+use crate::world::Pose;
 use crate::world::World;
 
-/// Candidates a closed-loop planner of the evaluation has room for.
-pub const POP_CAPACITY: usize = 320;
-/// Steps a closed-loop plan of the evaluation has room for.
-pub const HORIZON_CAPACITY: usize = 8;
 /// Metres of position error that one radian of heading error counts as in the pose cost.
 pub const POSE_COST_M_PER_RAD: f32 = 0.5;
 
@@ -126,17 +124,13 @@ struct Scorer<const N: usize> {
     tokens: Vec<u16>,
 }
 
-fn model_err(e: impl std::fmt::Display) -> SimError {
-    SimError::Model(e.to_string())
-}
-
 impl<const N: usize> Scorer<N> {
     /// The tokens of the frame in `self.frame`.
     fn encode_frame(&mut self) -> Result<[u16; N]> {
         let mut t = [0u16; N];
         self.encoder
             .encode(&self.frame, 1, &mut t)
-            .map_err(model_err)?;
+            .map_err(SimError::from)?;
         Ok(t)
     }
 
@@ -149,7 +143,8 @@ impl<const N: usize> Scorer<N> {
                 self.renderer.render_into(world, goal, &mut self.frame)?;
                 let tokens = TokenFrame::new(self.encode_frame()?);
                 GoalView::Codes(
-                    GoalCodes::new(&self.fsq, self.latent, &tokens.tokens).map_err(model_err)?,
+                    GoalCodes::new(&self.fsq, self.latent, &tokens.tokens)
+                        .map_err(SimError::from)?,
                 )
             }
         };
@@ -188,14 +183,14 @@ impl<const N: usize> Scorer<N> {
                 self.tokens.resize(ends.len() * N, 0);
                 self.encoder
                     .encode(&self.frames, ends.len(), &mut self.tokens)
-                    .map_err(model_err)?;
+                    .map_err(SimError::from)?;
                 let GoalView::Codes(codes) = &self.view else {
                     return Err(no_goal());
                 };
                 for (c, t) in costs.iter_mut().zip(self.tokens.chunks_exact(N)) {
                     let mut frame = [0u16; N];
                     frame.copy_from_slice(t);
-                    *c = codes.frame_cost(&frame).map_err(model_err)?;
+                    *c = codes.frame_cost(&frame).map_err(SimError::from)?;
                 }
             }
         }
@@ -205,7 +200,7 @@ impl<const N: usize> Scorer<N> {
 
 /// A CEM planner on oracle dynamics with `N`-token frames (see the module docs).
 pub struct OraclePlanner<const N: usize> {
-    cem: CemPlanner<POP_CAPACITY, HORIZON_CAPACITY>,
+    cem: WidePlanner,
     scorer: Scorer<N>,
 }
 
@@ -225,7 +220,7 @@ impl<const N: usize> OraclePlanner<N> {
                 info.tokens
             )));
         }
-        let planner = CemPlanner::new(cem, info.fsq)
+        let planner = WidePlanner::new(cem, info.fsq)
             .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
         Ok(Self {
             cem: planner,
@@ -253,7 +248,7 @@ impl<const N: usize> LocalPlanner for OraclePlanner<N> {
 
     fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>> {
         let scorer = &mut self.scorer;
-        let mut ends = Vec::with_capacity(POP_CAPACITY);
+        let mut ends = Vec::with_capacity(WIDE_POPULATION);
         let plan = self
             .cem
             .plan_with_batch_cost(seed, |candidates, horizon, costs| {

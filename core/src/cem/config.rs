@@ -1,0 +1,276 @@
+//! The CEM's configuration: the candidate parametrisations (with their command-line names),
+//! the paper's and plan8's presets, and the checks a configuration must pass before a planner
+//! takes it.
+
+use crate::action::{Action, ActionBounds};
+use crate::cost::LatentCost;
+use crate::maskgit::MaskGitConfig;
+
+/// How a candidate is turned into an action sequence.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Parametrisation {
+    /// `(u_x, u_y, φ)`: straight translation spread evenly, rotation at the last step.
+    StraightLine,
+    /// `(u_x, u_y, φ)`: translation and rotation both spread evenly over the steps.
+    Arc,
+    /// One action per step.
+    PerStep {
+        /// Start the next plan's mean from this plan's elite mean shifted by one step.
+        warm_start: bool,
+    },
+}
+
+impl Parametrisation {
+    /// Every parametrisation, in the order of [`Parametrisation::name`]'s list.
+    pub const ALL: [Parametrisation; 4] = [
+        Parametrisation::StraightLine,
+        Parametrisation::Arc,
+        Parametrisation::PerStep { warm_start: false },
+        Parametrisation::PerStep { warm_start: true },
+    ];
+
+    /// The command-line name: `straight`, `arc`, `per-step` or `per-step-warm`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Parametrisation::StraightLine => "straight",
+            Parametrisation::Arc => "arc",
+            Parametrisation::PerStep { warm_start: false } => "per-step",
+            Parametrisation::PerStep { warm_start: true } => "per-step-warm",
+        }
+    }
+}
+
+/// A name that is not one of [`Parametrisation::name`]'s.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnknownParametrisation;
+
+impl core::fmt::Display for UnknownParametrisation {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("unknown parametrisation; expected straight, arc, per-step or per-step-warm")
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for UnknownParametrisation {}
+
+impl core::str::FromStr for Parametrisation {
+    type Err = UnknownParametrisation;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or(UnknownParametrisation)
+    }
+}
+
+/// Parameters of a plan.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CemConfig {
+    /// Candidates per iteration (80).
+    pub population: usize,
+    /// Candidates kept to refit the Gaussian (5).
+    pub elites: usize,
+    /// CEM iterations (1).
+    pub iterations: usize,
+    /// Stochastic rollouts per candidate whose costs are averaged (3).
+    pub rollouts: usize,
+    /// Steps per plan, 0.25 s each (8).
+    pub horizon: usize,
+    /// Candidate parametrisation.
+    pub parametrisation: Parametrisation,
+    /// Initial mean: of `(u_x, u_y, φ)` for a straight line (metres over the whole plan,
+    /// radians), of every step's action for per-step plans.
+    pub init_mean: Action,
+    /// Initial standard deviation, same units as `init_mean`.
+    pub init_std: Action,
+    /// Floor under the refitted standard deviation.
+    pub min_std: Action,
+    /// Limits of one step's action; candidates are clamped so that every step obeys them.
+    pub bounds: ActionBounds,
+    /// Latent cost between the final predicted frame and the goal.
+    pub cost: LatentCost,
+    /// MaskGIT sampler of every world-model step.
+    pub maskgit: MaskGitConfig,
+    /// Closed-loop MPC warm start: each plan starts from the previous plan's refitted
+    /// Gaussian, shifted by one step (per-step plans; a straight line or an arc keeps its
+    /// parameters, which describe every step alike), so that iterations accumulate across
+    /// ticks. [`CemPlanner::reset`](super::CemPlanner::reset) forgets it. `PerStep { warm_start: true }` warm-starts
+    /// its mean whatever this says.
+    pub warm_start: bool,
+    /// Floor under a warm-started standard deviation, as a fraction of `init_std` (0..=1):
+    /// 1 keeps the initial spread and warm-starts only the mean; smaller values let the
+    /// search narrow across ticks.
+    pub warm_std_floor: f32,
+}
+
+impl CemConfig {
+    /// The NWM/CompACT protocol for frames of `tokens` tokens: population 80, top-5, one
+    /// iteration, 3 rollouts per candidate, horizon 8, straight line, latent L1, and the
+    /// paper's MaskGIT steps. The initial Gaussian covers the robot's reach over 2 s:
+    /// mean (1 m, 0, 0), std (1.5 m, 1 m, 0.3 rad).
+    pub const fn nwm(tokens: usize) -> Self {
+        Self {
+            population: 80,
+            elites: 5,
+            iterations: 1,
+            rollouts: 3,
+            horizon: 8,
+            parametrisation: Parametrisation::StraightLine,
+            init_mean: Action::new(1.0, 0.0, 0.0),
+            init_std: Action::new(1.5, 1.0, 0.3),
+            min_std: Action::new(0.01, 0.01, 0.01),
+            bounds: ActionBounds::ROBOT,
+            cost: LatentCost::L1,
+            maskgit: MaskGitConfig::paper(tokens),
+            warm_start: false,
+            warm_std_floor: 1.0,
+        }
+    }
+
+    /// World-model calls one plan makes: `iterations × population × rollouts × horizon × S`
+    /// sample-calls, issued in batches.
+    pub fn sample_calls(&self) -> usize {
+        self.iterations
+            * self.population
+            * self.rollouts
+            * self.horizon
+            * usize::from(self.maskgit.steps)
+    }
+
+    /// plan8's closed-loop MPC configuration: [`CemConfig::nwm`] with the [`Parametrisation::Arc`]
+    /// parametrisation, so that the executed first step of every plan turns, and a rotation
+    /// spread of 1.5 rad over the plan (mean (1 m, 0, 0), std (1.5 m, 1 m, 1.5 rad)). Same
+    /// number of world-model calls as the paper's protocol.
+    pub const fn closed_loop(tokens: usize) -> Self {
+        let mut c = Self::nwm(tokens);
+        c.parametrisation = Parametrisation::Arc;
+        c.init_std = Action::new(1.5, 1.0, 1.5);
+        c
+    }
+
+    /// Number of Gaussian parameter vectors: 1 for a straight line or an arc, `horizon` per step.
+    pub(crate) fn params_len(&self) -> usize {
+        match self.parametrisation {
+            Parametrisation::StraightLine | Parametrisation::Arc => 1,
+            Parametrisation::PerStep { .. } => self.horizon,
+        }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum CemConfigError {
+    /// `population` was 0 or above the planner's capacity `POP`.
+    Population {
+        /// Requested population.
+        found: usize,
+        /// Capacity.
+        capacity: usize,
+    },
+    /// `elites` was 0 or above the population.
+    Elites {
+        /// Requested elites.
+        found: usize,
+        /// Population.
+        population: usize,
+    },
+    /// `horizon` was 0 or above the planner's capacity `H`.
+    Horizon {
+        /// Requested horizon.
+        found: usize,
+        /// Capacity.
+        capacity: usize,
+    },
+    /// `iterations`, `rollouts` or MaskGIT `steps` was 0.
+    ZeroCount,
+    /// A mean, deviation or bound was not finite, a deviation was negative, or a bound's
+    /// minimum exceeded its maximum.
+    BadDistribution,
+    /// More than 65,535 rollouts per iteration.
+    TooManyRollouts,
+}
+
+impl core::fmt::Display for CemConfigError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            CemConfigError::Population { found, capacity } => write!(
+                f,
+                "population {found}: must be 1 to the planner's capacity {capacity}"
+            ),
+            CemConfigError::Elites { found, population } => write!(
+                f,
+                "elites {found}: must be 1 to the population {population}"
+            ),
+            CemConfigError::Horizon { found, capacity } => write!(
+                f,
+                "horizon {found}: must be 1 to the planner's capacity {capacity}"
+            ),
+            CemConfigError::ZeroCount => {
+                f.write_str("iterations, rollouts and MaskGIT steps must be at least 1")
+            }
+            CemConfigError::BadDistribution => f.write_str(
+                "the initial mean, spread or action bounds are not finite, a spread is negative, \
+                 or a bound's minimum exceeds its maximum",
+            ),
+            CemConfigError::TooManyRollouts => {
+                f.write_str("more than 65,535 rollouts per iteration")
+            }
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for CemConfigError {}
+
+/// Checks `c` against the planner's capacities (`pop_cap` candidates, `h_cap` steps).
+pub(crate) fn validate(c: &CemConfig, pop_cap: usize, h_cap: usize) -> Result<(), CemConfigError> {
+    if c.population == 0 || c.population > pop_cap {
+        return Err(CemConfigError::Population {
+            found: c.population,
+            capacity: pop_cap,
+        });
+    }
+    if c.elites == 0 || c.elites > c.population {
+        return Err(CemConfigError::Elites {
+            found: c.elites,
+            population: c.population,
+        });
+    }
+    if c.horizon == 0 || c.horizon > h_cap {
+        return Err(CemConfigError::Horizon {
+            found: c.horizon,
+            capacity: h_cap,
+        });
+    }
+    if c.iterations == 0 || c.rollouts == 0 || c.maskgit.steps == 0 {
+        return Err(CemConfigError::ZeroCount);
+    }
+    if c.population * c.rollouts > usize::from(u16::MAX) {
+        return Err(CemConfigError::TooManyRollouts);
+    }
+    let finite = |a: Action| a.is_finite();
+    let nonneg = |a: Action| a.dx_m >= 0.0 && a.dy_m >= 0.0 && a.dyaw_rad >= 0.0;
+    let ordered = |b: ActionBounds| {
+        b.min.dx_m <= b.max.dx_m && b.min.dy_m <= b.max.dy_m && b.min.dyaw_rad <= b.max.dyaw_rad
+    };
+    let ok = finite(c.init_mean)
+        && finite(c.init_std)
+        && finite(c.min_std)
+        && nonneg(c.init_std)
+        && nonneg(c.min_std)
+        && finite(c.bounds.min)
+        && finite(c.bounds.max)
+        && ordered(c.bounds)
+        && (0.0..=1.0).contains(&c.warm_std_floor)
+        && c.maskgit.temperature.is_finite()
+        && c.maskgit.gumbel_scale.is_finite()
+        && (0.0..=1.0).contains(&c.maskgit.history_mask_ratio);
+    if ok {
+        Ok(())
+    } else {
+        Err(CemConfigError::BadDistribution)
+    }
+}

@@ -1,0 +1,150 @@
+//! Recording: exploration trajectories (frames, poses, actions) of one world, in memory.
+
+use plan8_core::Action;
+use plan8_core::rng::{SplitMix64, mix64};
+
+use crate::error::{Result, SimError};
+use crate::explore::{Explorer, ModeMix};
+use crate::render::Renderer;
+use crate::robot::{ROBOT_RADIUS_M, Robot};
+use crate::world::{Pose, World};
+
+/// Sub-stream of a world seed for trajectory start poses and explorers.
+const STREAM_TRAJECTORY: u64 = 0x7472_616a;
+
+/// One recorded trajectory in memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// Seed of the world.
+    pub world_seed: u64,
+    /// Index among that world's trajectories.
+    pub index: u32,
+    /// Frame width in pixels.
+    pub width: u32,
+    /// Frame height in pixels.
+    pub height: u32,
+    /// `T` frames, HWC RGB, concatenated.
+    pub frames: Vec<u8>,
+    /// `T` poses.
+    pub poses: Vec<Pose>,
+    /// `T - 1` actions.
+    pub actions: Vec<Action>,
+    /// Steps in which an obstacle stopped the robot.
+    pub collisions: u32,
+}
+
+impl Trajectory {
+    /// The identifier and folder name of trajectory `index` of world `world_seed`.
+    pub fn id_for(world_seed: u64, index: u32) -> String {
+        format!("w{world_seed:07}_t{index:03}")
+    }
+
+    /// This trajectory's identifier.
+    pub fn id(&self) -> String {
+        Self::id_for(self.world_seed, self.index)
+    }
+
+    /// Number of frames `T`.
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// True when there are no frames.
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    /// Frame `i` as HWC bytes, or `None` past the end.
+    pub fn frame(&self, i: usize) -> Option<&[u8]> {
+        let n = self.width as usize * self.height as usize * 3;
+        self.frames.get(i * n..(i + 1) * n)
+    }
+}
+
+/// The motion of one exploration trajectory, without frames.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Motion {
+    /// `T` poses.
+    pub poses: Vec<Pose>,
+    /// `T - 1` commanded actions.
+    pub actions: Vec<Action>,
+    /// Steps in which an obstacle stopped the robot.
+    pub collisions: u32,
+}
+
+/// Simulates exploration trajectory `index` of `world` (whose seed names the random streams):
+/// a random free start, then `frames - 1` exploration steps. Cheap: nothing is rendered.
+pub fn record_motion(world: &World, index: u32, frames: u32) -> Result<Motion> {
+    record_motion_with(world, index, frames, ModeMix::default())
+}
+
+/// [`record_motion`] with an explorer that picks its modes by `mix`.
+pub fn record_motion_with(world: &World, index: u32, frames: u32, mix: ModeMix) -> Result<Motion> {
+    if frames < 2 {
+        return Err(SimError::InvalidConfig(format!(
+            "frames per trajectory must be at least 2, got {frames}"
+        )));
+    }
+    let stream = STREAM_TRAJECTORY ^ mix64(u64::from(index));
+    let mut rng = SplitMix64::for_stream(world.seed(), stream);
+    let start = world.sample_free_pose(&mut rng, ROBOT_RADIUS_M, 0.3)?;
+    let mut robot = Robot::new(world, start)?;
+    let mut explorer = Explorer::with_mix(rng.next_u64(), mix);
+    let t = frames as usize;
+    let mut motion = Motion {
+        poses: Vec::with_capacity(t),
+        actions: Vec::with_capacity(t - 1),
+        collisions: 0,
+    };
+    motion.poses.push(robot.pose());
+    for _ in 1..t {
+        let a = explorer.next_action(world, robot.pose());
+        let outcome = robot.step(world, a);
+        motion.collisions += u32::from(outcome.collided);
+        motion.actions.push(outcome.commanded);
+        motion.poses.push(robot.pose());
+    }
+    Ok(motion)
+}
+
+/// Records trajectory `index` of `world`: [`record_motion`], then a frame rendered at every
+/// pose.
+pub fn record_trajectory(
+    world: &World,
+    renderer: &mut Renderer,
+    index: u32,
+    frames: u32,
+) -> Result<Trajectory> {
+    record_trajectory_with(world, renderer, index, frames, ModeMix::default())
+}
+
+/// [`record_trajectory`] with an explorer that picks its modes by `mix`.
+pub fn record_trajectory_with(
+    world: &World,
+    renderer: &mut Renderer,
+    index: u32,
+    frames: u32,
+    mix: ModeMix,
+) -> Result<Trajectory> {
+    let motion = record_motion_with(world, index, frames, mix)?;
+    let cam = *renderer.config();
+    let frame_bytes = cam.frame_bytes();
+    let mut pixels = vec![0; frame_bytes * motion.poses.len()];
+    for (pose, out) in motion
+        .poses
+        .iter()
+        .zip(pixels.chunks_exact_mut(frame_bytes))
+    {
+        renderer.render_into(world, *pose, out)?;
+    }
+    Ok(Trajectory {
+        world_seed: world.seed(),
+        index,
+        width: cam.width,
+        height: cam.height,
+        frames: pixels,
+        poses: motion.poses,
+        actions: motion.actions,
+        collisions: motion.collisions,
+    })
+}

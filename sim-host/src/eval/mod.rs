@@ -1,0 +1,25 @@
+//! Evaluation: how well camera, tokens, world model and planner reach goals in the simulated
+//! world, and how long a plan takes.
+//!
+//! - [`closed_loop`]: camera and planner joined by a (faulty) link, MPC episodes to goals `K`
+//!   steps away, in [`lockstep`] or real time, or on [`oracle`] dynamics for the decomposition
+//!   of a miss into search, cost and world model; [`episode`] draws the start and goal poses.
+//! - [`nwm`] and [`split`]: the paper's open-loop NWM protocol (history 4, horizon 8) on
+//!   exploration trajectories of unseen worlds.
+//! - [`stats`]: ATE, RPE and closed-loop success.
+//! - [`bench`](mod@bench): per-plan latency on the shipped models, split by stage.
+//! - [`report`]: how each of them prints (text and JSON).
+
+pub mod bench;
+pub mod closed_loop;
+pub mod episode;
+pub mod lockstep;
+pub mod nwm;
+pub mod oracle;
+pub mod report;
+pub mod split;
+pub mod stats;
+
+pub use closed_loop::{
+    EpisodeRecord, EvalConfig, EvalSummary, Percentiles, parse_seed_range, run_eval,
+};

@@ -1,0 +1,179 @@
+//! How the evaluations print: the text reports of `plan8-sim eval`, `bench-plan` and
+//! `nwm-eval` (each report's `Display`), the decomposition table, and the one-line JSON.
+
+use std::fmt;
+
+use serde::Serialize;
+
+use super::bench::BenchReport;
+use super::closed_loop::EvalSummary;
+use super::nwm::NwmEvalReport;
+use super::oracle::{CostKind, Dynamics};
+use crate::error::{Result, SimError};
+
+/// The decomposition's runs, in the table's order: the deployed planner, then oracle
+/// dynamics scored by tokens, pixels and the pose.
+pub const DECOMPOSITION: [(Dynamics, CostKind); 4] = [
+    (Dynamics::Model, CostKind::Tokens),
+    (Dynamics::Oracle, CostKind::Tokens),
+    (Dynamics::Oracle, CostKind::Pixels),
+    (Dynamics::Oracle, CostKind::Pose),
+];
+
+/// `value` as one line of JSON.
+pub fn json_line<T: Serialize>(value: &T) -> Result<String> {
+    serde_json::to_string(value).map_err(|source| SimError::Json {
+        path: "(report)".into(),
+        source,
+    })
+}
+
+/// The decomposition as a Markdown table, one row per summary.
+pub fn decomposition_table(summaries: &[EvalSummary]) -> String {
+    let mut t = String::from(
+        "| dynamics | cost | success | final error | plan median |\n|---|---|---|---|---|\n",
+    );
+    for s in summaries {
+        t.push_str(&format!(
+            "| {} | {} | {} / {} ({:.0} %) | {:.2} m, {:.2} rad | {:.0} ms |\n",
+            s.dynamics,
+            s.cost,
+            s.successes,
+            s.episodes,
+            s.success_rate * 100.0,
+            s.mean_final_position_error_m,
+            s.mean_final_yaw_error_rad,
+            s.plan_latency_ms.median
+        ));
+    }
+    t
+}
+
+impl fmt::Display for EvalSummary {
+    /// The success line, and for the deployed planner the link's line.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} dynamics, {} cost: success {}/{} ({:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
+            self.dynamics,
+            self.cost,
+            self.successes,
+            self.episodes,
+            self.success_rate * 100.0,
+            self.mean_final_position_error_m,
+            self.mean_final_yaw_error_rad,
+            self.plan_latency_ms.median,
+            self.plan_latency_ms.p95,
+            self.reply_latency_ms.median
+        )?;
+        if self.dynamics == Dynamics::Model.name() {
+            write!(
+                f,
+                "\nlink: {} frames sent, {} rejected, {} corrupt accepted, {:.1} bytes per observation (max {})",
+                self.frames_sent,
+                self.frames_rejected,
+                self.corrupt_frames_accepted,
+                self.bytes_per_observation,
+                self.max_observation_frame_bytes
+            )?;
+        }
+        Ok(())
+    }
+}
+
+impl fmt::Display for BenchReport {
+    /// Where a plan's time goes, medians.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = self;
+        writeln!(f, "machine: {}", r.machine)?;
+        writeln!(
+            f,
+            "plan latency ({}): median {:.1} ms, p95 {:.1} ms over {} plans ({} world-model calls of {} rows each)",
+            r.search,
+            r.plan_latency_ms.median,
+            r.plan_latency_ms.p95,
+            r.plans,
+            r.model_calls_per_plan,
+            r.rows_per_call
+        )?;
+        writeln!(
+            f,
+            "  world model {:.1} ms ({:.1} set_context + {:.1} predict; {:.2} ms per call)",
+            r.rollout_model_ms.median,
+            r.model_context_ms.median,
+            r.model_predict_ms.median,
+            r.model_call_ms.median
+        )?;
+        writeln!(
+            f,
+            "  the rest {:.1} ms: MaskGIT sampling {:.1}, latent cost {:.2}, CEM sampling + refit {:.2} (medians)",
+            r.sampling_and_cem_ms.median,
+            r.maskgit_sampling_ms.median,
+            r.cost_per_plan_ms.median,
+            r.cem_sampling_and_refit_ms.median
+        )?;
+        writeln!(
+            f,
+            "  encoder {:.2} ms per frame; latent cost of 240 frames {:.3} ms",
+            r.encode_ms.median, r.cost_batch_ms.median
+        )?;
+        write!(
+            f,
+            "  {:.2} GFLOP per plan -> {:.1} GFLOP/s in the world model, {:.0} % of the {:.1} GFLOP/s matmul peak on {} thread(s)",
+            r.gflop_per_plan,
+            r.achieved_gflop_per_s,
+            100.0 * r.fraction_of_peak,
+            r.matmul_peak_gflop_per_s,
+            r.lanes
+        )
+    }
+}
+
+impl fmt::Display for NwmEvalReport {
+    /// The protocol's table (ATE, RPE, latency per planner) and its comparisons.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = self;
+        writeln!(
+            f,
+            "machine: {}\nworlds {}: {} trajectories, {} samples, history {}, horizon {} steps, {} candidates",
+            r.machine,
+            r.world_seeds,
+            r.trajectories,
+            r.samples,
+            r.history_frames,
+            r.horizon_steps,
+            r.parametrisation
+        )?;
+        write!(
+            f,
+            "{:<16} {:>6} {:>9} {:>4} {:>8} {:>8} {:>12}",
+            "planner", "tokens", "precision", "cost", "ATE m", "RPE m", "latency ms"
+        )?;
+        for row in &r.rows {
+            let dash = || "-".to_string();
+            write!(
+                f,
+                "\n{:<16} {:>6} {:>9} {:>4} {:>8.3} {:>8.3} {:>12}",
+                row.planner,
+                row.tokens.map_or_else(dash, |t| t.to_string()),
+                row.precision.clone().unwrap_or_else(dash),
+                row.cost.clone().unwrap_or_else(dash),
+                row.ate_m,
+                row.rpe_m,
+                row.plan_latency_ms
+                    .map_or_else(dash, |p| format!("{:.0} (p95 {:.0})", p.median, p.p95))
+            )?;
+        }
+        for c in &r.comparisons {
+            write!(
+                f,
+                "\n  {}: {:.3} (target {}): {}",
+                c.what,
+                c.ratio,
+                c.target,
+                if c.met { "met" } else { "MISSED" }
+            )?;
+        }
+        Ok(())
+    }
+}
