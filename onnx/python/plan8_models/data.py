@@ -1,8 +1,9 @@
 """Simulator datasets: make them with the plan8-sim binary (reproducible from world seeds) and
 load them into memory as flat arrays.
 
-Seeds 0..899,999 are for training, 900,000..999,999 for development / held-out metrics;
-seeds >= 1,000,000 are the final evaluation's and are refused here.
+The world seed ranges come from sim-host/seeds.json, the one definition the simulator is built
+from too: seeds 0..899,999 are for training, 900,000..999,999 for development / held-out
+metrics; seeds >= 1,000,000 are the final evaluation's and are refused here.
 """
 
 import json
@@ -13,13 +14,25 @@ from pathlib import Path
 
 import numpy as np
 
-TRAIN_SEEDS = (0, 900_000)
-HELDOUT_SEEDS = (900_000, 1_000_000)
-RESERVED_FROM = 1_000_000
 
 
 def repo_root():
     return Path(__file__).resolve().parents[3]
+
+
+def _seed_ranges():
+    """(train, dev, held_out_from) from sim-host/seeds.json, with an error that says where."""
+    path = repo_root() / "sim-host" / "seeds.json"
+    try:
+        s = json.loads(path.read_text())
+        train, dev, held = tuple(s["train"]), tuple(s["dev"]), int(s["held_out_from"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise RuntimeError(f"{path}: cannot read plan8's world seed ranges ({e}); "
+                           "plan8_models runs from a plan8 checkout") from e
+    return train, dev, held
+
+
+TRAIN_SEEDS, HELDOUT_SEEDS, RESERVED_FROM = _seed_ranges()
 
 
 def cache_dir():

@@ -99,8 +99,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.child:
         return child(args)
-    if args.world_seed >= 1_000_000:
-        raise SystemExit("peers: world seeds of 1,000,000 and above are reserved for the final evaluation")
+    from .data import RESERVED_FROM
+    if args.world_seed >= RESERVED_FROM:
+        raise SystemExit(f"peers: world seeds of {RESERVED_FROM:,} and above are reserved for the final evaluation")
     sim = str(Path(args.sim).resolve())
     if not Path(sim).is_file():
         raise SystemExit(f"peers: no plan8-sim binary at {sim}; build it (cargo build --release -p plan8-sim-host) or pass --sim")

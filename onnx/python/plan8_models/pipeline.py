@@ -4,7 +4,8 @@ model -> ONNX export -> int8 -> parity -> metrics, model cards, reconstruction P
   python -m plan8_models.pipeline --preset smoke --out /tmp/x        (minutes; a test)
   python -m plan8_models.pipeline --preset full  --out onnx/models   (scripts/train-models.sh)
 
-Every number in a model card comes from this file's run and is also in metrics_<N>tok.json.
+Every number in a model card comes from this file's run and is also in metrics_<N>tok.json; the
+cards' text is rendered by cards.py from card_templates/.
 """
 
 import argparse
@@ -22,12 +23,16 @@ import torch
 
 from . import data as simdata
 from . import export, fsq, planner
+from .cards import CardError, card_files, write_cards
 from .probe import idm_probe
 from .tokenizer import TokenizerConfig
 from .train_tokenizer import (TokenizerTrainConfig, encode, latents_to_ids, load_tokenizer, pretrain_backbone,
                               train_resampler)
 from .train_world_model import WorldModelTrainConfig, next_frame_accuracy, train, windows
-from .world_model import WorldModel, WorldModelConfig, argmax_ids, cosine_target_mask
+from .world_model import WorldModelConfig, argmax_ids, cosine_target_mask
+
+# The first development world (unseen in training): held-out metrics use DEV, DEV + 1, ...
+DEV = simdata.HELDOUT_SEEDS[0]
 
 
 @dataclass
@@ -49,20 +54,20 @@ class Preset:
 WM_SIZE = dict(d=32, heads=2, depth=2)
 
 PRESETS = {
-    "smoke": Preset("smoke", simdata.DataSpec(0, 8, 1, 40), simdata.DataSpec(900_000, 900_004, 1, 40),
+    "smoke": Preset("smoke", simdata.DataSpec(0, 8, 1, 40), simdata.DataSpec(DEV, DEV + 4, 1, 40),
                     TokenizerTrainConfig(mae_steps=30, mae_batch=32, steps=30, batch=32, log_every=10),
                     WorldModelTrainConfig(steps=30, batch=64, log_every=10),
                     variants=(8,), joint_steps=10, probe_steps=100,
                     tok_cfg=dict(d=64, depth=2, mae_d=64, mae_depth=1, dec_d=64, dec_depth=1, resampler_depth=1)),
     # The first cut shipped by the first models session (~40 min on 2 shared cores).
-    "first-cut": Preset("first-cut", simdata.DataSpec(0, 300, 2, 64), simdata.DataSpec(900_000, 900_040, 2, 64),
+    "first-cut": Preset("first-cut", simdata.DataSpec(0, 300, 2, 64), simdata.DataSpec(DEV, DEV + 40, 2, 64),
                         TokenizerTrainConfig(mae_steps=1200, mae_batch=64, steps=1500, batch=64),
                         WorldModelTrainConfig(steps=2500, batch=256), variants=(8,), joint_steps=200,
                         probe_steps=2000, wm_cfg=WM_SIZE),
     # The shipped models' training (scripts/train-models.sh). Sized for ~2 h from the first cut's
     # rates on a busy machine (MAE ~0.4 s/step, resampler ~0.9 s/step); run on 2026-12-14 on
     # the 2-core machine, mostly idle, it took 45 min (MAE ~0.19 s/step, resampler ~0.26).
-    "full": Preset("full", simdata.DataSpec(0, 500, 2, 64), simdata.DataSpec(900_000, 900_060, 2, 64),
+    "full": Preset("full", simdata.DataSpec(0, 500, 2, 64), simdata.DataSpec(DEV, DEV + 60, 2, 64),
                    TokenizerTrainConfig(mae_steps=2500, mae_batch=64, steps=2000, batch=64),
                    WorldModelTrainConfig(steps=4000, batch=256), variants=(8, 16), joint_steps=200,
                    probe_steps=3000, wm_cfg=WM_SIZE),
@@ -161,243 +166,6 @@ def write_fixtures(folder, enc_f32, enc_i8, wm_f32, wm_i8, frames, wm_inputs):
     np.save(folder / "wm_targets.npy", t)
     for tag, p in (("f32", wm_f32), ("int8", wm_i8)):
         np.save(folder / f"wm_logits_{tag}.npy", run_wm(p, h, a, t))
-
-
-def _shortfalls(items):
-    bad = [text for ok, text in items if not ok]
-    if not bad:
-        return "\n## Targets\nAll targets of the table above are met.\n"
-    return "\n## Targets missed (reported, not hidden)\n" + "".join(f"- {t}\n" for t in bad)
-
-
-# What the IDM shortfall was traced to after the full preset shipped (onnx/models, 2026-12-14).
-IDM_FINDINGS = (
-    "dy (strafing) is zero in ~90 % of the explorer's steps (89.7 % of the training pairs, 89.2 % of the held-out "
-    "ones), so its R^2 is the hardest. Without the token bottleneck, the same probe on the frozen backbone's 64 "
-    "patch features reaches 0.729 (dx 0.947, dy 0.313, dyaw 0.926; `python -m plan8_models.diagnose idm-bound`): dy "
-    "falls short even there, and it grows with the data: probed on a quarter / half / all of the training worlds' "
-    "pairs (1,683 / 3,405 / 6,505 of them strafing), dy reaches 0.011 / 0.093 / 0.313 (`--train-fractions "
-    "0.25,0.5,1`); with the training worlds recorded with more strafing (`--train-mode-mix cruise=45,turn=20,"
-    "stop=5,strafe=25,reverse=5`: 15,173 strafing pairs) it is 0.818 on the same held-out worlds (dx 0.952, dy "
-    "0.564, dyaw 0.937). The limit is the frame's size, not this tokenizer's recipe: a code of 48 bounded numbers "
-    "per frame (as many as 8 tokens hold) learned on the same features for the IDM alone, with no reconstruction "
-    "and no rounding, reaches 0.409 (dx 0.429, dy -0.076, dyaw 0.875), 96 numbers 0.439, 256 numbers 0.567 "
-    "(`python -m plan8_models.diagnose idm-bottleneck`; pooled with attention as the resampler does, 48 numbers "
-    "0.460), while on their training pairs the flat codes score "
-    "0.723 / 0.819 / 0.932: compact codes learn the training worlds' motion, not motion in new worlds. dy stays "
-    "near or below 0 on held-out worlds in all these codes (the bound's 1,024 numbers: 0.313), likely because a "
-    "0.08-0.2 m strafe turns a landmark 5 m away by 0.5-1.3 pixels of this 64-pixel, 90-degree camera, as a small "
-    "yaw does. With dy at 0 the mean is at most "
-    "0.667: 0.8 from 8 tokens is out of reach for this camera and probe unless dy is recovered.")
-
-
-# What the int8 encoder shortfall was traced to (same date).
-INT8_FINDINGS = (
-    " Per layer (8 tokens, `python -m plan8_models.diagnose int8-sensitivity`): one int8 MatMul alone already costs "
-    "0.9-4.7 % of the tokens (the patch embedding 9.6 %, the projection to the FSQ dims 6.9 %: both kept f32), so "
-    "95 % leaves room for about four of the 32 weight MatMuls in int8; static per-tensor int8 cannot reach the bar on "
-    "FSQ tokens, where one latent crossing a boundary flips the token. A loss pulling the bounded latents to their "
-    "FSQ levels buys agreement with tokens: retrained 1,500 steps with it (`python -m plan8_models.diagnose "
-    "resampler --steps 1500 --margin 0.1`, 8 tokens), 91.3 % with 2,663 distinct held-out tokens and IDM R^2 "
-    "0.398; without it (`--margin 0`) 89.0 %, 3,222, 0.404; the shipped 8-token encoder (2,000 steps) 88.7 %, "
-    "4,255, 0.418. Where the flips are (8 tokens, `python -m plan8_models.diagnose int8-margins`): 47.3 % of the "
-    "f32 tokens have a latent within 0.1 level of an FSQ boundary, and int8 keeps 50.9 % of those within 0.01; "
-    "tokens with every latent 0.1 or more from a boundary agree on 98.1 %. Quantisation-aware distillation of an int8 student "
-    "(simulated onnxruntime int8 in training, `python -m plan8_models.qat encoder --steps 1500 --margin 0.1 --lr "
-    "1e-5`) reaches 89.2 %, 0.5 points over the shipped 8-token file; not shipped.")
-
-
-# What the int8 world-model shortfall was traced to (same date).
-WM_INT8_FINDINGS = (
-    " Per layer (8 tokens, `python -m plan8_models.diagnose int8-sensitivity --model world-model`): the head alone in "
-    "int8 costs 19 points (81.0 % same greedy tokens), each AdaLN modulation 7-10, every other weight MatMul 0.6-4. "
-    "Kept f32 in combination (`--keep-f32 head`, `head,ada`, `head,ada,mlp`, `act,ada,head,mlp`): 85.4 %, 90.5 %, "
-    "94.1 %, and 95.1 % with only the 8 attention projections in int8, at the bar but hardly an int8 model; not "
-    "shipped (the int8 tables would all need rerunning). Where the flips are (8 tokens, `python -m "
-    "plan8_models.diagnose int8-margins`): 68.6 % of the masked positions have an f32 greedy token of probability "
-    "below 0.25, and int8 agrees on 64.1-76.4 % of them; where f32 is at least 50 % sure (8.6 %), on 99.7-100 %: the flips are the f32 "
-    "model's own near-ties.")
-
-
-def card_encoder(N, pre, m, files):
-    short = _shortfalls([
-        (m["idm_r2_mean"] >= 0.8, f"IDM probe R^2 {m['idm_r2_mean']:.3f} < 0.8 (dx {m['idm_r2_dx']:.3f}, dy {m['idm_r2_dy']:.3f}, "
-         f"dyaw {m['idm_r2_dyaw']:.3f}). {IDM_FINDINGS}"),
-        (m["enc_int8_token_agreement"] >= 0.95, f"int8 encoder token agreement {100 * m['enc_int8_token_agreement']:.1f} % < 95 %: "
-         f"use the f32 encoder (it runs once per frame).{INT8_FINDINGS}"),
-    ])
-    return short_card_prefix(N, pre, m, files) + short
-
-
-def _tokenizer_provenance(pre, m):
-    """The card's 'trained by', steps and wall-time lines, and the ranking loss's paragraph:
-    from this run, or from the train_tokenizer checkpoint the run was given."""
-    src = m.get("tokenizer_from")
-    tc = m.get("tokenizer_train_config") or {"steps": pre.tok.steps, "batch": pre.tok.batch,
-                                             "idm_weight": pre.tok.idm_weight, "rank_weight": pre.tok.rank_weight}
-    if src is None:
-        by = (f"Trained by `python -m plan8_models.pipeline --preset {pre.name}` (" +
-              ("a FIRST CUT on a reduced budget, not the 2-hour training of scripts/train-models.sh"
-               if pre.name == "first-cut" else "preset " + pre.name) + ").")
-        steps = f"MAE {pre.tok.mae_steps} x {pre.tok.mae_batch} frames; resampler {tc['steps']} x {tc['batch']} frame pairs"
-        wall = f"MAE {m['mae_wall_s']:.0f} s, resampler {m['tokenizer_wall_s']:.0f} s"
-    else:
-        by = (f"Resampler trained by `{src['command']}` on the frozen backbone of `{src['backbone_from']}` "
-              f"(tokenizer id `{src['backbone_tokenizer_id']}`, itself from the MAE stage of "
-              f"`python -m plan8_models.pipeline --preset {pre.name}`); then exported, probed and given its world model by "
-              f"`python -m plan8_models.pipeline --preset {pre.name} --tokenizer N=CHECKPOINT` (`scripts/train-models.sh rank8`).")
-        steps = f"resampler {tc['steps']} x {tc['batch']} frame pairs (backbone: the earlier run's MAE stage)"
-        wall = f"resampler {m['tokenizer_wall_s']:.0f} s"
-    rank = ""
-    if tc.get("rank_weight", 0) > 0:
-        rank = (f"\nA **planning-cost ranking loss** (weight {tc['rank_weight']}, `plan8_models.metric.rank_loss`) orders "
-                f"the codes by pose: groups of an anchor frame and {tc.get('rank_k', 8)} frames of its trajectory at most "
-                f"{tc.get('rank_window', 16)} steps away; every pair whose pose distances to the anchor "
-                f"(||dp|| + 0.5 m/rad |dyaw|) differ by more than 0.1 pays softplus((D_near - D_far) / "
-                f"{tc.get('rank_temperature', 0.1)}), D being the planner's latent L1 on the straight-through FSQ codes.\n")
-    return by, steps, wall, rank
-
-
-def short_card_prefix(N, pre, m, files):
-    by, steps, wall, rank = _tokenizer_provenance(pre, m)
-    return f"""# encoder_{N}tok — plan8 tokenizer, {N} FSQ tokens per 64x64 frame
-
-{by}
-
-| | |
-|---|---|
-| files | {", ".join(f"`{f}`" for f in files)} |
-| contract | onnx/CONTRACT.md v1: `image` uint8 [B,64,64,3] -> `latents` f32 [B,{N},6]; FSQ [8,8,8,5,5,5] runs in plan8-core |
-| tokenizer_id | `{m['tokenizer_id']}` |
-| parameters | backbone {m['params_backbone']:,} (frozen) + resampler {m['params_resampler']:,} |
-| MatMul FLOPs per frame | {m['encoder_mflop']:.1f} MFLOP |
-| training data | world seeds {pre.train.seed_start}..{pre.train.seed_end} x {pre.train.trajectories_per_world} trajectories x {pre.train.frames_per_trajectory} frames = {m['train_frames']:,} frames |
-| held-out data | world seeds {pre.heldout.seed_start}..{pre.heldout.seed_end} (never trained on), {m['heldout_frames']:,} frames |
-| steps | {steps} |
-| wall time | {wall} ({m['host']} of torch on a shared 2-core machine; {m.get('total_wall_s', 0) / 60:.0f} min from the pipeline's start to this model) |
-
-## Architecture
-- Backbone: ViT, patch 8 (64 patch tokens), width {m['tok_cfg']['d']}, {m['tok_cfg']['depth']} blocks, {m['tok_cfg']['heads']} heads; pretrained as a masked
-  autoencoder (75 % of patches masked, pixel-normalised loss) on simulator frames, then **frozen**
-  (stands in for the paper's frozen DINOv3). Normalisation of the uint8 pixels is inside the graph.
-- Resampler: {N} learnable queries, {m['tok_cfg']['resampler_depth']} transformer decoder blocks (self-attention, cross-attention to the patch
-  tokens, MLP), LayerNorm, Linear to 6 dims; FSQ [8,8,8,5,5,5] (straight-through in training).
-
-## Objective (and why it departs from the paper)
-The paper trains the resampler by masked generation of a pretrained VQGAN's target tokens; no such
-target tokenizer exists for our simulator, so the resampler is trained through the FSQ bottleneck by
-**pixel reconstruction** (MSE) with a small decoder ({N} tokens -> 16 patch queries cross-attending to
-the tokens -> 16x16x3 patches), plus an **auxiliary inverse-dynamics loss** (weight {pre.tok.idm_weight}): an MLP from
-the codes of frames t and t+1 to the standardised action between them. The auxiliary loss was
-added from the start (not after a failed reconstruction-only run; there was no budget to run
-both) because the planner needs tokens that move with the robot's pose, which a blurry
-reconstruction of a 64x64 frame from {16 * N} bits rewards only weakly. The backbone stays frozen.
-Both training heads are discarded; only backbone + resampler are exported.
-{rank}
-## Metrics (held-out worlds {pre.heldout.seed_start}..{pre.heldout.seed_end})
-| metric | value | target |
-|---|---|---|
-| IDM probe R^2, mean of dx, dy, dyaw | **{m['idm_r2_mean']:.3f}** | >= 0.8 |
-| IDM probe R^2 dx / dy / dyaw | {m['idm_r2_dx']:.3f} / {m['idm_r2_dy']:.3f} / {m['idm_r2_dyaw']:.3f} | |
-| reconstruction MSE (pixels in [0,1]) | {m['recon_mse_heldout']:.4f} | |
-| int8 vs f32: same token | {100 * m['enc_int8_token_agreement']:.2f} % | >= 95 % |
-| int8 vs f32: same digit, per dim | {" / ".join(f"{100 * v:.1f}" for v in m['enc_int8_digit_agreement'])} % | |
-| ORT f32 vs PyTorch, max abs latent diff | {m['enc_parity_max_abs']:.2e} | <= 1e-4 |
-
-IDM probe: a fresh 2-hidden-layer MLP (256) from the normalised FSQ codes of two consecutive frames to
-(dx, dy, dyaw), trained {pre.probe_steps} steps on {m['idm_probe_train_pairs']:,} training-world pairs, R^2 on {m['idm_probe_test_pairs']:,} held-out pairs.
-Reconstructions: `encoder_{N}tok_recon.png` (top: held-out frames, bottom: decoded from the {N} tokens).
-
-![reconstructions](encoder_{N}tok_recon.png)
-
-int8: onnxruntime `quantize_static`, QOperator (QLinearMatMul), weight MatMuls only (attention
-MatMuls, the patch embedding and the final projection to the 6 FSQ dims stay f32), per-tensor,
-MinMax calibration on 256 training-world frames; value_info stripped, batch symbolic.
-A token flips when any of its 6 latents crosses an FSQ boundary, so int8 noise costs whole
-tokens; alternatives measured on the first-cut model: all MatMuls 78 %, weight MatMuls 84.5 %, + per-channel
-weights 87 %, + first/last kept f32 90.2 % (shipped; measured on every 5th held-out frame). The encoder runs once per camera frame, so
-the f32 file is the one to use where the target fails.
-"""
-
-
-def card_wm(N, pre, m, files, cfg):
-    beats = m["wm_acc"]["acc_token"] > m["wm_acc"]["copy_acc_token"]
-    short = _shortfalls([
-        (min(m.get("wm_int8_digit_agreement_masked", [0])) >= 0.95,
-         f"int8 vs f32 per-dimension argmax agreement below 95 % on some dimension"),
-        (m["wm_int8_argmax_agreement_masked"] >= 0.95,
-         f"int8 vs f32 whole-token agreement (all 6 argmaxes equal) {100 * m['wm_int8_argmax_agreement_masked']:.1f} % < 95 % "
-         f"(per dimension it is {min(m.get('wm_int8_digit_agreement_masked', [0])) * 100:.1f} % or better).{WM_INT8_FINDINGS}"),
-        (beats, f"whole-token next-frame accuracy {100 * m['wm_acc']['acc_token']:.1f} % does not beat copying the newest "
-                f"history frame ({100 * m['wm_acc']['copy_acc_token']:.1f} %)"),
-    ])
-    return short_card_wm(N, pre, m, files, cfg) + short
-
-
-def short_card_wm(N, pre, m, files, cfg):
-    acc = " / ".join(f"{100 * m['wm_acc'][f'acc_dim{i}']:.1f}" for i in range(6))
-    acc20 = " / ".join(f"{100 * m['wm_acc_hm20'][f'acc_dim{i}']:.1f}" for i in range(6))
-    copy = " / ".join(f"{100 * m['wm_acc'][f'copy_acc_dim{i}']:.1f}" for i in range(6))
-    return f"""# world_model_{N}tok — plan8 world model, {N} tokens, factorized head
-
-Trained by `python -m plan8_models.pipeline --preset {pre.name}` ({"a FIRST CUT on a reduced budget, not the 2-hour training of scripts/train-models.sh" if pre.name == "first-cut" else "preset " + pre.name}).
-Runs only on tokens of the encoder with tokenizer_id `{m['tokenizer_id']}` (`encoder_{N}tok*.onnx`).
-{("Retrained alone with `--world-model-only` on the shipped tokenizer: " + m['world_model_retrained'] + ".") if m.get('world_model_retrained') else ""}
-
-| | |
-|---|---|
-| files | {", ".join(f"`{f}`" for f in files)} |
-| contract | onnx/CONTRACT.md v1: `history` i64 [B,4,{N}], `action` f32 [B,3], `targets` i64 [B,{N}] -> `logits` f32 [B,{N},39] |
-| size | d_model {cfg.d}, {cfg.depth} blocks, {cfg.heads} heads, MLP ratio {cfg.mlp_ratio}; {m['wm_params']:,} parameters |
-| MatMul FLOPs per batch-240 call | {m['wm_gflop_240']:.3f} GFLOP ({m['wm_kflop_per_token']:.0f} kFLOP per target token) |
-| onnxruntime, one batch-240 call, 2 threads | f32 {m['wm_ort_ms_f32']:.1f} ms, int8 {m['wm_ort_ms_int8']:.1f} ms |
-| training data | tokens of world seeds {pre.train.seed_start}..{pre.train.seed_end}: {m['wm_train_windows']:,} windows (4 history frames, action, next frame) |
-| steps | {pre.wm.steps} x batch {pre.wm.batch}, AdamW lr {pre.wm.lr}, cosine decay |
-| wall time | {m['wm_wall_s']:.0f} s ({m['host']} of torch on a shared 2-core machine; {m.get('total_wall_s', 0) / 60:.0f} min from the pipeline's start to this model) |
-
-## Architecture and training
-Factorized token embedding (sum of one embedding per FSQ digit, plus a mask embedding for id 64000)
-and a learned position per target token; history tokens are embedded directly into key/value space
-(factorized K/V tables + a K/V position per (frame, token), shared by both blocks; a linear K/V
-projection folded into the tables, so the history costs no MatMul). c = MLP(action) + a learned
-time embedding (dt constant 0.25 s). Blocks: AdaLN-Zero-modulated self-attention over the {N} targets,
-cross-attention to the 4x{N} history tokens, MLP; AdaLN + Linear head with 8+8+8+5+5+5 = 39 logits.
-The size is what keeps one NWM plan (32 batch-240 calls) near 250 ms in tract on 2 cores: the
-first cut's d64 / 4 heads took 850 ms per plan in the same export form, for next-frame accuracy
-within 1-2 points of this one.
-
-Export form (`world_model.export_form`, the same function as training): an id's embedding is two
-Gathers from tables folded over the low three and the high three FSQ digits (the id split in f32:
-tract runs int64 Div ~100x slower), and attention is exp(clip(s, -60, 60)) normalised after the
-value product (tract's x86 Softmax pays a kernel call per 8-long row); equal to softmax while every
-score lies within +-60.
-
-MaskGIT loss (sum of per-dimension cross-entropies) on masked targets, mask ratio cos(pi/2 u), u~U(0,1);
-history masking (diffusion forcing): each history frame masks a ratio ~ U(0, {pre.wm.history_mask_max}) of its tokens.
-
-## Metrics (held-out worlds {pre.heldout.seed_start}..{pre.heldout.seed_end}, {m['wm_acc']['windows']:,} windows)
-Next-frame accuracy: the whole next frame predicted in one greedy pass from all-masked targets.
-
-| metric | dim 0 / 1 / 2 / 3 / 4 / 5 | whole token |
-|---|---|---|
-| accuracy, clean history | {acc} % | {100 * m['wm_acc']['acc_token']:.1f} % |
-| accuracy, 20 % history masked | {acc20} % | {100 * m['wm_acc_hm20']['acc_token']:.1f} % |
-| baseline: copy the newest history frame | {copy} % | {100 * m['wm_acc']['copy_acc_token']:.1f} % |
-
-| metric | value | target |
-|---|---|---|
-| int8 vs f32 greedy-token agreement (whole token = all 6 digit argmaxes equal; masked positions, MaskGIT-like inputs) | {100 * m['wm_int8_argmax_agreement_masked']:.2f} % | >= 95 % |
-| int8 vs f32 greedy-token agreement (all positions) | {100 * m['wm_int8_argmax_agreement_all']:.2f} % | |
-| int8 vs f32 argmax agreement per FSQ dimension (masked positions), dim 0 / 1 / 2 / 3 / 4 / 5 | {" / ".join(f"{100 * v:.1f}" for v in m.get('wm_int8_digit_agreement_masked', []))} % | >= 95 % each |
-| ORT f32 vs PyTorch, max abs logit diff | {m['wm_parity_max_abs']:.2e} | <= 1e-4 |
-| reference planner, one plan (80x3 rollouts, 8 steps, {4 if N <= 8 else 8} MaskGIT steps = {32 if N <= 8 else 64} calls), onnxruntime f32 | {m['plan_ms_ort']:.0f} ms | |
-| same, PyTorch eager | {m['plan_ms_torch']:.0f} ms | |
-
-int8: onnxruntime `quantize_static`, QOperator (QLinearMatMul), weight MatMuls only (the attention
-MatMuls stay f32: slower in tract as QLinearMatMul, per DESIGN.md), per-tensor, MinMax calibration
-on 512 training-world windows; value_info stripped, batch symbolic.
-`world_model_{N}tok.pt` is the PyTorch checkpoint for the reference planner's eager backend.
-"""
 
 
 def activation_matmuls(path):
@@ -617,19 +385,6 @@ def wm_config(ckpt):
     return WorldModelConfig(**torch.load(str(ckpt), map_location="cpu", weights_only=False)["config"])
 
 
-def card_files(N):
-    """The files the encoder card and the world-model card of the N-token models describe."""
-    return ([f"encoder_{N}tok.onnx", f"encoder_{N}tok_int8.onnx"],
-            [f"world_model_{N}tok.onnx", f"world_model_{N}tok_int8.onnx", f"world_model_{N}tok.pt"])
-
-
-def write_cards(preset, N, m, out, wcfg):
-    """encoder_<N>tok.md and world_model_<N>tok.md in `out` from the metrics `m`."""
-    files_e, files_w = card_files(N)
-    (out / f"encoder_{N}tok.md").write_text(card_encoder(N, preset, m, files_e))
-    (out / f"world_model_{N}tok.md").write_text(card_wm(N, preset, m, files_w, wcfg))
-
-
 def rewrite_cards(preset, out, log=print):
     """The model cards of `out` again from its metrics json and world-model checkpoints; the
     same text `finish` writes, with no number measured anew."""
@@ -637,7 +392,10 @@ def rewrite_cards(preset, out, log=print):
         mpath, ckpt = out / f"metrics_{N}tok.json", out / f"world_model_{N}tok.pt"
         if not mpath.is_file() or not ckpt.is_file():
             raise SystemExit(f"--cards-only: {out} lacks {mpath.name} or {ckpt.name}; run the pipeline first")
-        write_cards(preset, N, json.loads(mpath.read_text()), out, wm_config(ckpt))
+        try:
+            write_cards(preset, N, json.loads(mpath.read_text()), out, wm_config(ckpt))
+        except CardError as e:
+            raise SystemExit(f"--cards-only: {e}") from None
         log(f"  rewrote encoder_{N}tok.md and world_model_{N}tok.md from {mpath.name}")
 
 

@@ -208,7 +208,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args(argv)
     from . import data as simdata
-    folder = args.dataset or simdata.make_dataset(simdata.DataSpec(900_000, 900_004, 1, 64))
+    folder = args.dataset or simdata.make_dataset(simdata.DataSpec(simdata.HELDOUT_SEEDS[0], simdata.HELDOUT_SEEDS[0] + 4, 1, 64))
     d = simdata.load(folder)
     m = Path(args.models)
     tau, H = 4, 8

@@ -15,3 +15,17 @@ def test_default_mix_keeps_the_historic_name_and_a_mix_gets_its_own():
 def test_reserved_seeds_are_refused(tmp_path):
     with pytest.raises(ValueError, match="reserved"):
         make_dataset(DataSpec(999_990, 1_000_001, 1, 10), root=tmp_path)
+
+
+def test_seed_ranges_are_the_ones_the_simulator_is_built_from():
+    # sim-host/seeds.json is the one definition: sim-host's build script makes its constants
+    # from it, this package reads it; the ranges must follow each other without overlap.
+    import json
+
+    from plan8_models import data
+
+    s = json.loads((data.repo_root() / "sim-host" / "seeds.json").read_text())
+    assert data.TRAIN_SEEDS == tuple(s["train"])
+    assert data.HELDOUT_SEEDS == tuple(s["dev"])
+    assert data.RESERVED_FROM == s["held_out_from"]
+    assert data.TRAIN_SEEDS[1] <= data.HELDOUT_SEEDS[0] < data.HELDOUT_SEEDS[1] <= data.RESERVED_FROM

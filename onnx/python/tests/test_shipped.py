@@ -69,8 +69,8 @@ def test_diagnose_cuts_the_encoder_at_the_frozen_backbone():
 
 
 def test_shipped_cards_are_what_the_pipeline_writes_from_their_metrics(tmp_path):
-    """The cards' text lives in pipeline.py (findings included): the committed cards must be
-    what `pipeline --cards-only` writes from the committed metrics, so neither drifts alone."""
+    """The cards' text lives in plan8_models/card_templates/ and cards.py: the committed cards
+    must be what `pipeline --cards-only` writes from the committed metrics, so neither drifts alone."""
     import shutil
 
     from plan8_models.pipeline import PRESETS, rewrite_cards
