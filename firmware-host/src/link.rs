@@ -129,17 +129,48 @@ fn spawn_reader(mut r: Box<dyn Read + Send>) -> Inbox {
     Inbox(rx)
 }
 
+/// Why a link could not be opened: what was being done, and the operating system's (or the
+/// serial library's) error as its source.
+#[derive(Debug)]
+pub struct LinkOpenError {
+    /// What was being done, e.g. "cannot open /dev/ttyUSB0 at 115200 baud".
+    pub what: String,
+    /// The underlying error.
+    pub source: Box<dyn std::error::Error + Send + Sync>,
+}
+
+impl LinkOpenError {
+    fn new(what: String, source: impl std::error::Error + Send + Sync + 'static) -> Self {
+        Self {
+            what,
+            source: Box::new(source),
+        }
+    }
+}
+
+impl std::fmt::Display for LinkOpenError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.what, self.source)
+    }
+}
+
+impl std::error::Error for LinkOpenError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        Some(self.source.as_ref())
+    }
+}
+
 impl Link {
     /// Opens the link; the error says which device and why.
-    pub fn open(spec: &LinkSpec) -> Result<Self, String> {
-        let serial = |path: &str, baud: u32| -> Result<Link, String> {
+    pub fn open(spec: &LinkSpec) -> Result<Self, LinkOpenError> {
+        let serial = |path: &str, baud: u32| -> Result<Link, LinkOpenError> {
             let port = serialport::new(path, baud)
                 .timeout(Duration::from_millis(50))
                 .open_native()
-                .map_err(|e| format!("cannot open {path} at {baud} baud: {e}"))?;
+                .map_err(|e| LinkOpenError::new(format!("cannot open {path} at {baud} baud"), e))?;
             let reader = port
                 .try_clone_native()
-                .map_err(|e| format!("cannot clone {path}: {e}"))?;
+                .map_err(|e| LinkOpenError::new(format!("cannot clone {path}"), e))?;
             Ok(Link {
                 writer: Box::new(port),
                 inbox: spawn_reader(Box::new(reader)),
@@ -150,11 +181,11 @@ impl Link {
             LinkSpec::Pty { path } => serial(path, 115_200),
             LinkSpec::Tcp { addr } => {
                 let s = TcpStream::connect(addr)
-                    .map_err(|e| format!("cannot connect to {addr}: {e}"))?;
+                    .map_err(|e| LinkOpenError::new(format!("cannot connect to {addr}"), e))?;
                 let _ = s.set_nodelay(true);
-                let r = s
-                    .try_clone()
-                    .map_err(|e| format!("cannot clone the socket to {addr}: {e}"))?;
+                let r = s.try_clone().map_err(|e| {
+                    LinkOpenError::new(format!("cannot clone the socket to {addr}"), e)
+                })?;
                 Ok(Link {
                     writer: Box::new(s),
                     inbox: spawn_reader(Box::new(r)),

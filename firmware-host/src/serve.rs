@@ -102,9 +102,10 @@ pub fn serve<
     const W: usize,
     const POP: usize,
     const H: usize,
+    E: std::fmt::Display,
 >(
     node: &mut PlannerNode<M, S, C, N, TAU, B, W, POP, H>,
-    mut open: impl FnMut() -> Result<Link, String>,
+    mut open: impl FnMut() -> Result<Link, E>,
     opts: ServeOptions,
     mut on_plan: impl FnMut(&NodeStats),
 ) -> NodeStats
@@ -120,12 +121,12 @@ where
         let link = match open() {
             Ok(l) => l,
             Err(e) => {
-                log::warn!("{e}; retrying in 500 ms");
+                plan8_core::log_warn!("{e}; retrying in 500 ms");
                 std::thread::sleep(Duration::from_millis(500));
                 continue;
             }
         };
-        log::info!("link open; greeting the camera");
+        plan8_core::log_info!("link open; greeting the camera");
         let Link { writer, inbox } = link;
         let mut writer = writer;
         let mut out = FromStd::new(&mut writer);
@@ -186,10 +187,10 @@ where
     Wr::Error: std::fmt::Debug,
 {
     if let Err(e) = node.start(out) {
-        log::warn!("cannot write to the link: {e}");
+        plan8_core::log_warn!("cannot write to the link: {e}");
     }
     let link_down = |node: &mut PlannerNode<M, S, C, N, TAU, B, W, POP, H>, why: &str| {
-        log::warn!("link down ({why}); safe stop");
+        plan8_core::log_warn!("link down ({why}); safe stop");
         node.on_link_down();
         Ended::Dropped
     };
@@ -207,7 +208,7 @@ where
                         .now_us()
                         .saturating_sub(at.elapsed().as_micros() as u64);
                     if let Err(e) = node.on_bytes_at(&b, arrived_us, out) {
-                        log::warn!("{e}");
+                        plan8_core::log_warn!("{e}");
                         return link_down(node, "write failed");
                     }
                 }
@@ -220,13 +221,13 @@ where
             };
         }
         if let Err(e) = node.plan_pending(out).and_then(|()| node.poll(out)) {
-            log::warn!("{e}");
+            plan8_core::log_warn!("{e}");
             return link_down(node, "write failed");
         }
         let s = node.stats();
         if s.plans != *last_plans {
             *last_plans = s.plans;
-            log::debug!(
+            plan8_core::log_debug!(
                 "plan {} in {:.1} ms",
                 s.plans,
                 f64::from(s.last_plan_us) / 1e3
