@@ -99,11 +99,14 @@ def matmul_nodes(model_path):
     return [n.name for n in onnx.load(str(model_path)).graph.node if n.op_type == "MatMul"]
 
 
-def quantize_int8(f32_path, int8_path, calibration, per_channel=False, exclude=()):
-    """Static int8 (QOperator: QLinearMatMul), MatMul only, per-tensor weights (per-channel on
-    request), MinMax calibration on `calibration`, a list of input dicts from simulator data.
-    `exclude`: MatMul node names left in f32."""
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+def quantize_int8(f32_path, int8_path, calibration, per_channel=False, exclude=(), form="qoperator"):
+    """int8 MatMuls by onnxruntime's quantizer, per-tensor weights (per-channel on request),
+    `exclude`: MatMul node names left in f32. `form`: "qoperator" (static QLinearMatMul, the
+    shipped recipe), "qdq" (static QuantizeLinear/DequantizeLinear pairs around f32 MatMuls) or
+    "weights_only" (dynamic: int8 weights, activations quantised per call, no calibration).
+    Static forms use MinMax calibration on `calibration`, a list of input dicts from simulator
+    data."""
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_dynamic, quantize_static
 
     class Reader(CalibrationDataReader):
         def __init__(self):
@@ -112,9 +115,16 @@ def quantize_int8(f32_path, int8_path, calibration, per_channel=False, exclude=(
         def get_next(self):
             return next(self.it, None)
 
-    quantize_static(str(f32_path), str(int8_path), Reader(), quant_format=QuantFormat.QOperator,
-                    op_types_to_quantize=["MatMul"], per_channel=per_channel, nodes_to_exclude=list(exclude),
-                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+    if form == "weights_only":
+        quantize_dynamic(str(f32_path), str(int8_path), op_types_to_quantize=["MatMul"], per_channel=per_channel,
+                         nodes_to_exclude=list(exclude), weight_type=QuantType.QInt8)
+    elif form in ("qoperator", "qdq"):
+        quantize_static(str(f32_path), str(int8_path), Reader(),
+                        quant_format=QuantFormat.QOperator if form == "qoperator" else QuantFormat.QDQ,
+                        op_types_to_quantize=["MatMul"], per_channel=per_channel, nodes_to_exclude=list(exclude),
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+    else:
+        raise ValueError(f"unknown int8 form {form!r}: qoperator, qdq or weights_only")
     f32 = onnx.load(str(f32_path))
     meta = metadata(f32)
     meta["plan8.precision"] = "int8"

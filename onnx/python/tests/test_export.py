@@ -128,3 +128,24 @@ def test_folded_embedding_equals_the_digit_sum_for_every_id_and_the_mask(tiny):
         assert torch.abs(ref - got).max() <= 1e-6
         low, high, p = emb.folded()
         assert (p, low.shape[0], high.shape[0]) == (512, 512, 126)
+
+
+def test_int8_forms_have_their_operators_keep_the_contract_and_refuse_unknown_forms(tiny, tmp_path):
+    # The forms scripts/int8-forms.sh compares: QDQ keeps f32 MatMuls between Quantize and
+    # DequantizeLinear pairs, weights-only quantises activations per call (MatMulInteger).
+    import pytest
+
+    rng = np.random.default_rng(3)
+    f32 = tiny["dir"] / "wm_factorized.onnx"
+    calib = [_wm_inputs(rng, 4) for _ in range(2)]
+    expect = {"qdq": "DequantizeLinear", "weights_only": "MatMulInteger"}
+    for form, op in expect.items():
+        out = tmp_path / f"wm_{form}.onnx"
+        export.quantize_int8(f32, out, calib, form=form)
+        m = onnx.load(str(out))
+        assert export.op_counts(m).get(op, 0) > 0, (form, export.op_counts(m))
+        assert export.metadata(m)["plan8.precision"] == "int8"
+        lg = _sess(out).run(["logits"], _wm_inputs(rng, 5))[0]
+        assert lg.shape == (5, 8, 39) and np.isfinite(lg).all()
+    with pytest.raises(ValueError, match="unknown int8 form"):
+        export.quantize_int8(f32, tmp_path / "x.onnx", calib, form="fp4")
