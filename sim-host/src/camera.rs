@@ -21,9 +21,9 @@ use plan8_core::{Action, Fsq, TokenFrame};
 use plan8_firmware_host::link::{Incoming, Link};
 use plan8_firmware_host::node::plan_seed;
 
+use crate::episode::EpisodeSpec;
+use crate::episode::{closed_loop_success, position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
-use crate::eval::episode::EpisodeSpec;
-use crate::eval::stats::{closed_loop_success, position_error_m, yaw_error_rad};
 use crate::link::LinkSim;
 use crate::render::Renderer;
 use crate::robot::Robot;

@@ -13,9 +13,9 @@ use plan8_firmware_host::link::Link;
 use serialport::{SerialPort, TTYPort};
 
 use crate::camera::{Camera, CameraLink, LoopOptions};
+use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
-use crate::eval::episode::EpisodeSpec;
-use crate::eval::{Percentiles, stats};
+use crate::eval::Percentiles;
 use crate::link::{LinkConfig, LinkFaults, LinkSim};
 use crate::view::{self, EpisodeTrack, MapLayers, StripFrame};
 use crate::{CameraConfig, Pose, Renderer, World};
@@ -194,7 +194,7 @@ pub fn run_demo(cfg: &DemoConfig, log: &mut dyn Write) -> Result<DemoSummary> {
                 Some(r) => format!("{:?} cost {:.3}", r.status, r.cost),
                 None => "no reply".to_string(),
             };
-            let d = stats::position_error_m(pose, spec.goal);
+            let d = crate::episode::position_error_m(pose, spec.goal);
             if progress.is_ok() {
                 progress = say(
                     log,

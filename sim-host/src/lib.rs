@@ -16,6 +16,8 @@
 //! - [`robot`]: the holonomic robot, [`plan8_core::Action`]s per 0.25 s step, collisions
 //!   ([`Robot::step`]).
 //! - [`explore`]: smooth random exploration (cruise, turns, stops), as in RECON.
+//! - [`episode`]: the closed-loop task, a start and a goal `K` steps away, and when it counts
+//!   as reached.
 //! - [`dataset`]: trajectories [recorded](dataset::record), written as
 //!   [`.npy`](dataset::npy) files plus a versioned [`manifest.json`](dataset::manifest),
 //!   readable from Python with numpy alone ([`dataset::write_dataset`]).
@@ -50,6 +52,7 @@
 pub mod camera;
 pub mod dataset;
 pub mod demo;
+pub mod episode;
 pub mod error;
 pub mod eval;
 pub mod explore;

@@ -17,7 +17,7 @@ use plan8_firmware_host::{NodeConfig, PlannerNode};
 use plan8_onnx::synthetic::{encoder_proto, to_bytes, world_model_proto};
 use plan8_onnx::{Encoder, OnnxWorldModel};
 use plan8_sim_host::camera::{Camera, CameraLink, LoopOptions};
-use plan8_sim_host::eval::episode::EpisodeSpec;
+use plan8_sim_host::episode::EpisodeSpec;
 use plan8_sim_host::eval::oracle::{CostKind, Dynamics};
 use plan8_sim_host::eval::{EvalConfig, run_eval};
 use plan8_sim_host::link::{LinkConfig, LinkFaults};

@@ -24,9 +24,9 @@ use plan8_core::{
 use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxWorldModel};
 use serde::Serialize;
 
+use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
 use crate::eval::Percentiles;
-use crate::eval::episode::EpisodeSpec;
 use crate::render::{CameraConfig, Renderer};
 use crate::world::World;
 

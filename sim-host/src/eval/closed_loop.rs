@@ -32,8 +32,8 @@ use crate::camera::{
     Camera, CameraLink, CameraTransport, EpisodeOutcome, FrameOracle, LocalPlanner, LoopOptions,
     OsTransport,
 };
+use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
-use crate::eval::episode::EpisodeSpec;
 use crate::eval::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
 use crate::eval::oracle::{CostKind, Dynamics, OraclePlanner};
 use crate::link::{LinkConfig, LinkSim};

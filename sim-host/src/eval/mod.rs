@@ -3,7 +3,7 @@
 //!
 //! - [`closed_loop`]: camera and planner joined by a (faulty) link, MPC episodes to goals `K`
 //!   steps away, in [`lockstep`] or real time, or on [`oracle`] dynamics for the decomposition
-//!   of a miss into search, cost and world model; [`episode`] draws the start and goal poses.
+//!   of a miss into search, cost and world model, on the tasks of [`crate::episode`].
 //! - [`nwm`] and [`split`]: the paper's open-loop NWM protocol (history 4, horizon 8) on
 //!   exploration trajectories of unseen worlds.
 //! - [`stats`]: ATE, RPE and closed-loop success.
@@ -12,7 +12,6 @@
 
 pub mod bench;
 pub mod closed_loop;
-pub mod episode;
 pub mod lockstep;
 pub mod nwm;
 pub mod oracle;

@@ -39,11 +39,11 @@ use plan8_onnx::{Encoder, LoadOptions, OnnxWorldModel};
 use serde::Serialize;
 
 use crate::dataset::record_motion;
+use crate::episode::{position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
 use crate::eval::Percentiles;
 use crate::eval::bench::machine_description;
 use crate::eval::split::{EvalSample, EvalSplitConfig, TrajectoryMotion, sample_split};
-use crate::eval::stats::{position_error_m, yaw_error_rad};
 use crate::frame::Frame;
 use crate::render::{CameraConfig, Renderer};
 use crate::robot::Robot;

@@ -24,8 +24,8 @@ use plan8_onnx::Encoder;
 use serde::Serialize;
 
 use crate::camera::LocalPlanner;
+use crate::episode::{position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
-use crate::eval::stats::{position_error_m, yaw_error_rad};
 use crate::frame::Frame;
 use crate::render::Renderer;
 use crate::robot::Robot;

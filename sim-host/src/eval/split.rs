@@ -20,8 +20,9 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 use crate::dataset::{read_manifest, read_trajectory_motion};
+use crate::episode::closed_loop_success;
 use crate::error::{Result, SimError};
-use crate::eval::stats::{ate_m, closed_loop_success, positions, rpe_m};
+use crate::eval::stats::{ate_m, positions, rpe_m};
 use crate::world::Pose;
 use plan8_core::rng::{SplitMix64, mix64};
 

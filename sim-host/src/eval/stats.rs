@@ -4,8 +4,9 @@
 //!   only, no alignment.
 //! - **RPE** (relative pose error): RMSE over consecutive pairs of `‖Δp̂_i − Δp_i‖` with
 //!   `Δp_i = p_{i+1} − p_i` (delta = 1 step), translation only, in the world frame.
-//! - **Closed-loop success**: the final position within [`SUCCESS_POSITION_M`] and the final
-//!   heading within [`SUCCESS_YAW_RAD`] of the goal pose.
+//!
+//! Closed-loop success (the final pose within tolerance of the goal) is part of the task, in
+//! [`crate::episode`].
 //!
 //! ATE and RPE are computed in `f64` and agree with the Python `evo` package
 //! (`evo.main_ape.ape` / `evo.main_rpe.rpe`, `PoseRelation.translation_part`, no alignment,
@@ -16,15 +17,10 @@
 //! definition used here.
 
 use crate::error::{Result, SimError};
-use crate::world::{Pose, wrap_angle_rad};
+use crate::world::Pose;
 
 /// A 2-D position in metres (`[x, y]`).
 pub type Position = [f64; 2];
-
-/// Position tolerance of closed-loop success, in metres.
-pub const SUCCESS_POSITION_M: f32 = 0.5;
-/// Heading tolerance of closed-loop success, in radians.
-pub const SUCCESS_YAW_RAD: f32 = 0.35;
 
 /// The positions of `poses`, widened to `f64`.
 pub fn positions(poses: &[Pose]) -> Vec<Position> {
@@ -91,27 +87,6 @@ pub fn rpe_m(estimate: &[Position], truth: &[Position]) -> Result<f64> {
     )))
 }
 
-/// Distance between the positions of two poses, metres.
-pub fn position_error_m(a: Pose, b: Pose) -> f32 {
-    let (dx, dy) = (a.x_m - b.x_m, a.y_m - b.y_m);
-    (dx * dx + dy * dy).sqrt()
-}
-
-/// Absolute heading difference in `[0, π]`.
-pub fn yaw_error_rad(a: Pose, b: Pose) -> f32 {
-    wrap_angle_rad(a.yaw_rad - b.yaw_rad).abs()
-}
-
-/// Closed-loop success: `final_pose` within [`SUCCESS_POSITION_M`] and [`SUCCESS_YAW_RAD`]
-/// (inclusive) of `goal`. Non-finite poses never succeed.
-pub fn closed_loop_success(final_pose: Pose, goal: Pose) -> bool {
-    if !(final_pose.is_finite() && goal.is_finite()) {
-        return false;
-    }
-    position_error_m(final_pose, goal) <= SUCCESS_POSITION_M
-        && yaw_error_rad(final_pose, goal) <= SUCCESS_YAW_RAD
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -155,15 +130,5 @@ mod tests {
             rpe_m(&bad, &t),
             Err(SimError::NonFiniteInput { index: 0, .. })
         ));
-    }
-
-    #[test]
-    fn success_needs_both_position_and_heading_and_wraps_angles() {
-        use std::f32::consts::PI;
-        let goal = Pose::new(5.0, 5.0, PI - 0.1);
-        assert!(closed_loop_success(Pose::new(5.3, 5.3, -PI + 0.1), goal));
-        assert!(!closed_loop_success(Pose::new(5.4, 5.4, PI - 0.1), goal));
-        assert!(!closed_loop_success(Pose::new(5.0, 5.0, 0.0), goal));
-        assert!(!closed_loop_success(Pose::new(f32::NAN, 5.0, 0.0), goal));
     }
 }

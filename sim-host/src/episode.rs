@@ -1,12 +1,17 @@
-//! Closed-loop episodes: a start pose and a goal `K` steps away, reached by `K` steps of a
-//! random feasible exploratory trajectory from the start (the goal image is rendered there).
+//! Closed-loop episodes, the task the camera and planner are given: a start pose and a goal `K`
+//! steps away, reached by `K` steps of a random feasible exploratory trajectory from the start
+//! (the goal image is rendered there), and when an episode counts as reached.
 
 use crate::error::Result;
 use crate::explore::Explorer;
 use crate::robot::{ROBOT_RADIUS_M, Robot};
-use crate::world::Pose;
-use crate::world::World;
+use crate::world::{Pose, World, wrap_angle_rad};
 use plan8_core::rng::{SplitMix64, mix64};
+
+/// Position tolerance of closed-loop success, in metres.
+pub const SUCCESS_POSITION_M: f32 = 0.5;
+/// Heading tolerance of closed-loop success, in radians.
+pub const SUCCESS_YAW_RAD: f32 = 0.35;
 
 /// Stream of episode starts and goals, apart from the dataset's trajectory streams.
 const STREAM_EPISODE: u64 = 0x6570_6973;
@@ -53,9 +58,40 @@ impl EpisodeSpec {
     }
 }
 
+/// Distance between the positions of two poses, metres.
+pub fn position_error_m(a: Pose, b: Pose) -> f32 {
+    let (dx, dy) = (a.x_m - b.x_m, a.y_m - b.y_m);
+    (dx * dx + dy * dy).sqrt()
+}
+
+/// Absolute heading difference in `[0, π]`.
+pub fn yaw_error_rad(a: Pose, b: Pose) -> f32 {
+    wrap_angle_rad(a.yaw_rad - b.yaw_rad).abs()
+}
+
+/// Closed-loop success: `final_pose` within [`SUCCESS_POSITION_M`] and [`SUCCESS_YAW_RAD`]
+/// (inclusive) of `goal`. Non-finite poses never succeed.
+pub fn closed_loop_success(final_pose: Pose, goal: Pose) -> bool {
+    if !(final_pose.is_finite() && goal.is_finite()) {
+        return false;
+    }
+    position_error_m(final_pose, goal) <= SUCCESS_POSITION_M
+        && yaw_error_rad(final_pose, goal) <= SUCCESS_YAW_RAD
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn success_needs_both_position_and_heading_and_wraps_angles() {
+        use std::f32::consts::PI;
+        let goal = Pose::new(5.0, 5.0, PI - 0.1);
+        assert!(closed_loop_success(Pose::new(5.3, 5.3, -PI + 0.1), goal));
+        assert!(!closed_loop_success(Pose::new(5.4, 5.4, PI - 0.1), goal));
+        assert!(!closed_loop_success(Pose::new(5.0, 5.0, 0.0), goal));
+        assert!(!closed_loop_success(Pose::new(f32::NAN, 5.0, 0.0), goal));
+    }
 
     #[test]
     fn episodes_are_deterministic_and_the_goal_is_reachable_and_away() {
