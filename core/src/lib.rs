@@ -7,7 +7,9 @@
 //!
 //! What is here: finite scalar quantization ([`fsq`]), the latent cost between token frames
 //! ([`cost`]), token frames and the serial wire protocol ([`frame`], [`wire`]), the camera's end
-//! of that protocol as a state machine without I/O ([`camera`]), a small seedable
+//! of that protocol as a state machine without I/O ([`camera`]), the planner's end
+//! ([`node`]: world model, CEM and rollout buffers behind the protocol, over any `embedded-io`
+//! writer), a small seedable
 //! PRNG ([`rng`]), the MaskGIT sampler ([`maskgit`]), the world-model interface
 //! ([`world_model`]), the cross-entropy-method planner ([`cem`]), its capacity profiles ([`profile`]) and the logging shim that
 //! routes to defmt or log ([`fmt`]).
@@ -30,6 +32,7 @@ pub mod cost;
 pub mod frame;
 pub mod fsq;
 pub mod maskgit;
+pub mod node;
 pub mod profile;
 pub mod rng;
 pub mod selftest;

@@ -1,24 +1,32 @@
 //! # plan8-firmware-host
 //!
-//! The planner node: a protocol state machine ([`node::PlannerNode`]) that speaks plan8's wire
-//! protocol over any `embedded-io` serial link, with a clock the caller provides, so the same
-//! code runs on a board and in a host process. It owns the world model, the CEM planner and the
-//! rollout buffers; it handshakes with the camera node, keeps the history window, plans on
-//! observations, and stops the robot safely when observations go stale or the link drops.
+//! The planner's host shell. The planner node itself — the protocol state machine that owns the
+//! world model, the CEM planner and the rollout buffers, handshakes with the camera, keeps the
+//! history window, plans on observations and stops the robot safely when observations go stale
+//! or the link drops — is [`plan8_core::node`] (`no_std`, over any `embedded-io` writer, with a
+//! clock the caller provides), re-exported here as [`node`]. This crate adds what a host needs
+//! around it:
 //!
-//! With the `host` feature (default) it also has [`link`] (serial port, pty, TCP, stdio) for
-//! the `plan8-planner` binary, which runs a trained world model through `plan8-onnx`.
-//! Without default features the node builds for `no_std` targets.
+//! - [`link`]: OS links (serial port, pty, TCP, stdio), with the `host` feature (default);
+//! - [`serve`]: the loop that runs a node on a link, reopening it when it drops;
+//! - [`HostNode`]: the host capacity profile of the node;
+//! - the `plan8-planner` binary, which runs a trained world model through `plan8-onnx`.
+//!
+//! Without default features it builds for `no_std` targets (then it is the node alone).
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(missing_docs)]
 
 #[cfg(feature = "host")]
 pub mod link;
-pub mod node;
 #[cfg(feature = "host")]
 pub mod serve;
 
-pub use node::{Clock, LinkState, NodeConfig, NodeError, NodeSetupError, NodeStats, PlannerNode};
+/// The planner node's protocol state machine, which lives in `plan8-core` (its `no_std`
+/// part); this crate is its host shell.
+pub use plan8_core::node;
+pub use plan8_core::node::{
+    Clock, LinkState, NodeConfig, NodeError, NodeSetupError, NodeStats, PlannerNode,
+};
 
 /// A host planner node for `N`-token frames with room for `POP` candidates, its rollout buffers
 /// on the heap: the host profile's history, batch, width and horizon

@@ -9,7 +9,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::rc::Rc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicIsize, Ordering};
 
 use plan8_core::analytic::AnalyticWorldModel;
 use plan8_core::wire::{
@@ -22,20 +22,32 @@ use plan8_tests::ManualClock;
 use plan8_tests::camera::camera_hello;
 use plan8_tests::profiles::{TestNode, test_node};
 
-/// Counts the bytes alive on the heap and their peak.
+/// Counts the bytes alive on the heap and their peak, for allocations made on the thread that
+/// runs the soak only: the test harness's own thread allocates too (its "running for over 60
+/// seconds" notice on a slow machine), and that is not the planner's heap.
 struct Counting;
 
-static LIVE: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
+static LIVE: AtomicIsize = AtomicIsize::new(0);
+static PEAK: AtomicIsize = AtomicIsize::new(0);
+
+thread_local! {
+    /// Whether this thread's allocations are counted (set by the soak's thread).
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn counted() -> bool {
+    COUNTED.try_with(Cell::get).unwrap_or(false)
+}
 
 // SAFETY: every call forwards to the system allocator with the caller's layout; the counters
-// are plain atomics.
+// are plain atomics and the flag a const-initialised thread-local that never allocates.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         // SAFETY: forwarded unchanged.
         let p = unsafe { System.alloc(layout) };
-        if !p.is_null() {
-            let now = LIVE.fetch_add(layout.size(), Ordering::SeqCst) + layout.size();
+        if !p.is_null() && counted() {
+            let size = layout.size() as isize;
+            let now = LIVE.fetch_add(size, Ordering::SeqCst) + size;
             PEAK.fetch_max(now, Ordering::SeqCst);
         }
         p
@@ -43,7 +55,9 @@ unsafe impl GlobalAlloc for Counting {
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         // SAFETY: forwarded unchanged.
         unsafe { System.dealloc(ptr, layout) };
-        LIVE.fetch_sub(layout.size(), Ordering::SeqCst);
+        if counted() {
+            LIVE.fetch_sub(layout.size() as isize, Ordering::SeqCst);
+        }
     }
 }
 
@@ -65,6 +79,7 @@ fn tokens(i: u32) -> [u16; 8] {
 
 #[test]
 fn ten_thousand_frames_over_a_faulty_link_keep_the_planner_heap_flat() {
+    COUNTED.with(|c| c.set(true));
     let fsq = Fsq::default_levels();
     let time = Rc::new(Cell::new(1_000_000u64));
     let mut cfg = NodeConfig::new(fsq, TOKENIZER);

@@ -15,7 +15,7 @@
 //! chunk to `on_bytes_at` with its arrival time and then calls `plan_pending` once, so that a
 //! burst costs one plan, on its newest observation.
 //!
-//! Protocol (see `plan8_core::wire`):
+//! Protocol (see [`crate::wire`]):
 //! 1. Handshake: the node sends `Hello` (role planner) until the camera's `Hello` arrives; a
 //!    camera whose role, protocol version, token count, FSQ levels or tokenizer id differ is
 //!    refused with a `Fault` naming the mismatch, and the node keeps waiting. A matching camera
@@ -74,14 +74,16 @@
 
 use core::borrow::BorrowMut;
 
-use embedded_io::Write;
-use plan8_core::cem::{CemConfig, CemConfigError, CemPlanner};
-use plan8_core::maskgit::RolloutScratch;
-use plan8_core::wire::{
+use crate::cem::{CemConfig, CemConfigError, CemPlanner};
+use crate::frame::{HistoryWindow, TokenFrame};
+use crate::fsq::Fsq;
+use crate::maskgit::RolloutScratch;
+use crate::wire::{
     self, ActionReply, Fault, FaultCode, FrameDecoder, Goal, Heartbeat, Hello, MAX_FRAME_LEN,
     MAX_PLAN_STEPS, Message, Observation, PROTOCOL_VERSION, PlanStatus, Role, Tokens,
 };
-use plan8_core::{Fsq, HistoryWindow, TokenFrame, WorldModel};
+use crate::world_model::WorldModel;
+use embedded_io::Write;
 
 /// The seed of the plan that answers observation `seq` (taken at `timestamp_ms`) for goal
 /// `goal_id`: the same observation stream gives the same plans, on every target.
@@ -160,7 +162,7 @@ pub enum LinkState {
 }
 
 /// Counters of what the node saw and did (the wire's [`Message::Stats`] payload).
-pub use plan8_core::wire::NodeStats;
+pub use crate::wire::NodeStats;
 
 /// Adds one to a counter, wrapping at 2^32.
 fn bump(counter: &mut u32) {
@@ -390,7 +392,7 @@ where
         detail: u32,
     ) -> Result<(), NodeError<Wr::Error>> {
         bump(&mut self.stats.faults_sent);
-        plan8_core::log_info!("fault sent: {:?} detail {}", code, detail);
+        crate::log_info!("fault sent: {:?} detail {}", code, detail);
         self.send(out, &Message::Fault(Fault { code, detail }))
     }
 
@@ -499,7 +501,7 @@ where
                 None => {}
                 Some(Err(e)) => {
                     self.stats.count_rejected(e);
-                    plan8_core::log_debug!("frame rejected: {:?}", e);
+                    crate::log_debug!("frame rejected: {:?}", e);
                 }
                 Some(Ok(msg)) => {
                     // Only a valid frame keeps the link up.
@@ -537,7 +539,7 @@ where
                 // is dropped, then greet again.
                 self.fault(out, FaultCode::Unexpected, FAULT_SESSION_DROPPED)?;
                 bump(&mut self.stats.session_drops);
-                plan8_core::log_warn!("the camera sent a fault: session dropped, greeting again");
+                crate::log_warn!("the camera sent a fault: session dropped, greeting again");
                 self.forget_session();
                 Ok(())
             }
@@ -566,14 +568,14 @@ where
             self.fault(out, code, detail)?;
             if self.state == LinkState::Ready {
                 bump(&mut self.stats.session_drops);
-                plan8_core::log_warn!("mismatched Hello while ready: session dropped");
+                crate::log_warn!("mismatched Hello while ready: session dropped");
                 self.forget_session();
             }
             return Ok(());
         }
         let was_ready = self.state == LinkState::Ready;
         if !was_ready {
-            plan8_core::log_info!("camera greeted: handshake done");
+            crate::log_info!("camera greeted: handshake done");
         }
         self.state = LinkState::Ready;
         // A camera that greets may have restarted its sequence numbers: forget the last one.
@@ -613,7 +615,7 @@ where
             return Ok(());
         };
         if self.goal.map(|(id, _)| id) != Some(g.goal_id) {
-            plan8_core::log_info!("goal {} set", g.goal_id);
+            crate::log_info!("goal {} set", g.goal_id);
             self.planner.reset();
         }
         self.goal = Some((g.goal_id, frame));
@@ -704,7 +706,7 @@ where
         seq: u16,
     ) -> Result<(), NodeError<Wr::Error>> {
         bump(&mut self.stats.stale_stops);
-        plan8_core::log_debug!("observation {} stale: safe stop", seq);
+        crate::log_debug!("observation {} stale: safe stop", seq);
         if let Some(n) = self.newest.as_mut() {
             n.stale_armed = false;
         }
@@ -789,7 +791,7 @@ where
             && now.saturating_sub(self.last_heard_us) > ms(self.cfg.link_timeout_ms)
         {
             bump(&mut self.stats.link_timeouts);
-            plan8_core::log_warn!(
+            crate::log_warn!(
                 "no valid frame for {} ms: link down, greeting again",
                 self.cfg.link_timeout_ms
             );
