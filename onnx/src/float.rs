@@ -3,7 +3,7 @@
 //! (ARMv8.2-A and later, e.g. Cortex-A55/A76). The f16 graph is tract's own
 //! `FloatPrecisionTranslator` applied to the typed model before it is optimised; the inputs
 //! and outputs that become f16 are converted with the `half` crate at the boundary
-//! (`world_model.rs`, `encoder.rs`), so callers see f32 either way.
+//! (`world_model.rs`, `tokenizer.rs`), so callers see f32 either way.
 //!
 //! Two kinds of nodes stay f32 because f16 would change their result, not just round it:
 //! - **index arithmetic**: the world model splits a token id (up to 64,000) into two table

@@ -1,7 +1,7 @@
 //! # plan8-onnx
 //!
-//! Runs plan8's exported models with tract-onnx: the encoder (camera bytes → tokens, with FSQ
-//! from `plan8-core`) and the world model, which implements
+//! Runs plan8's exported models with tract-onnx: the tokenizer ([`tokenizer`], whose file and
+//! type are the encoder: camera bytes → tokens, with FSQ from `plan8-core`) and the world model, which implements
 //! [`plan8_core::world_model::WorldModel`] so that the CEM planner can drive it. Every model is
 //! checked against the contract of `onnx/CONTRACT.md` when it is loaded — metadata, tensor
 //! names, types and shapes, and the tokenizer id shared by encoder and world model — and the
@@ -13,7 +13,6 @@
 #![deny(missing_docs)]
 
 pub mod contract;
-pub mod encoder;
 pub mod error;
 pub mod float;
 mod lanes;
@@ -22,12 +21,13 @@ mod proto;
 pub mod shipped;
 #[cfg(feature = "synthetic")]
 pub mod synthetic;
+pub mod tokenizer;
 pub mod world_model;
 
 pub use contract::{ModelInfo, ModelKind};
-pub use encoder::Encoder;
 pub use error::{ModelError, Result};
 pub use float::Arithmetic;
+pub use tokenizer::Encoder;
 pub use world_model::{LoadOptions, OnnxWorldModel, default_lanes};
 
 use std::path::Path;

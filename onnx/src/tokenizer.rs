@@ -1,5 +1,6 @@
-//! The encoder: camera bytes (u8 NHWC RGB) → pre-quantisation latents (tract) → tokens (FSQ
-//! of `plan8-core`).
+//! The tokenizer (the paper's CompACT tokenizer; its ONNX file and type are the "encoder"):
+//! camera bytes (u8 NHWC RGB) → pre-quantisation latents (tract) → tokens (FSQ of
+//! `plan8-core`).
 
 use std::path::Path;
 
