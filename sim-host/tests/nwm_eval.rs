@@ -49,6 +49,7 @@ fn nwm_eval_scores_every_planner_on_the_same_samples() {
             "zero action",
             "random actions",
             "pose oracle",
+            "oracle, pixels",
             "world model",
             "oracle dynamics"
         ]
@@ -70,7 +71,12 @@ fn nwm_eval_scores_every_planner_on_the_same_samples() {
         ate("zero action")
     );
     assert!(ate("pose oracle") < 0.5 * ate("zero action"));
-    for name in ["random actions", "world model", "oracle dynamics"] {
+    for name in [
+        "random actions",
+        "world model",
+        "oracle dynamics",
+        "oracle, pixels",
+    ] {
         ate(name);
     }
     let wm = rows.iter().find(|r| r["planner"] == "world model").unwrap();

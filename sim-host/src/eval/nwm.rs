@@ -14,6 +14,9 @@
 //!   the same cost, but each candidate's final frame is simulated (collisions included),
 //!   rendered and encoded: only the world model is replaced, which isolates its error from
 //!   the tokenizer's and the cost's;
+//! - **oracle, pixels**: oracle dynamics scored on the camera frames instead of tokens: the
+//!   mean absolute RGB difference between each candidate's rendered final view (64 × 64, the
+//!   default camera) and the goal frame, the reference the tokens' cost is measured against;
 //! - **pose oracle**: the same CEM on the true final pose's distance to the goal pose
 //!   (`‖Δposition‖ + 0.5 m/rad · |Δyaw|`), the best a planner of this parametrisation can do;
 //! - **zero action**: standing still;
@@ -85,7 +88,8 @@ pub struct NwmEvalConfig {
 /// Mean open-loop errors of one planner over all samples.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Row {
-    /// `world model`, `oracle dynamics`, `pose oracle`, `zero action` or `random actions`.
+    /// `world model`, `oracle dynamics`, `oracle, pixels`, `pose oracle`, `zero action` or
+    /// `random actions`.
     pub planner: String,
     /// Tokens per frame (planners that use the models).
     pub tokens: Option<usize>,
@@ -287,8 +291,13 @@ pub fn run_nwm_eval(
     let total = split.samples.len();
 
     // Baselines that need no model.
-    let (mut zero, mut random, mut pose) =
-        (Errors::default(), Errors::default(), Errors::default());
+    let (mut zero, mut random, mut pose, mut pixels) = (
+        Errors::default(),
+        Errors::default(),
+        Errors::default(),
+        Errors::default(),
+    );
+    let mut camera = Renderer::new(CameraConfig::default())?;
     let mut planner = NwmPlanner::new(base, plan8_core::Fsq::default_levels())
         .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
     for (i, s) in split.samples.iter().enumerate() {
@@ -308,11 +317,18 @@ pub fn run_nwm_eval(
             Ok::<f32, SimError>(d)
         })?;
         pose.add(s, p.actions())?;
+        let goal_frame = camera.render(world, goal)?;
+        let px = planner.plan_with_cost(seed, |a| {
+            let end = simulate(world, start, a)?;
+            Ok::<f32, SimError>(camera.render(world, end)?.mean_abs_diff(&goal_frame)? as f32)
+        })?;
+        pixels.add(s, px.actions())?;
         progress("baselines", i + 1, total);
     }
     rows.push(zero.row("zero action", None, None));
     rows.push(random.row("random actions", None, None));
     rows.push(pose.row("pose oracle", None, None));
+    rows.push(pixels.row("oracle, pixels", None, None));
 
     for (pair, (mut encoder, wm)) in cfg.models.iter().zip(loaded) {
         // Every sample's frames at this encoder's resolution (a few hundred renders: cheap).
