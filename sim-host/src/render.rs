@@ -69,9 +69,10 @@ impl CameraConfig {
         let (h, w) = image.unwrap_or((64, 64));
         match (u32::try_from(w), u32::try_from(h)) {
             (Ok(width), Ok(height)) => Ok(Self::with_resolution(width, height)),
+            // Beyond u32: report it saturated; `validate` refuses anything over 1024 anyway.
             _ => Err(SimError::InvalidResolution {
-                width: u32::MAX,
-                height: u32::MAX,
+                width: u32::try_from(w).unwrap_or(u32::MAX),
+                height: u32::try_from(h).unwrap_or(u32::MAX),
             }),
         }
     }

@@ -20,15 +20,12 @@ import json
 import shutil
 from pathlib import Path
 
-import numpy as np
 import onnx
 
 from . import data as simdata
 from . import export
 from .pipeline import DEV, activation_matmuls, argmax_agreement, run_encoder, run_wm, wm_config, wm_eval_inputs
 from .train_tokenizer import latents_to_ids
-
-
 
 # form name -> (export.quantize_int8's form, per-channel weights)
 RECIPES = {"qoperator": ("qoperator", False), "qdq": ("qdq", False), "qdq_per_channel": ("qdq", True),

@@ -263,10 +263,8 @@ fn bench<const N: usize>(
             "the search was made for another token count than the model's {N}"
         )));
     }
-    let mut planner = WidePlanner::new(cem, info.fsq)
-        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
-    let mut free = WidePlanner::new(cem, info.fsq)
-        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
+    let mut planner = WidePlanner::new(cem, info.fsq)?;
+    let mut free = WidePlanner::new(cem, info.fsq)?;
     let mut scratch = HostScratch::<N>::boxed();
     let rows = HOST_BATCH.min(cem.population * cem.rollouts);
     let batches_per_plan = cem.iterations * (cem.population * cem.rollouts).div_ceil(HOST_BATCH);

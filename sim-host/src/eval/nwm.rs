@@ -298,8 +298,7 @@ pub fn run_nwm_eval(
         Errors::default(),
     );
     let mut camera = Renderer::new(CameraConfig::default())?;
-    let mut planner = NwmPlanner::new(base, plan8_core::Fsq::default_levels())
-        .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
+    let mut planner = NwmPlanner::new(base, plan8_core::Fsq::default_levels())?;
     for (i, s) in split.samples.iter().enumerate() {
         let world = &worlds[&s.world_seed];
         let start = s
@@ -430,8 +429,7 @@ impl Ctx<'_> {
             let mut c = self.base;
             c.maskgit = CemConfig::nwm(N).maskgit;
             c.cost = cost;
-            let mut planner = NwmPlanner::new(c, info.fsq)
-                .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
+            let mut planner = NwmPlanner::new(c, info.fsq)?;
             let (mut learned, mut oracle) = (Errors::default(), Errors::default());
             let stage = format!("{label} {}", cost_name(cost));
             for (i, (p, (history, goal))) in self.prepared.iter().zip(&inputs).enumerate() {

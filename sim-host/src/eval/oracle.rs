@@ -220,8 +220,7 @@ impl<const N: usize> OraclePlanner<N> {
                 info.tokens
             )));
         }
-        let planner = WidePlanner::new(cem, info.fsq)
-            .map_err(|e| SimError::InvalidConfig(format!("CEM configuration: {e}")))?;
+        let planner = WidePlanner::new(cem, info.fsq)?;
         Ok(Self {
             cem: planner,
             scorer: Scorer {
