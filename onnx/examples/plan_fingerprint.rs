@@ -2,7 +2,11 @@
 //! actions, so that two targets (x86_64 and aarch64 under qemu-user, in scripts/test.sh) can be
 //! compared: the same fingerprint means the same plan, bit for bit.
 //!
-//! `cargo run --release -p plan8-onnx --example plan_fingerprint -- WORLD_MODEL.onnx [SEED] [CANDIDATES]`
+//! `cargo run --release -p plan8-onnx --example plan_fingerprint -- WORLD_MODEL.onnx [SEED] [CANDIDATES] [RUNTIME]`
+//!
+//! RUNTIME is `auto` (default), `tract` or `native`. Targets are compared on tract: its
+//! kernels gave the same bits on x86_64 and aarch64, while the native runtime's matrix products
+//! (matrixmultiply's FMA kernels, whose tiles differ per target) round differently.
 //!
 //! The history and goal are random valid tokens from a fixed PRNG seed (as in
 //! `plan_latency`); one lane, so that nothing but the target can change the result. The NWM
@@ -16,16 +20,25 @@ use plan8_core::profile::{HostScratch, NwmPlanner};
 use std::time::Instant;
 
 use plan8_core::CemConfig;
-use plan8_onnx::LoadOptions;
+use plan8_onnx::{LoadOptions, Runtime};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let Some(path) = args.get(1) else {
-        eprintln!("usage: plan_fingerprint WORLD_MODEL.onnx [SEED]");
+        eprintln!(
+            "usage: plan_fingerprint WORLD_MODEL.onnx [SEED] [CANDIDATES] [auto|tract|native]"
+        );
         std::process::exit(2);
     };
     let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(7);
     let candidates: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(80);
+    let runtime: Runtime = args
+        .get(4)
+        .map_or(Ok(Runtime::Auto), |s| s.parse())
+        .unwrap_or_else(|e| {
+            eprintln!("{e}");
+            std::process::exit(2);
+        });
     let cem = CemConfig {
         population: candidates,
         elites: candidates.clamp(1, 5),
@@ -34,6 +47,7 @@ fn main() {
     let options = LoadOptions {
         lanes: 1,
         batch: Some(candidates * cem.rollouts),
+        runtime,
         ..Default::default()
     };
     let mut wm = common::load_or_exit(path, options);
@@ -60,12 +74,13 @@ fn main() {
     }
     let first = plan.actions()[0];
     println!(
-        "plan8-plan fingerprint {h:016x} cost {:08x} ({:.6}); first action ({:.4}, {:.4}, {:.4}); {candidates} candidates, {} calls in {ms:.0} ms",
+        "plan8-plan fingerprint {h:016x} cost {:08x} ({:.6}); first action ({:.4}, {:.4}, {:.4}); {candidates} candidates, {} calls in {ms:.0} ms on {}",
         plan.cost.to_bits(),
         plan.cost,
         first.dx_m,
         first.dy_m,
         first.dyaw_rad,
-        plan.model_calls
+        plan.model_calls,
+        wm.runtime().name()
     );
 }

@@ -86,6 +86,15 @@ pub enum ModelError {
         /// tract's message.
         reason: String,
     },
+    /// The native runtime cannot compute this file (not plan8's f32 export form, or its
+    /// logits differ from tract's).
+    #[error("{path}: the native world-model runtime refuses it: {reason}")]
+    Native {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// Running the model failed, or its inputs or outputs did not have the expected size.
     #[error("{model}: {reason}")]
     Run {

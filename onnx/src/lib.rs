@@ -2,7 +2,10 @@
 //!
 //! Runs plan8's exported models with tract-onnx: the tokenizer ([`tokenizer`], whose file and
 //! type are the encoder: camera bytes → tokens, with FSQ from `plan8-core`) and the world model, which implements
-//! [`plan8_core::world_model::WorldModel`] so that the CEM planner can drive it. Every model is
+//! [`plan8_core::world_model::WorldModel`] so that the CEM planner can drive it. An f32 world
+//! model of plan8's export form runs by default on [`native`], a forward pass written for its
+//! shape (tract spends the tiny model's calls in per-operator overhead; the native pass is
+//! checked against tract every time it is loaded); [`Runtime`] chooses. Every model is
 //! checked against the contract of `onnx/CONTRACT.md` when it is loaded — metadata, tensor
 //! names, types and shapes, and the tokenizer id shared by encoder and world model — and the
 //! errors name the file, the tensor or key, what was expected and what was found. Loading
@@ -16,6 +19,7 @@ pub mod contract;
 pub mod error;
 pub mod float;
 mod lanes;
+pub mod native;
 pub mod peak;
 mod proto;
 pub mod shipped;
@@ -27,8 +31,9 @@ pub mod world_model;
 pub use contract::{ModelInfo, ModelKind};
 pub use error::{ModelError, Result};
 pub use float::Arithmetic;
+pub use native::NativeWorldModel;
 pub use tokenizer::Encoder;
-pub use world_model::{LoadOptions, OnnxWorldModel, default_lanes};
+pub use world_model::{LoadOptions, OnnxWorldModel, Runtime, default_lanes};
 
 use std::path::Path;
 

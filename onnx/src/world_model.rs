@@ -12,6 +12,7 @@ use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, graph_of, read_p
 use crate::error::{ModelError, Result};
 use crate::float::{self, Arithmetic};
 use crate::lanes::{Lanes, Plans, fma_per_run};
+use crate::native::NativeWorldModel;
 
 /// Parses `proto` with tract, sets the input facts that `facts` builds from the batch
 /// dimension (symbolic `B` when `batch` is `None`), translates it to `arithmetic`, optimises it
@@ -116,17 +117,65 @@ fn copy_output_f32(model: &str, out: &TVec<TValue>, into: &mut [f32]) -> Result<
 
 /// A loaded world model, ready to be driven by the planner.
 ///
-/// A batch is split into contiguous chunks, one per lane; the lanes (tract states sharing one
-/// plan) run at the same time, lane 0 on the caller's thread. Each chunk's input tensors are
-/// refilled in place, so after the first plan no call allocates an input of ours.
+/// It runs on one of two engines ([`Runtime`]): tract, or plan8's native forward pass
+/// ([`NativeWorldModel`], f32 exports of plan8's export form only, checked against tract when
+/// loaded). On tract a batch is split into contiguous chunks, one per lane; the lanes (tract
+/// states sharing one plan) run at the same time, lane 0 on the caller's thread. Each chunk's
+/// input tensors are refilled in place, so after the first plan no call allocates an input of
+/// ours.
 pub struct OnnxWorldModel {
     info: ModelInfo,
     name: String,
-    lanes: Lanes,
+    engine: Engine,
     width: usize,
-    chunks: Vec<Chunk>,
     fma_per_row: Option<f64>,
     arithmetic: Arithmetic,
+    fallback: Option<String>,
+}
+
+/// What computes the model. (One per loaded model, moved only when it is built: the size
+/// difference between the variants costs nothing.)
+#[allow(clippy::large_enum_variant)]
+enum Engine {
+    Tract { lanes: Lanes, chunks: Vec<Chunk> },
+    Native(NativeWorldModel),
+}
+
+/// Which engine computes a world model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Runtime {
+    /// The native forward pass for an f32 export computed in f32 when it reads the file (and
+    /// matches tract on the probe inputs); tract otherwise (int8, f16 arithmetic, other graphs).
+    Auto,
+    /// tract, always.
+    Tract,
+    /// The native forward pass, or an error saying why not.
+    Native,
+}
+
+impl Runtime {
+    /// Every runtime, in the order `--help` lists them.
+    pub const ALL: [Runtime; 3] = [Runtime::Auto, Runtime::Tract, Runtime::Native];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Runtime::Auto => "auto",
+            Runtime::Tract => "tract",
+            Runtime::Native => "native",
+        }
+    }
+}
+
+impl std::str::FromStr for Runtime {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| format!("runtime `{s}`: expected auto, tract or native"))
+    }
 }
 
 /// One lane's share of the batch: rows `start..start + len`, and its input tensors (kept
@@ -178,6 +227,8 @@ pub struct LoadOptions {
     /// The float type tract computes in ([`Arithmetic::F16`] only for an f32 export;
     /// [`Arithmetic::Auto`] picks it where the CPU has native f16).
     pub arithmetic: Arithmetic,
+    /// Which engine computes the model.
+    pub runtime: Runtime,
 }
 
 impl Default for LoadOptions {
@@ -186,6 +237,7 @@ impl Default for LoadOptions {
             lanes: default_lanes(),
             batch: None,
             arithmetic: Arithmetic::F32,
+            runtime: Runtime::Auto,
         }
     }
 }
@@ -254,6 +306,30 @@ impl OnnxWorldModel {
                 found: format!("{order:?}"),
             });
         }
+        let name = path
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let native_fits = arith == Arithmetic::F32 && info.precision == "f32";
+        let mut fallback = None;
+        match options.runtime {
+            Runtime::Tract => {}
+            Runtime::Native => {
+                let m = NativeWorldModel::load_with(path, options)?;
+                return Ok(Self::native(info, name, width, arith, m));
+            }
+            Runtime::Auto if !native_fits => {
+                fallback = Some(format!(
+                    "tract: the native runtime computes f32 exports in f32, this is {} computed in {}",
+                    info.precision,
+                    arith.name()
+                ));
+            }
+            Runtime::Auto => match NativeWorldModel::load_with(path, options) {
+                Ok(m) => return Ok(Self::native(info, name, width, arith, m)),
+                Err(e) => fallback = Some(format!("tract, because {e}")),
+            },
+        }
         let facts = |b: TDim| {
             vec![
                 InferenceFact::dt_shape(i64::datum_type(), tvec![b.clone(), tau.into(), n.into()]),
@@ -275,10 +351,6 @@ impl OnnxWorldModel {
             .as_ref()
             .and_then(|(chunk, p)| Some(fma_per_run(p)? as f64 / *chunk as f64));
         let plans = Plans { any, fixed };
-        let name = path
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
         let lanes = Lanes::new(&plans, lanes).map_err(|e| ModelError::Tract {
             path: path.to_path_buf(),
             stage: "plan",
@@ -287,23 +359,61 @@ impl OnnxWorldModel {
         Ok(Self {
             info,
             name,
-            lanes,
+            engine: Engine::Tract {
+                lanes,
+                chunks: Vec::new(),
+            },
             width,
-            chunks: Vec::new(),
             fma_per_row,
             arithmetic: arith,
+            fallback,
         })
     }
 
-    /// Multiply-adds per batch row (one rollout, one call), counted by tract's cost model on
-    /// the fixed-batch plan; `None` when the model was loaded without a batch size.
+    fn native(
+        info: ModelInfo,
+        name: String,
+        width: usize,
+        arithmetic: Arithmetic,
+        m: NativeWorldModel,
+    ) -> Self {
+        Self {
+            info,
+            name,
+            width,
+            fma_per_row: Some(m.fma_per_row()),
+            arithmetic,
+            engine: Engine::Native(m),
+            fallback: None,
+        }
+    }
+
+    /// The engine that computes this model.
+    pub fn runtime(&self) -> Runtime {
+        match self.engine {
+            Engine::Tract { .. } => Runtime::Tract,
+            Engine::Native(_) => Runtime::Native,
+        }
+    }
+
+    /// Why [`Runtime::Auto`] chose tract, when it did (for the binaries to print).
+    pub fn fallback(&self) -> Option<&str> {
+        self.fallback.as_deref()
+    }
+
+    /// Multiply-adds per batch row (one rollout, one call): on tract counted by its cost model
+    /// on the fixed-batch plan (`None` when the model was loaded without a batch size), on the
+    /// native runtime from the layer sizes, without the per-context work.
     pub fn fma_per_row(&self) -> Option<f64> {
         self.fma_per_row
     }
 
-    /// How many tract states split a batch between them.
+    /// How many lanes (threads) split a batch between them.
     pub fn lanes(&self) -> usize {
-        self.lanes.count()
+        match &self.engine {
+            Engine::Tract { lanes, .. } => lanes.count(),
+            Engine::Native(m) => m.lanes(),
+        }
     }
 
     /// The checked metadata.
@@ -314,13 +424,6 @@ impl OnnxWorldModel {
     /// The float type tract computes in (resolved: never [`Arithmetic::Auto`]).
     pub fn arithmetic(&self) -> Arithmetic {
         self.arithmetic
-    }
-
-    fn run_err(&self, reason: String) -> ModelError {
-        ModelError::Run {
-            model: self.name.clone(),
-            reason,
-        }
     }
 }
 
@@ -341,18 +444,25 @@ impl WorldModel for OnnxWorldModel {
 
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<()> {
         let (n, tau, b) = (self.info.tokens, self.history_len(), actions.len());
+        let (lanes, chunks) = match &mut self.engine {
+            Engine::Native(m) => return m.set_context(history, actions),
+            Engine::Tract { lanes, chunks } => (lanes, chunks),
+        };
         if b == 0 || history.len() != b * tau * n {
-            return Err(self.run_err(format!(
-                "history has {} tokens, {b} rollouts need {}",
-                history.len(),
-                b * tau * n
-            )));
+            return Err(ModelError::Run {
+                model: self.name.clone(),
+                reason: format!(
+                    "history has {} tokens, {b} rollouts need {}",
+                    history.len(),
+                    b * tau * n
+                ),
+            });
         }
-        let per = b.div_ceil(self.lanes.count().min(b));
+        let per = b.div_ceil(lanes.count().min(b));
         let count = b.div_ceil(per);
-        self.chunks.truncate(count);
-        self.chunks.resize_with(count, Chunk::default);
-        for (i, c) in self.chunks.iter_mut().enumerate() {
+        chunks.truncate(count);
+        chunks.resize_with(count, Chunk::default);
+        for (i, c) in chunks.iter_mut().enumerate() {
             c.start = i * per;
             c.len = per.min(b - c.start);
             let rows = c.start..c.start + c.len;
@@ -382,7 +492,7 @@ impl WorldModel for OnnxWorldModel {
     /// own runs make per call today); handing the chunks to the lanes' own worker threads would
     /// avoid both.
     fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
-        let lanes = self.lanes.count().min(rows.len()).max(1);
+        let lanes = self.lanes().min(rows.len()).max(1);
         if lanes == 1 {
             return work(rows);
         }
@@ -401,11 +511,20 @@ impl WorldModel for OnnxWorldModel {
 
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {
         let (n, width) = (self.info.tokens, self.width);
-        let Some(b) = self.chunks.last().map(|c| c.start + c.len) else {
-            return Err(self.run_err("predict called before set_context".into()));
+        let name = &self.name;
+        let run_err = |reason: String| ModelError::Run {
+            model: name.clone(),
+            reason,
+        };
+        let (lanes, chunks) = match &mut self.engine {
+            Engine::Native(m) => return m.predict(targets, logits),
+            Engine::Tract { lanes, chunks } => (lanes, chunks),
+        };
+        let Some(b) = chunks.last().map(|c| c.start + c.len) else {
+            return Err(run_err("predict called before set_context".into()));
         };
         if targets.len() != b * n || logits.len() != b * n * width {
-            return Err(self.run_err(format!(
+            return Err(run_err(format!(
                 "targets/logits hold {}/{} values, a batch of {b} needs {}/{}",
                 targets.len(),
                 logits.len(),
@@ -413,20 +532,16 @@ impl WorldModel for OnnxWorldModel {
                 b * n * width
             )));
         }
-        for c in &mut self.chunks {
+        for c in chunks.iter_mut() {
             let rows = &targets[c.start * n..(c.start + c.len) * n];
             refill(
                 &mut c.targets,
                 &[c.len, n],
                 rows.iter().map(|&t| i64::from(t)),
             )
-            .map_err(|e| ModelError::Run {
-                model: self.name.clone(),
-                reason: e.to_string(),
-            })?;
+            .map_err(|e| run_err(e.to_string()))?;
         }
-        let chunks = &self.chunks;
-        let name = &self.name;
+        let chunks = &*chunks;
         let jobs = chunks.iter().map(|c| {
             [&c.history, &c.actions, &c.targets]
                 .into_iter()
@@ -434,13 +549,13 @@ impl WorldModel for OnnxWorldModel {
                 .map(|t| t.clone().into_tvalue())
                 .collect()
         });
-        self.lanes
+        lanes
             .run(jobs, |i, out| {
                 let c = &chunks[i];
                 let dst = &mut logits[c.start * n * width..(c.start + c.len) * n * width];
                 copy_output_f32(name, &out, dst).map_err(|e| format_err!("{e}"))
             })
-            .map_err(|e| self.run_err(format!("{e:#}")))
+            .map_err(|e| run_err(format!("{e:#}")))
     }
 }
 
@@ -450,7 +565,10 @@ mod tests {
     use super::*;
 
     fn pointers(m: &OnnxWorldModel) -> Vec<*const Tensor> {
-        m.chunks
+        let Engine::Tract { chunks, .. } = &m.engine else {
+            panic!("not on tract");
+        };
+        chunks
             .iter()
             .flat_map(|c| [&c.history, &c.actions, &c.targets])
             .map(|t| t.as_ref().map_or(std::ptr::null(), Arc::as_ptr))
@@ -465,6 +583,7 @@ mod tests {
         let options = LoadOptions {
             lanes: 2,
             batch: Some(6),
+            runtime: Runtime::Tract,
             ..Default::default()
         };
         let mut m = OnnxWorldModel::load_with(&path, options).unwrap();

@@ -1,12 +1,13 @@
 //! Splitting a batch over lanes (parallel tract states, some with plans optimised for a fixed
 //! chunk size) must not change what the world model predicts: every row's logits equal those
 //! of one state with the plan for any batch, for batch sizes that split evenly and unevenly.
+//! (On tract: the native runtime's lanes are tested in `native.rs`.)
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::path::Path;
 
 use plan8_core::{Action, Rng, WorldModel};
-use plan8_onnx::{LoadOptions, OnnxWorldModel};
+use plan8_onnx::{LoadOptions, OnnxWorldModel, Runtime};
 
 const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/world_model_8tok.onnx");
 
@@ -50,6 +51,7 @@ fn lanes_and_fixed_batch_plans_predict_what_one_state_does() {
     let one = LoadOptions {
         lanes: 1,
         batch: None,
+        runtime: Runtime::Tract,
         ..Default::default()
     };
     let mut reference = OnnxWorldModel::load_with(SHIPPED.as_ref(), one).unwrap();
@@ -59,6 +61,7 @@ fn lanes_and_fixed_batch_plans_predict_what_one_state_does() {
             LoadOptions {
                 lanes,
                 batch,
+                runtime: Runtime::Tract,
                 ..Default::default()
             },
         )

@@ -1,5 +1,6 @@
 //! tract vs onnxruntime on the committed parity fixtures (`onnx/tests/fixtures/README.md`):
-//! the shipped encoder and world model, f32 and int8, and the tiny joint-head export.
+//! the shipped encoder and world model, f32 and int8, and the tiny joint-head export; the f32
+//! world model also on the native runtime.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
@@ -8,7 +9,7 @@ use std::path::Path;
 
 use common::{argmax_agreement, fixture_logits, max_abs, npy, root, same_tokens};
 use plan8_core::WorldModel;
-use plan8_onnx::{Encoder, OnnxWorldModel};
+use plan8_onnx::{Encoder, LoadOptions, OnnxWorldModel, Runtime};
 
 #[test]
 fn encoder_f32_latents_match_onnxruntime_within_1e_4_and_tokens_exactly() {
@@ -47,17 +48,31 @@ fn encoder_int8_tokens_agree_with_onnxruntime_on_95_percent() {
 }
 
 fn run_wm(file: &Path, rows: usize) -> (Vec<f32>, usize) {
-    let mut wm = OnnxWorldModel::load(file).unwrap();
+    run_wm_on(file, rows, Runtime::Auto)
+}
+
+fn run_wm_on(file: &Path, rows: usize, runtime: Runtime) -> (Vec<f32>, usize) {
+    let options = LoadOptions {
+        runtime,
+        ..Default::default()
+    };
+    let mut wm = OnnxWorldModel::load_with(file, options).unwrap();
     let width = wm.head().width(&wm.info().fsq);
     (fixture_logits(&mut wm, rows), width)
 }
 
 #[test]
 fn world_model_f32_logits_match_onnxruntime_within_1e_4() {
-    let (logits, _) = run_wm(&root().join("models/world_model_8tok.onnx"), 4);
-    let (_, want) = npy::<f32>("wm_logits_f32.npy");
-    let err = max_abs(&logits, &want);
-    assert!(err <= 1e-4, "max |tract − onnxruntime| = {err}");
+    for runtime in [Runtime::Tract, Runtime::Native] {
+        let (logits, _) = run_wm_on(&root().join("models/world_model_8tok.onnx"), 4, runtime);
+        let (_, want) = npy::<f32>("wm_logits_f32.npy");
+        let err = max_abs(&logits, &want);
+        assert!(
+            err <= 1e-4,
+            "max |{} − onnxruntime| = {err}",
+            runtime.name()
+        );
+    }
 }
 
 #[test]

@@ -78,6 +78,7 @@ fn eval_config(
         dynamics: Dynamics::Model,
         cost: CostKind::Tokens,
         realtime: false,
+        runtime: plan8_onnx::Runtime::Auto,
     }
 }
 

@@ -20,7 +20,7 @@ use plan8_core::{CemConfig, HeadKind, Parametrisation, WorldModel};
 use plan8_firmware_host::link::{Link, LinkSpec};
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
-use plan8_onnx::{Arithmetic, LoadOptions, OnnxWorldModel};
+use plan8_onnx::{Arithmetic, LoadOptions, OnnxWorldModel, Runtime};
 
 /// The planner node of plan8: plans robot actions from 128-bit token frames received over a
 /// serial link, with a masked-generative world model and the NWM cross-entropy method.
@@ -60,6 +60,11 @@ struct Args {
     /// always run as exported.
     #[arg(long, default_value = "auto")]
     arithmetic: Arithmetic,
+    /// What computes the world model: auto (plan8's native forward pass for an f32 export
+    /// computed in f32, checked against tract when loaded; tract for int8 and f16), tract, or
+    /// native (an error if it cannot read the file).
+    #[arg(long, default_value = "auto")]
+    runtime: Runtime,
     /// How a plan's candidates become actions: arc (every step turns its share; the closed-loop
     /// default), straight (the paper's protocol: translation, then the whole turn at the last
     /// step), per-step or per-step-warm.
@@ -106,6 +111,7 @@ fn main() {
         lanes: args.lanes,
         batch: Some(240),
         arithmetic: args.arithmetic,
+        runtime: args.runtime,
     };
     let path = match &args.world_model {
         Some(p) => p.clone(),
@@ -119,14 +125,18 @@ fn main() {
             "f16 arithmetic on a CPU without native f16: tract emulates it, plans will be slow"
         );
     }
+    if let Some(why) = wm.fallback() {
+        log::info!("world model runs on {why}");
+    }
     let info = wm.info().clone();
     log::info!(
-        "world model {} ({} tokens, {:?} head, {}, computed in {}, tokenizer {:016x}), {} lane(s)",
+        "world model {} ({} tokens, {:?} head, {}, computed in {} by {}, tokenizer {:016x}), {} lane(s)",
         info.path.display(),
         info.tokens,
         wm.head(),
         info.precision,
         wm.arithmetic().name(),
+        wm.runtime().name(),
         info.tokenizer_id,
         wm.lanes()
     );

@@ -119,6 +119,10 @@ struct BenchArgs {
     /// emulated and slow elsewhere) or auto (f16 where native, else f32).
     #[arg(long, default_value = "f32")]
     arithmetic: plan8_onnx::Arithmetic,
+    /// What computes the world model: auto (the native forward pass for an f32 export in f32,
+    /// tract otherwise), tract, or native (an error if it cannot read the file).
+    #[arg(long, default_value = "auto")]
+    runtime: plan8_onnx::Runtime,
     /// Print the report as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -175,6 +179,10 @@ struct DemoArgs {
 
 #[derive(Args, Debug)]
 struct EvalArgs {
+    /// What computes the world model: auto (the native forward pass for an f32 export in f32,
+    /// tract otherwise), tract, or native (an error if it cannot read the file).
+    #[arg(long, default_value = "auto")]
+    runtime: plan8_onnx::Runtime,
     /// World seeds, an inclusive range A-B.
     #[arg(long, default_value = "900000-900009")]
     world_seeds: String,
@@ -274,6 +282,10 @@ impl SearchArgs {
 
 #[derive(Args, Debug)]
 struct NwmEvalArgs {
+    /// What computes the world model: auto (the native forward pass for an f32 export in f32,
+    /// tract otherwise), tract, or native (an error if it cannot read the file).
+    #[arg(long, default_value = "auto")]
+    runtime: plan8_onnx::Runtime,
     /// World seeds, an inclusive range A-B: worlds the models were not trained on (the shipped
     /// models trained on 0..500; their cards measured on 900000..900060).
     #[arg(long, default_value = "900100-900119")]
@@ -727,6 +739,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         goal_steps: a.goal_steps,
         lanes: a.lanes,
         arithmetic: a.arithmetic,
+        runtime: a.runtime,
         peak_probe: std::time::Duration::from_secs(2),
         with_inputs: a.with_inputs,
         cem: a.overrides.apply(match a.search {
@@ -741,12 +754,13 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         },
     };
     eprintln!(
-        "bench-plan: {} plans (+{} warm-up) on {} tokens {} (arithmetic {}), {} lane(s), world {}",
+        "bench-plan: {} plans (+{} warm-up) on {} tokens {} (arithmetic {}, runtime {}), {} lane(s), world {}",
         a.plans,
         a.warmup,
         a.model.tokens,
         a.model.precision,
         a.arithmetic.name(),
+        a.runtime.name(),
         a.lanes,
         a.world_seed
     );
@@ -810,6 +824,7 @@ fn cmd_nwm_eval(a: &NwmEvalArgs) -> Result<()> {
         parametrisation: a.parametrisation,
         lanes: a.lanes,
         plan_seed: a.seed,
+        runtime: a.runtime,
     };
     eprintln!(
         "nwm-eval: worlds {}, {} trajectory(ies) each, {} sample(s) per trajectory; tokens {:?}, {:?}, costs {:?}, {} parametrisation",
@@ -878,6 +893,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         dynamics: a.dynamics,
         cost: a.cost,
         realtime: a.realtime,
+        runtime: a.runtime,
     };
     let runs: Vec<(Dynamics, CostKind)> = if a.decompose {
         DECOMPOSITION.to_vec()

@@ -21,7 +21,7 @@ use plan8_core::{
     CemConfig, GoalCodes, HeadKind, HistoryWindow, LatentCost, Observed, Observer, TokenFrame,
     WorldModel,
 };
-use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxWorldModel};
+use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxWorldModel, Runtime};
 use serde::Serialize;
 
 use crate::episode::EpisodeSpec;
@@ -49,6 +49,8 @@ pub struct BenchConfig {
     pub lanes: usize,
     /// The float type tract computes in (f16 only for f32 exports; both models).
     pub arithmetic: Arithmetic,
+    /// Which engine computes the world model.
+    pub runtime: Runtime,
     /// How long the matmul peak probe runs.
     pub peak_probe: Duration,
     /// Put every plan's history and goal tokens in the report (for peers planning the same
@@ -88,6 +90,8 @@ pub struct BenchReport {
     pub precision: String,
     /// `f32` or `f16`: what tract computed the world model in (`auto` resolved).
     pub arithmetic: &'static str,
+    /// `tract` or `native`: the engine that computed the world model.
+    pub runtime: &'static str,
     /// World-model lanes.
     pub lanes: usize,
     /// Timed plans.
@@ -225,6 +229,7 @@ pub fn run_bench(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> R
         lanes: cfg.lanes,
         batch: Some(HOST_BATCH),
         arithmetic: cfg.arithmetic,
+        runtime: cfg.runtime,
     };
     let (mut encoder, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
         .map_err(SimError::from)?;
@@ -256,6 +261,7 @@ fn bench<const N: usize>(
     let fma_per_row = wm.fma_per_row();
     let lanes = wm.lanes();
     let arithmetic = wm.arithmetic();
+    let runtime = wm.runtime();
     let mut model = Observed::new(wm, StageTimes::default());
     let cem = cfg.cem;
     if cem.maskgit.steps != CemConfig::nwm(N).maskgit.steps {
@@ -346,6 +352,7 @@ fn bench<const N: usize>(
         tokens: N,
         precision: info.precision.clone(),
         arithmetic: arithmetic.name(),
+        runtime: runtime.name(),
         lanes,
         plans: cfg.plans,
         search: format!(

@@ -69,6 +69,8 @@ pub struct EvalConfig {
     pub cost: CostKind,
     /// Run the planner on its own thread on the wall clock (otherwise in lockstep).
     pub realtime: bool,
+    /// What computes the world model (model dynamics).
+    pub runtime: plan8_onnx::Runtime,
 }
 
 /// One episode's result, for comparing runs episode by episode.
@@ -320,6 +322,7 @@ pub fn run_eval(
         Dynamics::Model => {
             let options = plan8_onnx::LoadOptions {
                 batch: Some(HOST_BATCH),
+                runtime: cfg.runtime,
                 ..Default::default()
             };
             let (encoder, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)

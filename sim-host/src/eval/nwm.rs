@@ -83,6 +83,8 @@ pub struct NwmEvalConfig {
     pub lanes: usize,
     /// Seed of every plan (sample `i` plans with `seed + i`).
     pub plan_seed: u64,
+    /// What computes the world models.
+    pub runtime: plan8_onnx::Runtime,
 }
 
 /// Mean open-loop errors of one planner over all samples.
@@ -231,6 +233,7 @@ pub fn run_nwm_eval(
     let options = LoadOptions {
         lanes: cfg.lanes,
         batch: Some(HOST_BATCH),
+        runtime: cfg.runtime,
         ..Default::default()
     };
     let mut loaded = Vec::new();

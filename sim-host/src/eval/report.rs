@@ -98,7 +98,8 @@ impl fmt::Display for BenchReport {
         )?;
         writeln!(
             f,
-            "  world model {:.1} ms ({:.1} set_context + {:.1} predict; {:.2} ms per call)",
+            "  world model on {} {:.1} ms ({:.1} set_context + {:.1} predict; {:.2} ms per call)",
+            r.runtime,
             r.rollout_model_ms.median,
             r.model_context_ms.median,
             r.model_predict_ms.median,

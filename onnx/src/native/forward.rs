@@ -1,0 +1,614 @@
+//! The world model's forward pass on plain slices: batched linear layers through
+//! `matrixmultiply` (via ndarray's `general_mat_mul`, which tract's own crates already
+//! depend on), attention, layer norms and activations as loops over one row at a time.
+//!
+//! The per-row context (history keys and values, the action's conditioning and every block's
+//! adaLN shifts, scales and gates) depends only on what `set_context` is given, so it is
+//! computed once per context and read by every MaskGIT step that follows.
+
+use tract_onnx::prelude::tract_ndarray::{ArrayView2, ArrayViewMut2, linalg::general_mat_mul};
+
+use super::weights::{Linear, Weights};
+
+/// Why a forward pass could not run (sizes that disagree, ids out of range).
+pub(crate) type Fault = String;
+
+/// `y[rows, out] = x[rows, in] W + b`.
+fn linear(l: &Linear, x: &[f32], rows: usize, y: &mut [f32]) -> Result<(), Fault> {
+    let (i, o) = (l.inputs, l.outputs);
+    let (x, y) = (&x[..rows * i], &mut y[..rows * o]);
+    for row in y.chunks_exact_mut(o) {
+        row.copy_from_slice(&l.b);
+    }
+    let a = ArrayView2::from_shape((rows, i), x).map_err(|e| e.to_string())?;
+    let w = ArrayView2::from_shape((i, o), &l.w[..]).map_err(|e| e.to_string())?;
+    let mut c = ArrayViewMut2::from_shape((rows, o), y).map_err(|e| e.to_string())?;
+    general_mat_mul(1.0, &a, &w, 1.0, &mut c);
+    Ok(())
+}
+
+/// `e^x` to within 2 ulp for `x` in [-87, 88] (clamped outside), branch-free so that a loop
+/// of it vectorises: `2^n · p(r)` with `n = round(x / ln 2)`, `r = x - n ln 2` (in two parts)
+/// and a degree-6 polynomial for `e^r` on |r| <= ln 2 / 2. The C library's `expf` is a call
+/// per value: 14 % of a native world-model call before this.
+#[inline(always)]
+pub(crate) fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // Adding and subtracting 1.5 * 2^23 rounds to the nearest integer in f32.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (0.166_666_67
+                    + r * (0.041_666_52 + r * (0.008_333_452 + r * 0.001_388_89)))));
+    // 2^n through the exponent bits: n as an integer is t's bits less ROUND's (n in [-126,
+    // 127] after the clamp). Integer arithmetic on the bits, unlike a float-to-int `as`
+    // (which saturates), vectorises.
+    let n_int = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+    let scale = f32::from_bits((n_int.wrapping_add(127) as u32) << 23);
+    p * scale
+}
+
+#[inline(always)]
+fn silu(x: f32) -> f32 {
+    x / (1.0 + exp(-x))
+}
+
+/// GELU, tanh approximation (PyTorch's `approximate="tanh"`).
+#[inline(always)]
+fn gelu_tanh(x: f32) -> f32 {
+    const K: f32 = 0.797_884_6; // sqrt(2 / pi)
+    let z = K * (x + 0.044_715 * x * x * x);
+    // tanh(z) = 1 - 2 / (exp(2z) + 1): one exp, exact at both ends.
+    x - x / (exp(2.0 * z) + 1.0)
+}
+
+/// The sum of `v`, accumulated in 8 lanes (a plain float sum is a serial chain the compiler
+/// may not reorder).
+#[inline(always)]
+fn sum8(v: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let mut chunks = v.chunks_exact(8);
+    for c in &mut chunks {
+        for k in 0..8 {
+            acc[k] += c[k];
+        }
+    }
+    let mut total = 0.0;
+    for x in chunks.remainder() {
+        total += x;
+    }
+    (acc[0] + acc[4]) + (acc[1] + acc[5]) + (acc[2] + acc[6]) + (acc[3] + acc[7]) + total
+}
+
+/// [`gelu_tanh`] over a slice, 8 values at a time (a plain loop over the slice stayed scalar).
+#[inline(always)]
+fn gelu_all(v: &mut [f32]) {
+    let mut chunks = v.chunks_exact_mut(8);
+    for c in &mut chunks {
+        let c: &mut [f32; 8] = match c.try_into() {
+            Ok(c) => c,
+            Err(_) => continue,
+        };
+        for x in c.iter_mut() {
+            *x = gelu_tanh(*x);
+        }
+    }
+    for x in chunks.into_remainder() {
+        *x = gelu_tanh(*x);
+    }
+}
+
+/// What `set_context` computes for a chunk of rows.
+#[derive(Default)]
+pub(crate) struct Context {
+    pub(crate) rows: usize,
+    /// The actions `c` and the adaLN vectors were computed from (empty: none yet).
+    actions: Vec<[f32; 3]>,
+    /// `[rows, d]`: conditioning after its SiLU.
+    c: Vec<f32>,
+    /// `[rows, d]`: scratch for the action MLP.
+    t: Vec<f32>,
+    /// Per block `[rows, 9 d]`.
+    mods: Vec<Vec<f32>>,
+    /// `[rows, 2 d]`.
+    out_mod: Vec<f32>,
+    /// `[rows, heads, d / heads, tau N]`: the history keys, transposed per row and head.
+    hkt: Vec<f32>,
+    /// `[rows, tau N, d]`: the history values.
+    hv: Vec<f32>,
+    /// `[tau N, d]`: one row's keys before they are transposed.
+    k_row: Vec<f32>,
+}
+
+/// Activations of one predict call on a chunk.
+#[derive(Default)]
+pub(crate) struct Work {
+    x: Vec<f32>,
+    h: Vec<f32>,
+    qkv: Vec<f32>,
+    o: Vec<f32>,
+    y: Vec<f32>,
+    f: Vec<f32>,
+    scores: Vec<f32>,
+    /// `[d / heads, N]`: one row's and head's self-attention keys, transposed.
+    kt: Vec<f32>,
+}
+
+fn fit(v: &mut Vec<f32>, len: usize) {
+    if v.len() != len {
+        v.resize(len, 0.0);
+    }
+}
+
+/// Fills `ctx` for `rows` rows from their history ids `[rows, tau N]` and actions `[rows, 3]`.
+#[inline(always)]
+fn set_context_body(
+    w: &Weights,
+    history: &[u16],
+    actions: &[[f32; 3]],
+    ctx: &mut Context,
+) -> Result<(), Fault> {
+    let rows = actions.len();
+    let t = w.history * w.tokens;
+    if history.len() != rows * t {
+        return Err(format!(
+            "history has {} ids, {rows} rows need {}",
+            history.len(),
+            rows * t
+        ));
+    }
+    if let Some(&bad) = history.iter().find(|&&id| usize::from(id) > w.mask_id) {
+        return Err(format!(
+            "history id {bad} is above the mask id {}",
+            w.mask_id
+        ));
+    }
+    ctx.rows = rows;
+    // The action's part (conditioning and adaLN vectors) is kept while the actions repeat: the
+    // MaskGIT steps of one frame redraw only the history's mask.
+    let same =
+        |a: &[f32; 3], b: &[f32; 3]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+    let repeat =
+        ctx.actions.len() == rows && ctx.actions.iter().zip(actions).all(|(a, b)| same(a, b));
+    if !repeat {
+        action_part(w, actions, ctx)?;
+    }
+    history_part(w, history, ctx);
+    Ok(())
+}
+
+/// The conditioning `c` and every adaLN vector, from the actions.
+#[inline(always)]
+fn action_part(w: &Weights, actions: &[[f32; 3]], ctx: &mut Context) -> Result<(), Fault> {
+    let (d, rows) = (w.d, actions.len());
+    ctx.actions.clear();
+    fit(&mut ctx.c, rows * d);
+    fit(&mut ctx.t, rows * d);
+    // act1 on [rows, 3]: three multiply-adds per output, not worth a matrix product.
+    for (r, a) in actions.iter().enumerate() {
+        let out = &mut ctx.t[r * d..(r + 1) * d];
+        out.copy_from_slice(&w.act1.b);
+        for (k, &ak) in a.iter().enumerate() {
+            for (o, &wk) in out.iter_mut().zip(&w.act1.w[k * d..(k + 1) * d]) {
+                *o += ak * wk;
+            }
+        }
+        out.iter_mut().for_each(|v| *v = silu(*v));
+    }
+    linear(&w.act2, &ctx.t, rows, &mut ctx.c)?;
+    for row in ctx.c.chunks_exact_mut(d) {
+        for (v, &tm) in row.iter_mut().zip(&w.time) {
+            *v = silu(*v + tm);
+        }
+    }
+    ctx.mods.resize_with(w.blocks.len(), Vec::new);
+    for (b, m) in w.blocks.iter().zip(&mut ctx.mods) {
+        fit(m, rows * 9 * d);
+        linear(&b.ada, &ctx.c, rows, m)?;
+    }
+    fit(&mut ctx.out_mod, rows * 2 * d);
+    linear(&w.ada_out, &ctx.c, rows, &mut ctx.out_mod)?;
+    ctx.actions.extend_from_slice(actions);
+    Ok(())
+}
+
+/// The history's keys (transposed per head) and values.
+#[inline(always)]
+fn history_part(w: &Weights, history: &[u16], ctx: &mut Context) {
+    let (d, rows) = (w.d, ctx.rows);
+    let t = w.history * w.tokens;
+    fit(&mut ctx.hkt, rows * t * d);
+    fit(&mut ctx.hv, rows * t * d);
+    fit(&mut ctx.k_row, t * d);
+    let dh = d / w.heads;
+    for (r, ids) in history.chunks_exact(t).enumerate() {
+        for (j, &id) in ids.iter().enumerate() {
+            let k = &mut ctx.k_row[j * d..(j + 1) * d];
+            k.copy_from_slice(&w.pos_k[j * d..(j + 1) * d]);
+            w.hist_k.add_to(usize::from(id), k);
+            let at = (r * t + j) * d;
+            let v = &mut ctx.hv[at..at + d];
+            v.copy_from_slice(&w.pos_v[j * d..(j + 1) * d]);
+            w.hist_v.add_to(usize::from(id), v);
+        }
+        for hh in 0..w.heads {
+            let at = (r * w.heads + hh) * dh * t;
+            transpose_keys(&ctx.k_row, d, hh * dh, dh, t, &mut ctx.hkt[at..at + dh * t]);
+        }
+    }
+}
+
+/// Where a row's adaLN shift and scale lie: each row's vectors are `stride` long in `mods`,
+/// shift at `shift`, scale at `scale` (offsets within the row), `d` wide each.
+#[derive(Clone, Copy)]
+struct Modulation<'a> {
+    mods: &'a [f32],
+    stride: usize,
+    shift: usize,
+    scale: usize,
+}
+
+/// `h = LN(x) (1 + scale) + shift` for every token of every row (`tokens` tokens of `d`).
+#[inline(always)]
+fn norm_modulate(x: &[f32], h: &mut [f32], d: usize, tokens: usize, eps: f32, at: Modulation<'_>) {
+    let Modulation {
+        mods,
+        stride,
+        shift: shift_at,
+        scale: scale_at,
+    } = at;
+    for (r, (xr, hr)) in x
+        .chunks_exact(tokens * d)
+        .zip(h.chunks_exact_mut(tokens * d))
+        .enumerate()
+    {
+        let m = &mods[r * stride..(r + 1) * stride];
+        let (shift, scale) = (&m[shift_at..shift_at + d], &m[scale_at..scale_at + d]);
+        for (xi, hi) in xr.chunks_exact(d).zip(hr.chunks_exact_mut(d)) {
+            let mean = sum8(xi) / d as f32;
+            let mut sq = [0.0f32; 8];
+            let mut chunks = xi.chunks_exact(8);
+            for c in &mut chunks {
+                for k in 0..8 {
+                    sq[k] += (c[k] - mean) * (c[k] - mean);
+                }
+            }
+            let tail: f32 = chunks
+                .remainder()
+                .iter()
+                .map(|v| (v - mean) * (v - mean))
+                .sum();
+            let var = (sum8(&sq) + tail) / d as f32;
+            let inv = 1.0 / (var + eps).sqrt();
+            for (((o, &v), &s), &k) in hi.iter_mut().zip(xi).zip(shift).zip(scale) {
+                *o = (v - mean) * inv * (1.0 + k) + s;
+            }
+        }
+    }
+}
+
+/// `x += gate ⊙ y` per row; `gate` is the row's `[d]` slice of `mods` at `gate_at`.
+#[inline(always)]
+fn gated_add(
+    x: &mut [f32],
+    y: &[f32],
+    d: usize,
+    tokens: usize,
+    mods: &[f32],
+    stride: usize,
+    gate_at: usize,
+) {
+    for (r, (xr, yr)) in x
+        .chunks_exact_mut(tokens * d)
+        .zip(y.chunks_exact(tokens * d))
+        .enumerate()
+    {
+        let g = &mods[r * stride + gate_at..r * stride + gate_at + d];
+        for (xi, yi) in xr.chunks_exact_mut(d).zip(yr.chunks_exact(d)) {
+            for ((a, &b), &gg) in xi.iter_mut().zip(yi).zip(g) {
+                *a += gg * b;
+            }
+        }
+    }
+}
+
+/// Attention weights are `exp(clip(score, ±SCORE_CLIP))` over their sum, as in the export form
+/// (`plan8_models.layers`, "exp-clip"): softmax exactly while every score lies within the clip.
+const SCORE_CLIP: f32 = 60.0;
+
+/// Softmax attention of one query `q` (`dh` wide) over `nk` keys stored transposed,
+/// `kt[c * nk + j]` = component `c` of key `j`, and values at `v[j * vs ..][..dh]`; writes the
+/// result to `o` (`dh` wide). The scores are accumulated over contiguous runs of keys
+/// (`scores[..nk] += q[c] * kt[c]`), which the compiler vectorises; a dot product per key
+/// would be a serial float reduction. The shapes plan8 ships (8 or 32 keys of 16) run
+/// [`attend_fixed`], whose accumulators stay in registers.
+#[inline(always)]
+fn attend(
+    q: &[f32],
+    kt: &[f32],
+    v: &[f32],
+    vs: usize,
+    o: &mut [f32],
+    nk: usize,
+    scores: &mut [f32],
+) {
+    let dh = o.len();
+    match (nk, dh) {
+        (8, 16) => return attend_fixed::<8, 16>(q, kt, v, vs, o),
+        (16, 16) => return attend_fixed::<16, 16>(q, kt, v, vs, o),
+        (32, 16) => return attend_fixed::<32, 16>(q, kt, v, vs, o),
+        (64, 16) => return attend_fixed::<64, 16>(q, kt, v, vs, o),
+        _ => {}
+    }
+    let scale = 1.0 / (dh as f32).sqrt();
+    let s = &mut scores[..nk];
+    s.fill(0.0);
+    for (c, &qc) in q[..dh].iter().enumerate() {
+        let qc = qc * scale;
+        for (sj, &k) in s.iter_mut().zip(&kt[c * nk..(c + 1) * nk]) {
+            *sj += qc * k;
+        }
+    }
+    for sj in s.iter_mut() {
+        *sj = exp(sj.clamp(-SCORE_CLIP, SCORE_CLIP));
+    }
+    let sum = sum8(s);
+    o.fill(0.0);
+    for (j, &sj) in s.iter().enumerate() {
+        for (a, &b) in o.iter_mut().zip(&v[j * vs..j * vs + dh]) {
+            *a += sj * b;
+        }
+    }
+    let inv = 1.0 / sum;
+    o.iter_mut().for_each(|a| *a *= inv);
+}
+
+/// [`attend`] for `NK` keys of `DH` components, known at compile time.
+#[inline(always)]
+fn attend_fixed<const NK: usize, const DH: usize>(
+    q: &[f32],
+    kt: &[f32],
+    v: &[f32],
+    vs: usize,
+    o: &mut [f32],
+) {
+    let scale = 1.0 / (DH as f32).sqrt();
+    let mut s = [0.0f32; NK];
+    let kt = &kt[..NK * DH];
+    for c in 0..DH {
+        let qc = q[c] * scale;
+        let row = &kt[c * NK..(c + 1) * NK];
+        for j in 0..NK {
+            s[j] += qc * row[j];
+        }
+    }
+    for j in 0..NK {
+        s[j] = exp(s[j].clamp(-SCORE_CLIP, SCORE_CLIP));
+    }
+    let sum = sum8(&s);
+    let mut acc = [0.0f32; DH];
+    for j in 0..NK {
+        let vj = &v[j * vs..j * vs + DH];
+        for c in 0..DH {
+            acc[c] += s[j] * vj[c];
+        }
+    }
+    let inv = 1.0 / sum;
+    for c in 0..DH {
+        o[c] = acc[c] * inv;
+    }
+}
+
+/// Copies the keys of one row and head, `nk` of them at `k[j * ks + off ..][..dh]`, into
+/// `kt` transposed (`kt[c * nk + j]`).
+#[inline(always)]
+fn transpose_keys(k: &[f32], ks: usize, off: usize, dh: usize, nk: usize, kt: &mut [f32]) {
+    for j in 0..nk {
+        for c in 0..dh {
+            kt[c * nk + j] = k[j * ks + off + c];
+        }
+    }
+}
+
+/// Logits `[rows, N, width]` for target ids `[rows, N]` under `ctx`.
+#[inline(always)]
+fn predict_body(
+    w: &Weights,
+    ctx: &Context,
+    targets: &[u16],
+    logits: &mut [f32],
+    work: &mut Work,
+) -> Result<(), Fault> {
+    let (d, n, rows) = (w.d, w.tokens, ctx.rows);
+    let m = rows * n;
+    let t = w.history * w.tokens;
+    if targets.len() != m || logits.len() != m * w.width {
+        return Err(format!(
+            "targets/logits hold {}/{} values, {rows} rows need {m}/{}",
+            targets.len(),
+            logits.len(),
+            m * w.width
+        ));
+    }
+    if let Some(&bad) = targets.iter().find(|&&id| usize::from(id) > w.mask_id) {
+        return Err(format!(
+            "target id {bad} is above the mask id {}",
+            w.mask_id
+        ));
+    }
+    let hidden = w.blocks.first().map_or(0, |b| b.fc.outputs);
+    fit(&mut work.x, m * d);
+    fit(&mut work.h, m * d);
+    fit(&mut work.qkv, m * 3 * d);
+    fit(&mut work.o, m * d);
+    fit(&mut work.y, m * d);
+    fit(&mut work.f, m * hidden);
+    fit(&mut work.scores, t.max(n));
+    fit(&mut work.kt, d / w.heads * n);
+    for (i, (&id, x)) in targets.iter().zip(work.x.chunks_exact_mut(d)).enumerate() {
+        let p = i % n;
+        x.copy_from_slice(&w.pos_tgt[p * d..(p + 1) * d]);
+        w.embed.add_to(usize::from(id), x);
+    }
+    let dh = d / w.heads;
+    let stride = 9 * d;
+    for (b, mods) in w.blocks.iter().zip(&ctx.mods) {
+        // The block's 9 d adaLN values: (shift, scale, gate) for self-attention at 0, for
+        // cross-attention at 3 d, for the MLP at 6 d.
+        let at = |k: usize| Modulation {
+            mods,
+            stride,
+            shift: k * d,
+            scale: (k + 1) * d,
+        };
+        // Self-attention over the N targets.
+        norm_modulate(&work.x, &mut work.h, d, n, w.eps, at(0));
+        linear(&b.qkv, &work.h, m, &mut work.qkv)?;
+        for r in 0..rows {
+            let qkv = &work.qkv[r * n * 3 * d..(r + 1) * n * 3 * d];
+            let o = &mut work.o[r * n * d..(r + 1) * n * d];
+            for hh in 0..w.heads {
+                let off = hh * dh;
+                transpose_keys(&qkv[d..], 3 * d, off, dh, n, &mut work.kt);
+                for i in 0..n {
+                    attend(
+                        &qkv[i * 3 * d + off..],
+                        &work.kt,
+                        &qkv[2 * d + off..],
+                        3 * d,
+                        &mut o[i * d + off..i * d + off + dh],
+                        n,
+                        &mut work.scores,
+                    );
+                }
+            }
+        }
+        linear(&b.self_out, &work.o, m, &mut work.y)?;
+        gated_add(&mut work.x, &work.y, d, n, mods, stride, 2 * d);
+        // Cross-attention to the history's keys and values.
+        norm_modulate(&work.x, &mut work.h, d, n, w.eps, at(3));
+        linear(&b.cross_q, &work.h, m, &mut work.y)?;
+        for r in 0..rows {
+            let q = &work.y[r * n * d..(r + 1) * n * d];
+            let v = &ctx.hv[r * t * d..(r + 1) * t * d];
+            let o = &mut work.o[r * n * d..(r + 1) * n * d];
+            for hh in 0..w.heads {
+                let off = hh * dh;
+                let kt = &ctx.hkt[(r * w.heads + hh) * dh * t..(r * w.heads + hh + 1) * dh * t];
+                for i in 0..n {
+                    attend(
+                        &q[i * d + off..],
+                        kt,
+                        &v[off..],
+                        d,
+                        &mut o[i * d + off..i * d + off + dh],
+                        t,
+                        &mut work.scores,
+                    );
+                }
+            }
+        }
+        linear(&b.cross_out, &work.o, m, &mut work.y)?;
+        gated_add(&mut work.x, &work.y, d, n, mods, stride, 5 * d);
+        // MLP.
+        norm_modulate(&work.x, &mut work.h, d, n, w.eps, at(6));
+        linear(&b.fc, &work.h, m, &mut work.f)?;
+        gelu_all(&mut work.f[..m * b.fc.outputs]);
+        linear(&b.proj, &work.f, m, &mut work.y)?;
+        gated_add(&mut work.x, &work.y, d, n, mods, stride, 8 * d);
+    }
+    let out = Modulation {
+        mods: &ctx.out_mod,
+        stride: 2 * d,
+        shift: 0,
+        scale: d,
+    };
+    norm_modulate(&work.x, &mut work.h, d, n, w.eps, out);
+    linear(&w.head, &work.h, m, logits)
+}
+
+/// The instruction sets the loops are compiled for, picked once per model at load.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Isa {
+    /// The target's baseline (SSE2 on x86_64, NEON on aarch64).
+    Baseline,
+    /// x86_64 with AVX2 and FMA: the same code compiled 8 floats wide.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+}
+
+impl Isa {
+    /// The widest set this CPU runs.
+    pub(crate) fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return Isa::Avx2;
+        }
+        Isa::Baseline
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn set_context_avx2(
+    w: &Weights,
+    history: &[u16],
+    actions: &[[f32; 3]],
+    ctx: &mut Context,
+) -> Result<(), Fault> {
+    set_context_body(w, history, actions, ctx)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn predict_avx2(
+    w: &Weights,
+    ctx: &Context,
+    targets: &[u16],
+    logits: &mut [f32],
+    work: &mut Work,
+) -> Result<(), Fault> {
+    predict_body(w, ctx, targets, logits, work)
+}
+
+/// Fills `ctx` for `rows` rows from their history ids `[rows, tau N]` and actions `[rows, 3]`.
+pub(crate) fn set_context(
+    isa: Isa,
+    w: &Weights,
+    history: &[u16],
+    actions: &[[f32; 3]],
+    ctx: &mut Context,
+) -> Result<(), Fault> {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        // SAFETY: `Isa::Avx2` is only made by `Isa::detect` on a CPU that has AVX2 and FMA.
+        Isa::Avx2 => unsafe { set_context_avx2(w, history, actions, ctx) },
+        Isa::Baseline => set_context_body(w, history, actions, ctx),
+    }
+}
+
+/// Logits `[rows, N, width]` for target ids `[rows, N]` under `ctx`.
+pub(crate) fn predict(
+    isa: Isa,
+    w: &Weights,
+    ctx: &Context,
+    targets: &[u16],
+    logits: &mut [f32],
+    work: &mut Work,
+) -> Result<(), Fault> {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        // SAFETY: `Isa::Avx2` is only made by `Isa::detect` on a CPU that has AVX2 and FMA.
+        Isa::Avx2 => unsafe { predict_avx2(w, ctx, targets, logits, work) },
+        Isa::Baseline => predict_body(w, ctx, targets, logits, work),
+    }
+}
