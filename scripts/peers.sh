@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Peers, side by side (issue #6): plan8's Rust planner on tract against the Python reference
-# planner with onnxruntime and with PyTorch eager, same models, same NWM configuration, same
-# history and goal tokens, same world-model calls; each peer its own process, run in turn
-# round after round. Prints plan latency (median, p95), peak RSS and the ratios to Rust.
+# Peers, side by side: plan8's Rust planner (native world-model runtime, and tract) against the
+# Python reference planner with onnxruntime (threads spinning and not) and with PyTorch eager,
+# same models, same NWM configuration, same history and goal tokens, same world-model calls;
+# each peer its own process, run in turn round after round. Prints plan latency (median, p95),
+# peak RSS and the ratios to the Rust planner's default (native).
 # Arguments go to `python -m plan8_models.peers` (--rounds, --plans, --tokens, --json, ...).
 set -euo pipefail
 cd "$(dirname "$0")/.."

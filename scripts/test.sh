@@ -64,8 +64,17 @@ step "plan8 full planner on x86_64: plan fingerprint on the shipped world model"
 # NWM configuration with 8 candidates (24 rollouts per call): a full 80-candidate plan takes
 # about 7 minutes under qemu-user below.
 cargo build --locked -q -p plan8-onnx --example plan_fingerprint
-host_plan=$("$CARGO_TARGET_DIR/debug/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8)
+host_plan=$("$CARGO_TARGET_DIR/debug/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8 tract)
 echo "$host_plan"
+# The native world-model runtime rounds differently from tract (logits within ~2e-5), yet
+# plans the same: its fingerprint must be tract's.
+native_plan=$("$CARGO_TARGET_DIR/debug/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8 native)
+echo "$native_plan"
+fpx() { grep -o 'fingerprint [0-9a-f]* cost [0-9a-f]*' <<<"$1"; }
+if [ -z "$(fpx "$host_plan")" ] || [ "$(fpx "$host_plan")" != "$(fpx "$native_plan")" ]; then
+  echo "the native runtime's plan differs from tract's on x86_64" >&2
+  exit 1
+fi
 if [ "${PLAN8_SKIP_FUZZ:-0}" != 1 ]; then
   step "cargo fuzz: frame decoder and planner-node messages"
   PLAN8_CACHE="$CACHE" bash scripts/fuzz.sh "${PLAN8_FUZZ_SECONDS:-60}"
@@ -108,7 +117,7 @@ A64="$CACHE/target-aarch64"
 CARGO_TARGET_DIR="$A64" $DEB_CARGO build --locked -Zbuild-std --release -q -p plan8-onnx \
   --target aarch64-unknown-linux-gnu --example plan_fingerprint
 a64_plan=$(qemu-aarch64 -L /usr/aarch64-linux-gnu \
-  "$A64/aarch64-unknown-linux-gnu/release/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8)
+  "$A64/aarch64-unknown-linux-gnu/release/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8 tract)
 
 step "f16 arithmetic on aarch64 with FEAT_FP16 (qemu-aarch64 -cpu max): tract's native f16 kernels vs onnxruntime f32"
 CARGO_TARGET_DIR="$A64" $DEB_CARGO build --locked -Zbuild-std --release -q -p plan8-onnx \

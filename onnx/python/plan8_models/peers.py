@@ -1,5 +1,6 @@
-"""Peers, side by side: plan8's Rust planner (tract) against the Python reference planner with
-onnxruntime and with PyTorch eager, on the same models, the same NWM configuration (80 x 3 x 8,
+"""Peers, side by side: plan8's Rust planner (its native world-model runtime, the default, and
+tract) against the Python reference planner with onnxruntime (worker threads spinning and not)
+and with PyTorch eager (`torch.inference_mode`), on the same models, the same NWM configuration (80 x 3 x 8,
 4 MaskGIT steps for 8 tokens), the same history and goal tokens and the same number of
 world-model calls per plan.
 
@@ -24,7 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
-PEERS = ("rust-tract", "python-onnxruntime", "python-torch-eager")
+PEERS = ("rust-native", "rust-tract", "python-onnxruntime", "python-onnxruntime-spin",
+         "python-torch-eager")
 
 
 def child(args):
@@ -35,8 +37,9 @@ def child(args):
     inputs = json.loads(Path(args.inputs).read_text())
     m = Path(args.models)
     n = len(inputs[0]["goal"])
-    if args.child == "ort":
-        model = planner.OrtBackend(m / f"world_model_{n}tok.onnx", threads=args.threads)
+    if args.child in ("ort", "ort-spin"):
+        model = planner.OrtBackend(m / f"world_model_{n}tok.onnx", threads=args.threads,
+                                   spinning=args.child == "ort-spin")
     else:
         model = planner.TorchBackend(m / f"world_model_{n}tok.pt", threads=args.threads)
     cfg = planner.PlannerConfig(steps=4 if n <= 8 else 8)
@@ -94,7 +97,7 @@ def main(argv=None):
     ap.add_argument("--world-seed", type=int, default=900_000)
     ap.add_argument("--threads", type=int, default=2, help="threads (Rust lanes) of every peer")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON on the last line")
-    ap.add_argument("--child", choices=("ort", "torch"), help=argparse.SUPPRESS)
+    ap.add_argument("--child", choices=("ort", "ort-spin", "torch"), help=argparse.SUPPRESS)
     ap.add_argument("--inputs", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -112,17 +115,20 @@ def main(argv=None):
     py = [sys.executable, "-m", "plan8_models.peers", "--models", args.models,
           "--threads", str(args.threads), "--inputs", str(inputs_file)]
     for r in range(args.rounds):
-        rust = [sim, "bench-plan", "--json", "--with-inputs", "--world-seed", str(args.world_seed),
-                "--plans", str(args.plans), "--warmup", str(args.warmup), "--lanes", str(args.threads),
-                "--tokens", str(args.tokens), "--models", args.models]
-        rep, mb, wall = run_peer_rusage(rust)
-        inputs_file.write_text(json.dumps(rep["inputs"]))
-        times["rust-tract"] += rep["plan_times_ms"]
-        rss["rust-tract"].append(mb)
-        calls["rust-tract"] = rep["model_calls_per_plan"]
-        print(f"round {r + 1}/{args.rounds}: rust-tract median {rep['plan_latency_ms']['median']:.0f} ms, "
-              f"peak RSS {mb:.0f} MB ({wall:.0f} s)", file=sys.stderr)
-        for peer, kind in (("python-onnxruntime", "ort"), ("python-torch-eager", "torch")):
+        for peer, runtime in (("rust-native", "native"), ("rust-tract", "tract")):
+            rust = [sim, "bench-plan", "--json", "--with-inputs", "--world-seed", str(args.world_seed),
+                    "--plans", str(args.plans), "--warmup", str(args.warmup), "--lanes", str(args.threads),
+                    "--tokens", str(args.tokens), "--models", args.models, "--runtime", runtime]
+            rep, mb, wall = run_peer_rusage(rust)
+            # Both runtimes plan from the same tokens (the world seed fixes them).
+            inputs_file.write_text(json.dumps(rep["inputs"]))
+            times[peer] += rep["plan_times_ms"]
+            rss[peer].append(mb)
+            calls[peer] = rep["model_calls_per_plan"]
+            print(f"round {r + 1}/{args.rounds}: {peer} median {rep['plan_latency_ms']['median']:.0f} ms, "
+                  f"peak RSS {mb:.0f} MB ({wall:.0f} s)", file=sys.stderr)
+        for peer, kind in (("python-onnxruntime", "ort"), ("python-onnxruntime-spin", "ort-spin"),
+                           ("python-torch-eager", "torch")):
             rep, mb, wall = run_peer_rusage(py + ["--child", kind])
             times[peer] += rep["times_ms"]
             rss[peer].append(mb)
@@ -130,8 +136,8 @@ def main(argv=None):
             print(f"round {r + 1}/{args.rounds}: {peer} median {statistics.median(rep['times_ms']):.0f} ms, "
                   f"peak RSS {mb:.0f} MB ({wall:.0f} s){' [torch imported]' if rep['torch_imported'] else ''}",
                   file=sys.stderr)
-    base = statistics.median(times["rust-tract"])
-    base_rss = max(rss["rust-tract"])
+    base = statistics.median(times["rust-native"])
+    base_rss = max(rss["rust-native"])
     summary = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical cores",
                "tokens": args.tokens, "rounds": args.rounds, "plans_per_round": args.plans,
                "threads": args.threads, "world_seed": args.world_seed, "peers": {}}
@@ -146,8 +152,9 @@ def main(argv=None):
         print(f"{p:<20} {med:>9.1f} ms {p95:>6.0f} ms {med / base:>6.2f}x {peak:>7.0f} MB {peak / base_rss:>6.2f}x {calls[p]:>6}")
     if len(set(calls.values())) != 1:
         print(f"peers: WARNING: world-model calls per plan differ: {calls}", file=sys.stderr)
-    print("(every figure pools all rounds; the rust-tract process also renders and encodes its inputs,\n"
-          " the Python ones load them from a file)")
+    print("(every figure pools all rounds; 'x rust' is against rust-native; the Rust processes also\n"
+          " render and encode their inputs and run a 2 s matmul-peak probe, the Python ones load them\n"
+          " from a file)")
     if args.json:
         print(json.dumps(summary))
 

@@ -46,11 +46,16 @@ class PlannerConfig:
 
 
 class OrtBackend:
-    def __init__(self, path, threads=2):
+    """onnxruntime's CPU provider, `threads` intra-op threads, all graph optimisations; its
+    worker threads spin between calls only when `spinning` (faster per call, but a spinning
+    thread holds a core that the planner's own sampling then waits for)."""
+
+    def __init__(self, path, threads=2, spinning=False):
         import onnxruntime as ort
         so = ort.SessionOptions()
         so.intra_op_num_threads = threads
-        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
         self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
         self.meta = self.session.get_modelmeta().custom_metadata_map
 
@@ -71,7 +76,7 @@ class TorchBackend:
 
     def __call__(self, history, action, targets):
         t = self.torch
-        with t.no_grad():
+        with t.inference_mode():
             return self.model(t.from_numpy(history), t.from_numpy(action), t.from_numpy(targets)).numpy()
 
 
