@@ -77,10 +77,12 @@ def latency_vs_tokens(results: Path, out: Path, plt) -> Path | None:
             x = j + (i - 0.5) * width
             wm, total = r["rollout_model_ms"]["median"], r["plan_latency_ms"]["median"]
             p95 = r["plan_latency_ms"]["p95"]
+            # Runs from before the native runtime carry no "runtime": they ran on tract.
+            name = f"{prec} ({r.get('runtime', 'tract')})"
             ax.bar(x, wm, width, color="C0" if prec == "f32" else "C1",
-                   label=f"{prec}: world model" if j == 0 else None)
+                   label=f"{name}: world model" if j == 0 else None)
             ax.bar(x, max(total - wm, 0), width, bottom=wm, color="C0" if prec == "f32" else "C1",
-                   alpha=0.45, label=f"{prec}: MaskGIT + CEM + cost" if j == 0 else None)
+                   alpha=0.45, label=f"{name}: MaskGIT + CEM + cost" if j == 0 else None)
             ax.errorbar(x, total, yerr=[[0], [max(p95 - total, 0)]], fmt="none", ecolor="k", capsize=3)
             ax.annotate(f"{total:.0f}", (x, total), textcoords="offset points", xytext=(0, 3),
                         ha="center", fontsize=8)
