@@ -314,9 +314,17 @@ impl OnnxWorldModel {
         let mut fallback = None;
         match options.runtime {
             Runtime::Tract => {}
+            Runtime::Native if options.arithmetic == Arithmetic::F16 => {
+                return Err(ModelError::Native {
+                    path: path.to_path_buf(),
+                    reason: "it computes in f32; f16 arithmetic runs on tract (--runtime tract)"
+                        .into(),
+                });
+            }
             Runtime::Native => {
+                // With `Arithmetic::Auto` the native pass is asked for by name: it computes f32.
                 let m = NativeWorldModel::load_with(path, options)?;
-                return Ok(Self::native(info, name, width, arith, m));
+                return Ok(Self::native(info, name, width, m));
             }
             Runtime::Auto if !native_fits => {
                 fallback = Some(format!(
@@ -326,7 +334,7 @@ impl OnnxWorldModel {
                 ));
             }
             Runtime::Auto => match NativeWorldModel::load_with(path, options) {
-                Ok(m) => return Ok(Self::native(info, name, width, arith, m)),
+                Ok(m) => return Ok(Self::native(info, name, width, m)),
                 Err(e) => fallback = Some(format!("tract, because {e}")),
             },
         }
@@ -370,19 +378,13 @@ impl OnnxWorldModel {
         })
     }
 
-    fn native(
-        info: ModelInfo,
-        name: String,
-        width: usize,
-        arithmetic: Arithmetic,
-        m: NativeWorldModel,
-    ) -> Self {
+    fn native(info: ModelInfo, name: String, width: usize, m: NativeWorldModel) -> Self {
         Self {
             info,
             name,
             width,
             fma_per_row: Some(m.fma_per_row()),
-            arithmetic,
+            arithmetic: Arithmetic::F32,
             engine: Engine::Native(m),
             fallback: None,
         }

@@ -132,6 +132,19 @@ fn auto_picks_native_for_f32_and_tract_for_int8_and_f16() {
     )
     .unwrap();
     assert_eq!(f16.runtime(), Runtime::Tract);
+    // Asked for by name, the native pass refuses f16 arithmetic rather than ignore it.
+    let err = OnnxWorldModel::load_with(
+        &shipped("world_model_8tok.onnx"),
+        LoadOptions {
+            lanes: 1,
+            arithmetic: Arithmetic::F16,
+            runtime: Runtime::Native,
+            ..Default::default()
+        },
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("f16"), "{err}");
 }
 
 #[test]
