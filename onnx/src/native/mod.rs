@@ -10,10 +10,12 @@
 //! (`plan8_models.one_call`). Here the linear layers of a whole chunk of rows are single
 //! matrix products (`matrixmultiply` through ndarray), attention, layer norms and
 //! activations are fused loops per row, and what depends only on the context (history
-//! keys and values, the action's conditioning, every adaLN vector) is computed once per
-//! [`WorldModel::set_context`] instead of once per MaskGIT step.
+//! keys and values, the action's conditioning, every adaLN vector) is computed in
+//! [`WorldModel::set_context`], not in every predict; the action's part is kept while the
+//! actions repeat (the MaskGIT steps of one frame redraw only the history's mask).
 //!
-//! The weights are read from the ONNX file itself ([`weights`]); the model is refused when the
+//! The weights are read from the ONNX file itself (the `weights` module; the export form it
+//! reads is described in `onnx/CONTRACT.md`); the model is refused when the
 //! graph is not the export form plan8 writes, and [`NativeWorldModel::load_with`] compares its
 //! logits with tract's on probe inputs before returning it, so a file this module misreads is
 //! an error at load time, never a silently different model. f32 exports only.
