@@ -350,3 +350,51 @@ fn on_lanes<T: Send>(
         out
     })
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+    use super::*;
+
+    /// The target's baseline copy of the loops (the one aarch64 runs, and x86_64 without AVX2)
+    /// computes what the copy this CPU picked does: the tests elsewhere run only the latter.
+    #[test]
+    fn baseline_loops_match_the_detected_ones() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/world_model_8tok.onnx");
+        let mut m = NativeWorldModel::load_unchecked(&path, 2).unwrap();
+        let rows = 9;
+        let history: Vec<u16> = (0..rows * 32).map(|i| (i * 7919 % 64_001) as u16).collect();
+        let targets: Vec<u16> = (0..rows * 8)
+            .map(|i| {
+                if i % 3 == 0 {
+                    64_000
+                } else {
+                    (i * 104_729 % 64_000) as u16
+                }
+            })
+            .collect();
+        let actions: Vec<Action> = (0..rows)
+            .map(|r| Action::new(0.2 * r as f32 - 0.8, 0.05 * r as f32, 0.3 - 0.1 * r as f32))
+            .collect();
+        let mut run = |isa: Isa| {
+            m.isa = isa;
+            m.lanes.clear(); // nothing of the other copy's context is kept
+            let mut out = vec![0.0; rows * 8 * 39];
+            m.set_context(&history, &actions).unwrap();
+            m.predict(&targets, &mut out).unwrap();
+            out
+        };
+        let detected = run(Isa::detect());
+        let baseline = run(Isa::Baseline);
+        let worst = detected
+            .iter()
+            .zip(&baseline)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(baseline.iter().all(|v| v.is_finite()));
+        assert!(
+            worst <= 1e-4,
+            "baseline and detected loops differ by {worst}"
+        );
+    }
+}
