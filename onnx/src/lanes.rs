@@ -169,3 +169,28 @@ impl Lanes {
         error.map_or(Ok(()), Err)
     }
 }
+
+/// Runs `work` on `rows` split into at most `lanes` contiguous chunks at the same time: the
+/// first on the caller's thread, the others on scoped threads (spawned per call: tens of
+/// microseconds). Both world-model engines split MaskGIT's sampling this way.
+pub(crate) fn for_each_chunk<R: Send>(
+    lanes: usize,
+    rows: &mut [R],
+    work: &(dyn Fn(&mut [R]) + Sync),
+) {
+    let lanes = lanes.min(rows.len()).max(1);
+    if lanes == 1 {
+        return work(rows);
+    }
+    let per = rows.len().div_ceil(lanes);
+    std::thread::scope(|scope| {
+        let mut chunks = rows.chunks_mut(per);
+        let first = chunks.next();
+        for chunk in chunks {
+            scope.spawn(move || work(chunk));
+        }
+        if let Some(chunk) = first {
+            work(chunk);
+        }
+    });
+}

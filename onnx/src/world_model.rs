@@ -494,21 +494,7 @@ impl WorldModel for OnnxWorldModel {
     /// own runs make per call today); handing the chunks to the lanes' own worker threads would
     /// avoid both.
     fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
-        let lanes = self.lanes().min(rows.len()).max(1);
-        if lanes == 1 {
-            return work(rows);
-        }
-        let per = rows.len().div_ceil(lanes);
-        std::thread::scope(|scope| {
-            let mut chunks = rows.chunks_mut(per);
-            let first = chunks.next();
-            for chunk in chunks {
-                scope.spawn(move || work(chunk));
-            }
-            if let Some(chunk) = first {
-                work(chunk);
-            }
-        });
+        crate::lanes::for_each_chunk(self.lanes(), rows, work);
     }
 
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {

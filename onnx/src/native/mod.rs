@@ -304,21 +304,7 @@ impl WorldModel for NativeWorldModel {
     }
 
     fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
-        let lanes = self.lane_count.min(rows.len()).max(1);
-        if lanes == 1 {
-            return work(rows);
-        }
-        let per = rows.len().div_ceil(lanes);
-        std::thread::scope(|scope| {
-            let mut chunks = rows.chunks_mut(per);
-            let first = chunks.next();
-            for chunk in chunks {
-                scope.spawn(move || work(chunk));
-            }
-            if let Some(chunk) = first {
-                work(chunk);
-            }
-        });
+        crate::lanes::for_each_chunk(self.lane_count, rows, work);
     }
 }
 
