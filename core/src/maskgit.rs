@@ -345,6 +345,18 @@ impl MaskGitSampler {
         keep_masked: usize,
     ) {
         let mask = self.mask_id();
+        if keep_masked == 0 {
+            // Nothing is re-masked, so no confidence is needed: the tokens alone, from the
+            // same random draws (the Gumbel noise's one `u32` is still taken from the stream,
+            // so every later draw of the rollout stays where it was).
+            for n in 0..N {
+                if target[n] == mask {
+                    target[n] = self.sample_token(&logits[n], rng, temperature, false).0;
+                    let _ = rng.next_u32();
+                }
+            }
+            return;
+        }
         let mut conf = [f32::INFINITY; N];
         let mut was_masked = [false; N];
         for n in 0..N {
@@ -352,12 +364,9 @@ impl MaskGitSampler {
                 continue;
             }
             was_masked[n] = true;
-            let (token, logp) = self.sample_token(&logits[n], rng, temperature);
+            let (token, logp) = self.sample_token(&logits[n], rng, temperature, true);
             target[n] = token;
             conf[n] = logp + noise * rng.gumbel();
-        }
-        if keep_masked == 0 {
-            return;
         }
         // Order the just-sampled positions by (confidence, position): a total order, so every
         // correct sort gives the same result on every target and toolchain.
@@ -379,13 +388,15 @@ impl MaskGitSampler {
         }
     }
 
-    /// Samples one token from its logits; returns the token and its log-probability under the
-    /// tempered distribution (temperature 1 when sampling greedily).
+    /// Samples one token from its logits; returns the token and, when `want_logp`, its
+    /// log-probability under the tempered distribution (temperature 1 when sampling greedily;
+    /// 0 without `want_logp`). The random draws are the same either way.
     fn sample_token<const W: usize>(
         &self,
         logits: &[f32; W],
         rng: &mut Rng,
         temperature: f32,
+        want_logp: bool,
     ) -> (u16, f32) {
         let greedy = temperature <= 0.0;
         let t = if greedy { 1.0 } else { temperature };
@@ -395,7 +406,7 @@ impl MaskGitSampler {
             let mut start = 0;
             for (&l, &basis) in self.fsq.levels().iter().zip(self.fsq.basis()) {
                 let l = usize::from(l);
-                let (digit, lp) = categorical(&logits[start..start + l], rng, t, greedy);
+                let (digit, lp) = categorical(&logits[start..start + l], rng, t, greedy, want_logp);
                 index += digit as u32 * u32::from(basis);
                 logp += lp;
                 start += l;
@@ -403,7 +414,7 @@ impl MaskGitSampler {
             (index as u16, logp)
         } else {
             // Joint head: W is the codebook size (checked by `check_model`).
-            let (k, lp) = categorical(&logits[..], rng, t, greedy);
+            let (k, lp) = categorical(&logits[..], rng, t, greedy, want_logp);
             (k as u16, lp)
         }
     }
@@ -420,10 +431,16 @@ struct Row<'a, const N: usize, const W: usize> {
 const EXP_CACHE: usize = 16;
 
 /// Samples (or, when `greedy`, takes the argmax of) a categorical distribution given by
-/// `logits / t`; returns the index and its log-probability. NaN logits have probability 0; if no
-/// logit is finite the result is index 0 with log-probability −∞. Draws one uniform unless
-/// greedy.
-fn categorical(logits: &[f32], rng: &mut Rng, t: f32, greedy: bool) -> (usize, f32) {
+/// `logits / t`; returns the index and its log-probability (0 unless `want_logp`: a greedy
+/// pick then needs no exponential). NaN logits have probability 0; if no logit is finite the
+/// result is index 0 with log-probability −∞. Draws one uniform unless greedy.
+fn categorical(
+    logits: &[f32],
+    rng: &mut Rng,
+    t: f32,
+    greedy: bool,
+    want_logp: bool,
+) -> (usize, f32) {
     let mut max = f32::NEG_INFINITY;
     let mut argmax = 0;
     for (k, &l) in logits.iter().enumerate() {
@@ -437,6 +454,9 @@ fn categorical(logits: &[f32], rng: &mut Rng, t: f32, greedy: bool) -> (usize, f
             let _ = rng.uniform();
         }
         return (argmax, f32::NEG_INFINITY);
+    }
+    if greedy && !want_logp {
+        return (argmax, 0.0);
     }
     let inv_t = 1.0 / t;
     // The exponentials of a short distribution (a factorized head's dimension: at most
@@ -476,6 +496,9 @@ fn categorical(logits: &[f32], rng: &mut Rng, t: f32, greedy: bool) -> (usize, f
         }
         pick
     };
+    if !want_logp {
+        return (pick, 0.0);
+    }
     let logp = (logits[pick] - max) * inv_t - libm::logf(total);
     (pick, logp)
 }
@@ -546,12 +569,12 @@ mod tests {
     #[test]
     fn categorical_greedy_takes_argmax_and_survives_nan() {
         let mut r = Rng::new(1);
-        assert_eq!(categorical(&[0.0, 3.0, 1.0], &mut r, 1.0, true).0, 1);
+        assert_eq!(categorical(&[0.0, 3.0, 1.0], &mut r, 1.0, true, true).0, 1);
         assert_eq!(
-            categorical(&[f32::NAN, 2.0, f32::NAN], &mut r, 1.0, false).0,
+            categorical(&[f32::NAN, 2.0, f32::NAN], &mut r, 1.0, false, true).0,
             1
         );
-        let (k, lp) = categorical(&[f32::NAN, f32::NAN], &mut r, 1.0, false);
+        let (k, lp) = categorical(&[f32::NAN, f32::NAN], &mut r, 1.0, false, true);
         assert_eq!((k, lp), (0, f32::NEG_INFINITY));
     }
 
@@ -561,11 +584,27 @@ mod tests {
         let logits = [0.0f32, libm::logf(3.0)]; // p = [0.25, 0.75]
         let n = 40_000;
         let ones = (0..n)
-            .filter(|_| categorical(&logits, &mut r, 1.0, false).0 == 1)
+            .filter(|_| categorical(&logits, &mut r, 1.0, false, true).0 == 1)
             .count();
         let p = ones as f64 / f64::from(n);
         assert!((p - 0.75).abs() < 0.01, "p = {p}");
-        let (_, lp) = categorical(&logits, &mut r, 1.0, true);
+        let (_, lp) = categorical(&logits, &mut r, 1.0, true, true);
         assert!((lp - libm::logf(0.75)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn skipping_the_log_probability_changes_neither_picks_nor_draws() {
+        let logits = [0.3f32, -1.0, 2.5, 2.4, f32::NAN, 0.0, -7.0, 1.0];
+        for greedy in [true, false] {
+            for seed in 0..200 {
+                let (mut a, mut b) = (Rng::new(seed), Rng::new(seed));
+                let with = categorical(&logits, &mut a, 0.7, greedy, true);
+                let without = categorical(&logits, &mut b, 0.7, greedy, false);
+                assert_eq!(with.0, without.0, "greedy {greedy}, seed {seed}");
+                assert!(with.1.is_finite() && with.1 < 0.0);
+                assert_eq!(without.1, 0.0);
+                assert_eq!(a.next_u32(), b.next_u32(), "the streams parted");
+            }
+        }
     }
 }
