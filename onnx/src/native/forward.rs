@@ -1,29 +1,30 @@
 //! The world model's forward pass on plain slices: batched linear layers through
-//! `matrixmultiply` (via ndarray's `general_mat_mul`, which tract's own crates already
-//! depend on), attention, layer norms and activations as loops over one row at a time.
+//! [`gemm::linear`], attention, layer norms and activations as loops over one row at a time.
+//! The loops are generic over `FMA`: whether the copy being compiled fuses multiply-adds.
 //!
 //! The per-row context (history keys and values, the action's conditioning and every block's
 //! adaLN shifts, scales and gates) depends only on what `set_context` is given, so it is
 //! computed once per context and read by every MaskGIT step that follows.
 
-use tract_onnx::prelude::tract_ndarray::{ArrayView2, ArrayViewMut2, linalg::general_mat_mul};
-
+use super::gemm::{self, madd};
 use super::weights::{Linear, Weights};
 
 /// Why a forward pass could not run (sizes that disagree, ids out of range).
 pub(crate) type Fault = String;
 
 /// `y[rows, out] = x[rows, in] W + b`.
-fn linear(l: &Linear, x: &[f32], rows: usize, y: &mut [f32]) -> Result<(), Fault> {
+#[inline(always)]
+fn linear<const FMA: bool>(l: &Linear, x: &[f32], rows: usize, y: &mut [f32]) -> Result<(), Fault> {
     let (i, o) = (l.inputs, l.outputs);
-    let (x, y) = (&x[..rows * i], &mut y[..rows * o]);
-    for row in y.chunks_exact_mut(o) {
-        row.copy_from_slice(&l.b);
+    if x.len() < rows * i || y.len() < rows * o || l.b.len() != o {
+        return Err(format!(
+            "a {i} -> {o} layer on {rows} rows got {} inputs, {} outputs and {} biases",
+            x.len(),
+            y.len(),
+            l.b.len()
+        ));
     }
-    let a = ArrayView2::from_shape((rows, i), x).map_err(|e| e.to_string())?;
-    let w = ArrayView2::from_shape((i, o), &l.w[..]).map_err(|e| e.to_string())?;
-    let mut c = ArrayViewMut2::from_shape((rows, o), y).map_err(|e| e.to_string())?;
-    general_mat_mul(1.0, &a, &w, 1.0, &mut c);
+    gemm::linear::<FMA>(&l.packed, &l.b, x, rows, y);
     Ok(())
 }
 
@@ -149,7 +150,7 @@ fn fit(v: &mut Vec<f32>, len: usize) {
 
 /// Fills `ctx` for `rows` rows from their history ids `[rows, tau N]` and actions `[rows, 3]`.
 #[inline(always)]
-fn set_context_body(
+fn set_context_body<const FMA: bool>(
     w: &Weights,
     history: &[u16],
     actions: &[[f32; 3]],
@@ -178,7 +179,7 @@ fn set_context_body(
     let repeat =
         ctx.actions.len() == rows && ctx.actions.iter().zip(actions).all(|(a, b)| same(a, b));
     if !repeat {
-        action_part(w, actions, ctx)?;
+        action_part::<FMA>(w, actions, ctx)?;
     }
     history_part(w, history, ctx);
     Ok(())
@@ -186,7 +187,11 @@ fn set_context_body(
 
 /// The conditioning `c` and every adaLN vector, from the actions.
 #[inline(always)]
-fn action_part(w: &Weights, actions: &[[f32; 3]], ctx: &mut Context) -> Result<(), Fault> {
+fn action_part<const FMA: bool>(
+    w: &Weights,
+    actions: &[[f32; 3]],
+    ctx: &mut Context,
+) -> Result<(), Fault> {
     let (d, rows) = (w.d, actions.len());
     ctx.actions.clear();
     fit(&mut ctx.c, rows * d);
@@ -202,7 +207,7 @@ fn action_part(w: &Weights, actions: &[[f32; 3]], ctx: &mut Context) -> Result<(
         }
         out.iter_mut().for_each(|v| *v = silu(*v));
     }
-    linear(&w.act2, &ctx.t, rows, &mut ctx.c)?;
+    linear::<FMA>(&w.act2, &ctx.t, rows, &mut ctx.c)?;
     for row in ctx.c.chunks_exact_mut(d) {
         for (v, &tm) in row.iter_mut().zip(&w.time) {
             *v = silu(*v + tm);
@@ -211,10 +216,10 @@ fn action_part(w: &Weights, actions: &[[f32; 3]], ctx: &mut Context) -> Result<(
     ctx.mods.resize_with(w.blocks.len(), Vec::new);
     for (b, m) in w.blocks.iter().zip(&mut ctx.mods) {
         fit(m, rows * 9 * d);
-        linear(&b.ada, &ctx.c, rows, m)?;
+        linear::<FMA>(&b.ada, &ctx.c, rows, m)?;
     }
     fit(&mut ctx.out_mod, rows * 2 * d);
-    linear(&w.ada_out, &ctx.c, rows, &mut ctx.out_mod)?;
+    linear::<FMA>(&w.ada_out, &ctx.c, rows, &mut ctx.out_mod)?;
     ctx.actions.extend_from_slice(actions);
     Ok(())
 }
@@ -330,7 +335,7 @@ const SCORE_CLIP: f32 = 60.0;
 /// would be a serial float reduction. The shapes plan8 ships (8 or 32 keys of 16) run
 /// [`attend_fixed`], whose accumulators stay in registers.
 #[inline(always)]
-fn attend(
+fn attend<const FMA: bool>(
     q: &[f32],
     kt: &[f32],
     v: &[f32],
@@ -341,10 +346,10 @@ fn attend(
 ) {
     let dh = o.len();
     match (nk, dh) {
-        (8, 16) => return attend_fixed::<8, 16>(q, kt, v, vs, o),
-        (16, 16) => return attend_fixed::<16, 16>(q, kt, v, vs, o),
-        (32, 16) => return attend_fixed::<32, 16>(q, kt, v, vs, o),
-        (64, 16) => return attend_fixed::<64, 16>(q, kt, v, vs, o),
+        (8, 16) => return attend_fixed::<8, 16, 4, 4, FMA>(q, kt, v, vs, o),
+        (16, 16) => return attend_fixed::<16, 16, 2, 4, FMA>(q, kt, v, vs, o),
+        (32, 16) => return attend_fixed::<32, 16, 2, 4, FMA>(q, kt, v, vs, o),
+        (64, 16) => return attend_fixed::<64, 16, 1, 4, FMA>(q, kt, v, vs, o),
         _ => {}
     }
     let scale = 1.0 / (dh as f32).sqrt();
@@ -353,7 +358,7 @@ fn attend(
     for (c, &qc) in q[..dh].iter().enumerate() {
         let qc = qc * scale;
         for (sj, &k) in s.iter_mut().zip(&kt[c * nk..(c + 1) * nk]) {
-            *sj += qc * k;
+            *sj = madd::<FMA>(qc, k, *sj);
         }
     }
     for sj in s.iter_mut() {
@@ -363,16 +368,25 @@ fn attend(
     o.fill(0.0);
     for (j, &sj) in s.iter().enumerate() {
         for (a, &b) in o.iter_mut().zip(&v[j * vs..j * vs + dh]) {
-            *a += sj * b;
+            *a = madd::<FMA>(sj, b, *a);
         }
     }
     let inv = 1.0 / sum;
     o.iter_mut().for_each(|a| *a *= inv);
 }
 
-/// [`attend`] for `NK` keys of `DH` components, known at compile time.
+/// [`attend`] for `NK` keys of `DH` components, known at compile time. The scores are summed
+/// over the key components in `PS` interleaved partial sums and the values over the keys in
+/// `PV`: one running sum per output would be a chain of dependent multiply-adds (16 or 32
+/// long) that waits on the adder's latency instead of filling both of its ports.
 #[inline(always)]
-fn attend_fixed<const NK: usize, const DH: usize>(
+fn attend_fixed<
+    const NK: usize,
+    const DH: usize,
+    const PS: usize,
+    const PV: usize,
+    const FMA: bool,
+>(
     q: &[f32],
     kt: &[f32],
     v: &[f32],
@@ -380,29 +394,48 @@ fn attend_fixed<const NK: usize, const DH: usize>(
     o: &mut [f32],
 ) {
     let scale = 1.0 / (DH as f32).sqrt();
-    let mut s = [0.0f32; NK];
+    let mut part = [[0.0f32; NK]; PS];
     let kt = &kt[..NK * DH];
-    for c in 0..DH {
-        let qc = q[c] * scale;
-        let row = &kt[c * NK..(c + 1) * NK];
-        for j in 0..NK {
-            s[j] += qc * row[j];
+    for c0 in (0..DH).step_by(PS) {
+        for (p, sp) in part.iter_mut().enumerate() {
+            let c = c0 + p;
+            if c < DH {
+                let qc = q[c] * scale;
+                let row = &kt[c * NK..(c + 1) * NK];
+                for j in 0..NK {
+                    sp[j] = madd::<FMA>(qc, row[j], sp[j]);
+                }
+            }
         }
     }
+    let mut s = [0.0f32; NK];
     for j in 0..NK {
-        s[j] = exp(s[j].clamp(-SCORE_CLIP, SCORE_CLIP));
+        let mut t = 0.0;
+        for sp in &part {
+            t += sp[j];
+        }
+        s[j] = exp(t.clamp(-SCORE_CLIP, SCORE_CLIP));
     }
     let sum = sum8(&s);
-    let mut acc = [0.0f32; DH];
-    for j in 0..NK {
-        let vj = &v[j * vs..j * vs + DH];
-        for c in 0..DH {
-            acc[c] += s[j] * vj[c];
+    let mut acc = [[0.0f32; DH]; PV];
+    for j0 in (0..NK).step_by(PV) {
+        for (p, ap) in acc.iter_mut().enumerate() {
+            let j = j0 + p;
+            if j < NK {
+                let vj = &v[j * vs..j * vs + DH];
+                for c in 0..DH {
+                    ap[c] = madd::<FMA>(s[j], vj[c], ap[c]);
+                }
+            }
         }
     }
     let inv = 1.0 / sum;
     for c in 0..DH {
-        o[c] = acc[c] * inv;
+        let mut t = 0.0;
+        for ap in &acc {
+            t += ap[c];
+        }
+        o[c] = t * inv;
     }
 }
 
@@ -419,7 +452,7 @@ fn transpose_keys(k: &[f32], ks: usize, off: usize, dh: usize, nk: usize, kt: &m
 
 /// Logits `[rows, N, width]` for target ids `[rows, N]` under `ctx`.
 #[inline(always)]
-fn predict_body(
+fn predict_body<const FMA: bool>(
     w: &Weights,
     ctx: &Context,
     targets: &[u16],
@@ -470,7 +503,7 @@ fn predict_body(
         };
         // Self-attention over the N targets.
         norm_modulate(&work.x, &mut work.h, d, n, w.eps, at(0));
-        linear(&b.qkv, &work.h, m, &mut work.qkv)?;
+        linear::<FMA>(&b.qkv, &work.h, m, &mut work.qkv)?;
         for r in 0..rows {
             let qkv = &work.qkv[r * n * 3 * d..(r + 1) * n * 3 * d];
             let o = &mut work.o[r * n * d..(r + 1) * n * d];
@@ -478,7 +511,7 @@ fn predict_body(
                 let off = hh * dh;
                 transpose_keys(&qkv[d..], 3 * d, off, dh, n, &mut work.kt);
                 for i in 0..n {
-                    attend(
+                    attend::<FMA>(
                         &qkv[i * 3 * d + off..],
                         &work.kt,
                         &qkv[2 * d + off..],
@@ -490,11 +523,11 @@ fn predict_body(
                 }
             }
         }
-        linear(&b.self_out, &work.o, m, &mut work.y)?;
+        linear::<FMA>(&b.self_out, &work.o, m, &mut work.y)?;
         gated_add(&mut work.x, &work.y, d, n, mods, stride, 2 * d);
         // Cross-attention to the history's keys and values.
         norm_modulate(&work.x, &mut work.h, d, n, w.eps, at(3));
-        linear(&b.cross_q, &work.h, m, &mut work.y)?;
+        linear::<FMA>(&b.cross_q, &work.h, m, &mut work.y)?;
         for r in 0..rows {
             let q = &work.y[r * n * d..(r + 1) * n * d];
             let v = &ctx.hv[r * t * d..(r + 1) * t * d];
@@ -503,7 +536,7 @@ fn predict_body(
                 let off = hh * dh;
                 let kt = &ctx.hkt[(r * w.heads + hh) * dh * t..(r * w.heads + hh + 1) * dh * t];
                 for i in 0..n {
-                    attend(
+                    attend::<FMA>(
                         &q[i * d + off..],
                         kt,
                         &v[off..],
@@ -515,13 +548,13 @@ fn predict_body(
                 }
             }
         }
-        linear(&b.cross_out, &work.o, m, &mut work.y)?;
+        linear::<FMA>(&b.cross_out, &work.o, m, &mut work.y)?;
         gated_add(&mut work.x, &work.y, d, n, mods, stride, 5 * d);
         // MLP.
         norm_modulate(&work.x, &mut work.h, d, n, w.eps, at(6));
-        linear(&b.fc, &work.h, m, &mut work.f)?;
+        linear::<FMA>(&b.fc, &work.h, m, &mut work.f)?;
         gelu_all(&mut work.f[..m * b.fc.outputs]);
-        linear(&b.proj, &work.f, m, &mut work.y)?;
+        linear::<FMA>(&b.proj, &work.f, m, &mut work.y)?;
         gated_add(&mut work.x, &work.y, d, n, mods, stride, 8 * d);
     }
     let out = Modulation {
@@ -531,8 +564,12 @@ fn predict_body(
         scale: d,
     };
     norm_modulate(&work.x, &mut work.h, d, n, w.eps, out);
-    linear(&w.head, &work.h, m, logits)
+    linear::<FMA>(&w.head, &work.h, m, logits)
 }
+
+/// Whether the baseline copy of the loops fuses multiply-adds: aarch64's baseline (NEON) has
+/// the instruction, x86_64's (SSE2) does not.
+const BASELINE_FMA: bool = cfg!(target_arch = "aarch64");
 
 /// The instruction sets the loops are compiled for, picked once per model at load.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -563,7 +600,7 @@ fn set_context_avx2(
     actions: &[[f32; 3]],
     ctx: &mut Context,
 ) -> Result<(), Fault> {
-    set_context_body(w, history, actions, ctx)
+    set_context_body::<true>(w, history, actions, ctx)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -575,7 +612,7 @@ fn predict_avx2(
     logits: &mut [f32],
     work: &mut Work,
 ) -> Result<(), Fault> {
-    predict_body(w, ctx, targets, logits, work)
+    predict_body::<true>(w, ctx, targets, logits, work)
 }
 
 /// Fills `ctx` for `rows` rows from their history ids `[rows, tau N]` and actions `[rows, 3]`.
@@ -591,7 +628,7 @@ pub(crate) fn set_context(
         #[allow(unsafe_code)]
         // SAFETY: `Isa::Avx2` is only made by `Isa::detect` on a CPU that has AVX2 and FMA.
         Isa::Avx2 => unsafe { set_context_avx2(w, history, actions, ctx) },
-        Isa::Baseline => set_context_body(w, history, actions, ctx),
+        Isa::Baseline => set_context_body::<BASELINE_FMA>(w, history, actions, ctx),
     }
 }
 
@@ -609,6 +646,6 @@ pub(crate) fn predict(
         #[allow(unsafe_code)]
         // SAFETY: `Isa::Avx2` is only made by `Isa::detect` on a CPU that has AVX2 and FMA.
         Isa::Avx2 => unsafe { predict_avx2(w, ctx, targets, logits, work) },
-        Isa::Baseline => predict_body(w, ctx, targets, logits, work),
+        Isa::Baseline => predict_body::<BASELINE_FMA>(w, ctx, targets, logits, work),
     }
 }

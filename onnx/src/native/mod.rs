@@ -8,7 +8,8 @@
 //! multiplies and adds that tract runs on its generic (non-unicast) path another quarter; it
 //! reaches ~10 % of its own matrix-product peak, and onnxruntime does no better on the graph
 //! (`plan8_models.one_call`). Here the linear layers of a whole chunk of rows are single
-//! matrix products (`matrixmultiply` through ndarray), attention, layer norms and
+//! matrix products on weights packed at load (the `gemm` module, which says why it is not a
+//! library's), attention, layer norms and
 //! activations are fused loops per row, and what depends only on the context (history
 //! keys and values, the action's conditioning, every adaLN vector) is computed in
 //! [`WorldModel::set_context`], not in every predict; the action's part is kept while the
@@ -21,6 +22,7 @@
 //! an error at load time, never a silently different model. f32 exports only.
 
 mod forward;
+mod gemm;
 mod weights;
 
 use std::path::Path;

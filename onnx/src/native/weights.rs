@@ -15,6 +15,7 @@ use std::path::Path;
 
 use tract_onnx::pb::{self, tensor_proto::DataType};
 
+use super::gemm::Packed;
 use crate::error::{ModelError, Result};
 
 /// A dense f32 tensor: its dimensions and values in row-major order.
@@ -53,6 +54,8 @@ impl Folded {
 #[derive(Clone, Debug)]
 pub(crate) struct Linear {
     pub(crate) w: Vec<f32>,
+    /// `w` packed for [`super::gemm::linear`].
+    pub(crate) packed: Packed,
     pub(crate) b: Vec<f32>,
     pub(crate) inputs: usize,
     pub(crate) outputs: usize,
@@ -177,6 +180,7 @@ fn read_inner(
         let b = get(&format!("{prefix}.bias"))?;
         match (w.dims.as_slice(), b.dims.as_slice()) {
             (&[i, o], &[ob]) if o == ob => Ok(Linear {
+                packed: Packed::new(&w.values, i, o),
                 w: w.values,
                 b: b.values,
                 inputs: i,
