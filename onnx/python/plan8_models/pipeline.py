@@ -413,12 +413,18 @@ def main(argv=None):
     ap.add_argument("--world-model-only", action="store_true",
                     help="no tokenizer training: train the world models anew on the encoders in --out")
     ap.add_argument("--wm-cfg", help="world-model config override, e.g. d=32,heads=2,depth=2")
+    ap.add_argument("--wm-steps", type=int, help="world-model training steps (default: the preset's)")
     ap.add_argument("--variants", help="tokens per frame to train, comma-separated (default: the preset's, e.g. 8,16)")
     ap.add_argument("--tokenizer", action="append", default=[], metavar="N=CKPT",
                     help="take N's tokenizer from a `python -m plan8_models.train_tokenizer` checkpoint instead of "
                     "training it (no MAE stage when every variant has one); repeatable")
     args = ap.parse_args(argv)
     preset = PRESETS["smoke" if args.smoke else args.preset]
+    if args.wm_steps is not None:
+        if args.wm_steps < 1:
+            raise SystemExit(f"--wm-steps {args.wm_steps}: expected at least 1")
+        preset = replace(preset, wm=replace(preset.wm, steps=args.wm_steps))
+    variants = tuple(int(v) for v in args.variants.split(",")) if args.variants else None
     out = Path(args.out).resolve()
     if preset.name == "smoke" and out == (simdata.repo_root() / "onnx" / "models").resolve():
         raise SystemExit("the smoke preset never writes onnx/models; pass a temporary --out")
@@ -432,8 +438,9 @@ def main(argv=None):
         wm_cfg = None
         if args.wm_cfg:
             wm_cfg = {k: int(v) for k, v in (kv.split("=") for kv in args.wm_cfg.split(","))}
+        if variants:
+            preset = replace(preset, variants=variants)
         return retrain_world_model(preset, out, fx, log, wm_cfg)
-    variants = tuple(int(v) for v in args.variants.split(",")) if args.variants else None
     tokenizers = {}
     for spec in args.tokenizer:
         n, _, path = spec.partition("=")
