@@ -94,9 +94,21 @@ fn native_logits_match_tract_on_the_shipped_models() {
                     "{name}, {lanes} lane(s), batch {b}: logits differ by {err}"
                 );
                 // The same actions with another history (the action part is kept), then other
-                // actions with the same history (it is recomputed).
+                // actions with the same history (it is recomputed); then a few history ids
+                // changed, as MaskGIT's redrawn mask does (only their keys are recomputed), and
+                // back.
                 let (h2, a2, _) = inputs(&tract, b, seed + 100);
-                for (h, a) in [(&h2, &a), (&h2, &a2)] {
+                let mask = tract.info().fsq.codebook_size();
+                let h3: Vec<u16> = h2
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &id)| match i % 7 {
+                        0 => mask,
+                        3 => (id + 1) % mask,
+                        _ => id,
+                    })
+                    .collect();
+                for (h, a) in [(&h2, &a), (&h2, &a2), (&h3, &a2), (&h2, &a2)] {
                     let want = logits(&mut tract, h, a, &t);
                     let got = logits(&mut native, h, a, &t);
                     let err = worst(&want, &got);

@@ -124,9 +124,15 @@ pub(crate) struct Context {
     hkt: Vec<f32>,
     /// `[rows, tau N, d]`: the history values.
     hv: Vec<f32>,
-    /// `[tau N, d]`: one row's keys before they are transposed.
+    /// `[d]`: one key before it is transposed.
     k_row: Vec<f32>,
+    /// `[rows, tau N]`: the history id each slot's key and value were made from ([`NO_ID`]:
+    /// none yet).
+    ids: Vec<u32>,
 }
+
+/// A slot of [`Context::ids`] that holds no key yet (ids are at most `u16::MAX`).
+const NO_ID: u32 = u32::MAX;
 
 /// Activations of one predict call on a chunk.
 #[derive(Default)]
@@ -224,28 +230,43 @@ fn action_part<const FMA: bool>(
     Ok(())
 }
 
-/// The history's keys (transposed per head) and values.
+/// The history's keys (transposed per head) and values. A key and a value depend on their
+/// position and id alone, so a slot that holds the id its vectors were made from keeps them:
+/// the MaskGIT steps of one frame redraw only the history's mask, and a call after the first
+/// recomputes the two slots per frame whose mask moved (same values, bit for bit).
 #[inline(always)]
 fn history_part(w: &Weights, history: &[u16], ctx: &mut Context) {
     let (d, rows) = (w.d, ctx.rows);
     let t = w.history * w.tokens;
+    if ctx.ids.len() != rows * t {
+        ctx.ids.clear();
+        ctx.ids.resize(rows * t, NO_ID);
+    }
     fit(&mut ctx.hkt, rows * t * d);
     fit(&mut ctx.hv, rows * t * d);
-    fit(&mut ctx.k_row, t * d);
+    fit(&mut ctx.k_row, d);
     let dh = d / w.heads;
     for (r, ids) in history.chunks_exact(t).enumerate() {
         for (j, &id) in ids.iter().enumerate() {
-            let k = &mut ctx.k_row[j * d..(j + 1) * d];
-            k.copy_from_slice(&w.pos_k[j * d..(j + 1) * d]);
-            w.hist_k.add_to(usize::from(id), k);
-            let at = (r * t + j) * d;
-            let v = &mut ctx.hv[at..at + d];
-            v.copy_from_slice(&w.pos_v[j * d..(j + 1) * d]);
-            w.hist_v.add_to(usize::from(id), v);
-        }
-        for hh in 0..w.heads {
-            let at = (r * w.heads + hh) * dh * t;
-            transpose_keys(&ctx.k_row, d, hh * dh, dh, t, &mut ctx.hkt[at..at + dh * t]);
+            let slot = r * t + j;
+            if ctx.ids[slot] == u32::from(id) {
+                continue;
+            }
+            let k = &mut ctx.k_row[..d];
+            w.hist_k
+                .sum_into(usize::from(id), &w.pos_k[j * d..(j + 1) * d], k);
+            w.hist_v.sum_into(
+                usize::from(id),
+                &w.pos_v[j * d..(j + 1) * d],
+                &mut ctx.hv[slot * d..(slot + 1) * d],
+            );
+            for hh in 0..w.heads {
+                let kt = &mut ctx.hkt[(r * w.heads + hh) * dh * t..(r * w.heads + hh + 1) * dh * t];
+                for c in 0..dh {
+                    kt[c * t + j] = k[hh * dh + c];
+                }
+            }
+            ctx.ids[slot] = u32::from(id);
         }
     }
 }

@@ -48,6 +48,19 @@ impl Folded {
             *o += a + b;
         }
     }
+
+    /// Writes `base + (the vector of id)` to `into` (`id <= C`, checked by the caller): the
+    /// same values as copying `base` and [`Folded::add_to`].
+    #[inline]
+    pub(crate) fn sum_into(&self, id: usize, base: &[f32], into: &mut [f32]) {
+        let w = into.len();
+        let (lo, hi) = (id % self.p, id / self.p);
+        let l = &self.low[lo * w..(lo + 1) * w];
+        let h = &self.high[hi * w..(hi + 1) * w];
+        for (((o, &p), a), b) in into.iter_mut().zip(base).zip(l).zip(h) {
+            *o = p + (a + b);
+        }
+    }
 }
 
 /// A linear layer `y = x W + b`, `W` stored `[in, out]`.
