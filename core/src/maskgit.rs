@@ -390,7 +390,8 @@ impl MaskGitSampler {
 
     /// Samples one token from its logits; returns the token and, when `want_logp`, its
     /// log-probability under the tempered distribution (temperature 1 when sampling greedily;
-    /// 0 without `want_logp`). The random draws are the same either way.
+    /// without `want_logp` a finite placeholder, see [`categorical`]). The random draws are the
+    /// same either way.
     fn sample_token<const W: usize>(
         &self,
         logits: &[f32; W],
@@ -431,9 +432,10 @@ struct Row<'a, const N: usize, const W: usize> {
 const EXP_CACHE: usize = 16;
 
 /// Samples (or, when `greedy`, takes the argmax of) a categorical distribution given by
-/// `logits / t`; returns the index and its log-probability (0 unless `want_logp`: a greedy
-/// pick then needs no exponential). NaN logits have probability 0; if no logit is finite the
-/// result is index 0 with log-probability −∞. Draws one uniform unless greedy.
+/// `logits / t`; returns the index and its log-probability (0 instead unless `want_logp`: a
+/// greedy pick then needs no exponential). NaN logits have probability 0; if no logit is
+/// finite the result is index 0 with log-probability −∞ (with or without `want_logp`). Draws
+/// one uniform unless greedy.
 fn categorical(
     logits: &[f32],
     rng: &mut Rng,
@@ -603,6 +605,43 @@ mod tests {
                 assert_eq!(with.0, without.0, "greedy {greedy}, seed {seed}");
                 assert!(with.1.is_finite() && with.1 < 0.0);
                 assert_eq!(without.1, 0.0);
+                assert_eq!(a.next_u32(), b.next_u32(), "the streams parted");
+            }
+        }
+    }
+
+    #[test]
+    fn the_last_step_shortcut_picks_what_the_full_step_picks() {
+        let fsq = Fsq::default_levels();
+        let sampler = MaskGitSampler::new(MaskGitConfig::paper(8), fsq);
+        let width = HeadKind::Factorized.width(&fsq);
+        assert_eq!(width, 39);
+        let mut lr = Rng::new(5);
+        let mut logits = [[0.0f32; 39]; 8];
+        for row in logits.iter_mut() {
+            for v in row.iter_mut() {
+                *v = lr.uniform() * 8.0 - 4.0;
+            }
+        }
+        let mask = sampler.mask_id();
+        for (temperature, noise) in [(0.0, 0.0), (0.4, 0.4)] {
+            for seed in 0..50 {
+                let start = [mask, 7, mask, mask, 100, mask, mask, mask];
+                let (mut short, mut full) = (start, start);
+                let (mut a, mut b) = (Rng::new(seed), Rng::new(seed));
+                // keep_masked 0 takes the shortcut; the full path is the same loop with the
+                // confidences computed (what the step did before the shortcut).
+                sampler.unmask_one(&mut short, &logits, &mut a, temperature, noise, 0);
+                for n in 0..8 {
+                    if full[n] == mask {
+                        full[n] = sampler
+                            .sample_token(&logits[n], &mut b, temperature, true)
+                            .0;
+                        let _ = b.gumbel();
+                    }
+                }
+                assert_eq!(short, full, "temperature {temperature}, seed {seed}");
+                assert!(short.iter().all(|&t| t != mask));
                 assert_eq!(a.next_u32(), b.next_u32(), "the streams parted");
             }
         }

@@ -159,7 +159,8 @@ impl Rng {
         libm::sqrtf(-2.0 * libm::logf(u1)) * libm::cosf(core::f32::consts::TAU * u2)
     }
 
-    /// A standard Gumbel sample, `−ln(−ln u)`.
+    /// A standard Gumbel sample, `−ln(−ln u)`; it takes exactly one [`Rng::next_u32`] from the
+    /// stream (MaskGIT's last step relies on that to skip one without computing it).
     pub fn gumbel(&mut self) -> f32 {
         -libm::logf(-libm::logf(self.uniform_open()))
     }
@@ -276,6 +277,16 @@ mod tests {
                 proptest::prop_assert!(r.gaussian().is_finite());
                 proptest::prop_assert!(r.gumbel().is_finite());
             }
+        }
+    }
+
+    #[test]
+    fn gumbel_takes_one_u32_from_the_stream() {
+        let (mut a, mut b) = (Rng::new(11), Rng::new(11));
+        for _ in 0..100 {
+            let _ = a.gumbel();
+            let _ = b.next_u32();
+            assert_eq!(a.next_u32(), b.next_u32());
         }
     }
 

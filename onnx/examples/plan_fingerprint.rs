@@ -5,8 +5,9 @@
 //! `cargo run --release -p plan8-onnx --example plan_fingerprint -- WORLD_MODEL.onnx [SEED] [CANDIDATES] [RUNTIME]`
 //!
 //! RUNTIME is `auto` (default), `tract` or `native`. Targets are compared on tract: its
-//! kernels gave the same bits on x86_64 and aarch64, while the native runtime's matrix products
-//! (matrixmultiply's FMA kernels, whose tiles differ per target) round differently.
+//! kernels gave the same bits on x86_64 and aarch64. The native runtime's logits round
+//! differently per instruction set (fused multiply-adds with AVX2 and on aarch64, not in
+//! x86_64's baseline copy); it was not run on aarch64.
 //!
 //! The history and goal are random valid tokens from a fixed PRNG seed (as in
 //! `plan_latency`); one lane, so that nothing but the target can change the result. The NWM

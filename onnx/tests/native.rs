@@ -123,6 +123,44 @@ fn native_logits_match_tract_on_the_shipped_models() {
 }
 
 #[test]
+fn kept_history_keys_give_the_logits_of_a_fresh_context_bit_for_bit() {
+    let path = shipped("world_model_8tok.onnx");
+    let mut warm = load(&path, Runtime::Native, 2);
+    let mask = warm.info().fsq.codebook_size();
+    let (h, a, t) = inputs(&warm, 240, 7);
+    let _ = logits(&mut warm, &h, &a, &t);
+    // One history id in five changed (masked, or moved to another id), then some changed back.
+    let changed: Vec<u16> = h
+        .iter()
+        .enumerate()
+        .map(|(i, &id)| {
+            if i % 5 == 0 {
+                (id + 13) % (mask + 1)
+            } else {
+                id
+            }
+        })
+        .collect();
+    let back: Vec<u16> = changed
+        .iter()
+        .zip(&h)
+        .enumerate()
+        .map(|(i, (&c, &o))| if i % 10 == 0 { o } else { c })
+        .collect();
+    for hist in [&changed, &back] {
+        let kept = logits(&mut warm, hist, &a, &t);
+        let mut fresh = load(&path, Runtime::Native, 2);
+        let new = logits(&mut fresh, hist, &a, &t);
+        assert!(
+            kept.iter()
+                .zip(&new)
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "logits after a partly changed history differ from a fresh model's"
+        );
+    }
+}
+
+#[test]
 fn auto_picks_native_for_f32_and_tract_for_int8_and_f16() {
     let f32_model = load(&shipped("world_model_8tok.onnx"), Runtime::Auto, 1);
     assert_eq!(f32_model.runtime(), Runtime::Native);

@@ -233,7 +233,7 @@ fn action_part<const FMA: bool>(
 /// The history's keys (transposed per head) and values. A key and a value depend on their
 /// position and id alone, so a slot that holds the id its vectors were made from keeps them:
 /// the MaskGIT steps of one frame redraw only the history's mask, and a call after the first
-/// recomputes the two slots per frame whose mask moved (same values, bit for bit).
+/// recomputes at most the 2 ⌊ρN⌋ slots per frame whose mask moved (same values, bit for bit).
 #[inline(always)]
 fn history_part(w: &Weights, history: &[u16], ctx: &mut Context) {
     let (d, rows) = (w.d, ctx.rows);
@@ -597,7 +597,8 @@ const BASELINE_FMA: bool = cfg!(target_arch = "aarch64");
 pub(crate) enum Isa {
     /// The target's baseline (SSE2 on x86_64, NEON on aarch64).
     Baseline,
-    /// x86_64 with AVX2 and FMA: the same code compiled 8 floats wide.
+    /// x86_64 with AVX2 and FMA: the same code compiled 8 floats wide, its multiply-adds
+    /// fused (so it rounds differently from x86_64's baseline copy).
     #[cfg(target_arch = "x86_64")]
     Avx2,
 }

@@ -12,8 +12,8 @@
 
 /// Columns per panel: two AVX2 vectors.
 const NR: usize = 16;
-/// Rows per tile: 6 × 2 accumulators of 8 floats fit AVX2's 16 registers with the weights'
-/// two vectors and a broadcast.
+/// Rows per tile: 4 × 2 accumulators of 8 floats, the weights' two vectors and a broadcast
+/// take 11 of AVX2's 16 registers (6 rows spilled an accumulator to the stack).
 const MR: usize = 4;
 
 /// `a * b + c`, fused into one rounding where the loops are compiled for a CPU with FMA
@@ -38,7 +38,7 @@ impl Packed {
     pub(crate) fn new(w: &[f32], k: usize, n: usize) -> Self {
         let count = n.div_ceil(NR);
         let mut panels = vec![0.0; count * k * NR];
-        for (p, panel) in panels.chunks_exact_mut(k * NR).enumerate() {
+        for (p, panel) in panels.chunks_exact_mut((k * NR).max(1)).enumerate() {
             for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
                 for (c, v) in row.iter_mut().enumerate() {
                     let col = p * NR + c;
@@ -64,6 +64,13 @@ pub(crate) fn linear<const FMA: bool>(
 ) {
     let (k, n) = (w.k, w.n);
     let (x, y, bias) = (&x[..rows * k], &mut y[..rows * n], &bias[..n]);
+    if k == 0 {
+        // No inputs: every output is its bias (the weight reader refuses such layers).
+        for row in y.chunks_exact_mut(n.max(1)) {
+            row.copy_from_slice(bias);
+        }
+        return;
+    }
     let full = rows - rows % MR;
     for (p, panel) in w.panels.chunks_exact(k * NR).enumerate() {
         let c0 = p * NR;

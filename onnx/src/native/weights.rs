@@ -192,7 +192,7 @@ fn read_inner(
         let w = get(&format!("{prefix}.weight"))?;
         let b = get(&format!("{prefix}.bias"))?;
         match (w.dims.as_slice(), b.dims.as_slice()) {
-            (&[i, o], &[ob]) if o == ob => Ok(Linear {
+            (&[i, o], &[ob]) if o == ob && i > 0 && o > 0 => Ok(Linear {
                 packed: Packed::new(&w.values, i, o),
                 w: w.values,
                 b: b.values,
@@ -200,7 +200,7 @@ fn read_inner(
                 outputs: o,
             }),
             _ => Err(format!(
-                "`{prefix}`: weight {:?} and bias {:?} do not make a linear layer",
+                "`{prefix}`: weight {:?} and bias {:?} do not make a linear layer (of at least one input and output)",
                 w.dims, b.dims
             )),
         }
