@@ -47,6 +47,11 @@ fn encoder_int8_tokens_agree_with_onnxruntime_on_95_percent() {
     );
 }
 
+/// Rows of the world-model fixture (`wm_history.npy` is `[rows, 4, 8]`).
+fn fixture_rows() -> usize {
+    usize::try_from(npy::<i64>("wm_history.npy").0[0]).unwrap()
+}
+
 fn run_wm(file: &Path, rows: usize) -> (Vec<f32>, usize) {
     run_wm_on(file, rows, Runtime::Auto)
 }
@@ -64,7 +69,11 @@ fn run_wm_on(file: &Path, rows: usize, runtime: Runtime) -> (Vec<f32>, usize) {
 #[test]
 fn world_model_f32_logits_match_onnxruntime_within_1e_4() {
     for runtime in [Runtime::Tract, Runtime::Native] {
-        let (logits, _) = run_wm_on(&root().join("models/world_model_8tok.onnx"), 4, runtime);
+        let (logits, _) = run_wm_on(
+            &root().join("models/world_model_8tok.onnx"),
+            fixture_rows(),
+            runtime,
+        );
         let (_, want) = npy::<f32>("wm_logits_f32.npy");
         let err = max_abs(&logits, &want);
         assert!(
@@ -77,9 +86,15 @@ fn world_model_f32_logits_match_onnxruntime_within_1e_4() {
 
 #[test]
 fn world_model_int8_argmax_agrees_with_onnxruntime_on_95_percent() {
-    let (logits, _) = run_wm(&root().join("models/world_model_8tok_int8.onnx"), 4);
+    let (logits, _) = run_wm(
+        &root().join("models/world_model_8tok_int8.onnx"),
+        fixture_rows(),
+    );
     let (_, want) = npy::<f32>("wm_logits_int8.npy");
     let (same, total) = argmax_agreement(&logits, &want);
+    eprintln!(
+        "tract vs onnxruntime, int8 world model: {same}/{total} (token, dimension) argmaxes agree"
+    );
     assert!(
         same * 100 >= 95 * total,
         "{same}/{total} (token, dimension) argmaxes agree"

@@ -47,6 +47,12 @@ class Preset:
     probe_steps: int = 3000
     wm_cfg: dict = field(default_factory=dict)
     tok_cfg: dict = field(default_factory=dict)
+    wm_steps: dict = field(default_factory=dict)  # world-model steps per variant N, over wm.steps
+
+
+def wm_train_config(preset, N):
+    """The world-model training configuration of variant `N` (its steps from `wm_steps`)."""
+    return replace(preset.wm, steps=preset.wm_steps.get(N, preset.wm.steps))
 
 
 # The shipped world model's size: what keeps one NWM plan near 250 ms in tract on 2 cores
@@ -70,7 +76,10 @@ PRESETS = {
     "full": Preset("full", simdata.DataSpec(0, 500, 2, 64), simdata.DataSpec(DEV, DEV + 60, 2, 64),
                    TokenizerTrainConfig(mae_steps=2500, mae_batch=64, steps=2000, batch=64),
                    WorldModelTrainConfig(steps=4000, batch=256), variants=(8, 16), joint_steps=200,
-                   probe_steps=3000, wm_cfg=WM_SIZE),
+                   probe_steps=3000, wm_cfg=WM_SIZE,
+                   # 8 tokens: 12,000 steps (session 13: whole-token next-frame accuracy 25.3 %
+                   # against 23.7 % at 4,000; closed loop 32 / 60 against 29 / 60, same size).
+                   wm_steps={8: 12000}),
 }
 
 
@@ -158,9 +167,14 @@ def write_encoder_fixtures(folder, enc_f32, enc_i8, frames):
         np.save(folder / f"encoder_tokens_{tag}.npy", latents_to_ids(lat).astype(np.int64))
 
 
+# World-model fixture rows: 32 x 8 tokens x 6 dims = 1,536 argmaxes for the int8 bar of 95 %
+# (4 rows, 192 argmaxes, failed it by one with the 12,000-step world model: 182 / 192).
+WM_FIXTURE_ROWS = 32
+
+
 def write_fixtures(folder, enc_f32, enc_i8, wm_f32, wm_i8, frames, wm_inputs):
     write_encoder_fixtures(folder, enc_f32, enc_i8, frames)
-    h, a, t = (x[:4] for x in wm_inputs[:3])
+    h, a, t = (x[:WM_FIXTURE_ROWS] for x in wm_inputs[:3])
     np.save(folder / "wm_history.npy", h)
     np.save(folder / "wm_action.npy", a)
     np.save(folder / "wm_targets.npy", t)
@@ -326,8 +340,10 @@ def world_model_stage(preset, N, m, out, tr, ho, ids_tr, ids_ho, levels, log=pri
     the held-out evaluation inputs and the model config."""
     log(f"[{preset.name}] world model, {N} tokens")
     wcfg = WorldModelConfig(tokens=N, levels=levels, **(preset.wm_cfg if wm_cfg is None else wm_cfg))
-    wm, st = train(wcfg, preset.wm, ids_tr, tr, log)
+    tc = wm_train_config(preset, N)
+    wm, st = train(wcfg, tc, ids_tr, tr, log)
     m.update(st)
+    m["wm_steps"] = tc.steps
     m["wm_params"] = sum(p.numel() for p in wm.parameters())
     wm_f32 = out / f"world_model_{N}tok.onnx"
     wmm = export.export_world_model(wm, wm_f32, m["tokenizer_id"])
@@ -423,8 +439,10 @@ def main(argv=None):
     if args.wm_steps is not None:
         if args.wm_steps < 1:
             raise SystemExit(f"--wm-steps {args.wm_steps}: expected at least 1")
-        preset = replace(preset, wm=replace(preset.wm, steps=args.wm_steps))
+        preset = replace(preset, wm=replace(preset.wm, steps=args.wm_steps), wm_steps={})
     variants = tuple(int(v) for v in args.variants.split(",")) if args.variants else None
+    if variants:
+        preset = replace(preset, variants=variants)
     out = Path(args.out).resolve()
     if preset.name == "smoke" and out == (simdata.repo_root() / "onnx" / "models").resolve():
         raise SystemExit("the smoke preset never writes onnx/models; pass a temporary --out")
@@ -438,8 +456,6 @@ def main(argv=None):
         wm_cfg = None
         if args.wm_cfg:
             wm_cfg = {k: int(v) for k, v in (kv.split("=") for kv in args.wm_cfg.split(","))}
-        if variants:
-            preset = replace(preset, variants=variants)
         return retrain_world_model(preset, out, fx, log, wm_cfg)
     tokenizers = {}
     for spec in args.tokenizer:

@@ -87,12 +87,14 @@ pub fn world_model() -> Agreement {
         "the fixture must hold ids above 2048"
     );
     let logits = fixture_logits(&mut wm, 4);
-    let (_, want) = npy::<f32>("wm_logits_f32.npy");
-    let max_diff = max_abs(&logits, &want);
-    let (same, total) = argmax_agreement(&logits, &want);
+    let (_, all) = npy::<f32>("wm_logits_f32.npy");
+    // The fixture's first 4 rows (it holds 32 since session 13; f16 is emulated on x86_64).
+    let want = &all[..logits.len()];
+    let max_diff = max_abs(&logits, want);
+    let (same, total) = argmax_agreement(&logits, want);
     Agreement {
         max_diff,
-        range: range(&want),
+        range: range(want),
         finite: logits.iter().all(|v| v.is_finite()),
         same,
         total,
