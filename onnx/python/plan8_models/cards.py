@@ -127,7 +127,7 @@ def short_card_wm(N, pre, m, files, cfg):
     retrained = m.get("world_model_retrained")
     retrained = f"Retrained alone with `--world-model-only` on the shipped tokenizer: {retrained}." if retrained else ""
     return render("world_model.md", m.card, m, **_common(N, pre, m, files), cfg=cfg, by=_trained_by(pre),
-                  retrained=retrained, wm_steps=m.get("wm_steps", pre.wm_steps.get(N, pre.wm.steps)),
+                  retrained=retrained, wm_steps=m.get("wm_steps", pre.wm.steps),
                   acc_pcts=_pcts(acc[f"acc_dim{i}"] for i in range(6)),
                   acc20_pcts=_pcts(acc20[f"acc_dim{i}"] for i in range(6)),
                   copy_pcts=_pcts(acc[f"copy_acc_dim{i}"] for i in range(6)),

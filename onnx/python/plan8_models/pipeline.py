@@ -47,12 +47,6 @@ class Preset:
     probe_steps: int = 3000
     wm_cfg: dict = field(default_factory=dict)
     tok_cfg: dict = field(default_factory=dict)
-    wm_steps: dict = field(default_factory=dict)  # world-model steps per variant N, over wm.steps
-
-
-def wm_train_config(preset, N):
-    """The world-model training configuration of variant `N` (its steps from `wm_steps`)."""
-    return replace(preset.wm, steps=preset.wm_steps.get(N, preset.wm.steps))
 
 
 # The shipped world model's size: what keeps one NWM plan near 250 ms in tract on 2 cores
@@ -76,10 +70,7 @@ PRESETS = {
     "full": Preset("full", simdata.DataSpec(0, 500, 2, 64), simdata.DataSpec(DEV, DEV + 60, 2, 64),
                    TokenizerTrainConfig(mae_steps=2500, mae_batch=64, steps=2000, batch=64),
                    WorldModelTrainConfig(steps=4000, batch=256), variants=(8, 16), joint_steps=200,
-                   probe_steps=3000, wm_cfg=WM_SIZE,
-                   # 8 tokens: 12,000 steps (session 13: whole-token next-frame accuracy 25.3 %
-                   # against 23.7 % at 4,000; closed loop 32 / 60 against 29 / 60, same size).
-                   wm_steps={8: 12000}),
+                   probe_steps=3000, wm_cfg=WM_SIZE),
 }
 
 
@@ -168,7 +159,7 @@ def write_encoder_fixtures(folder, enc_f32, enc_i8, frames):
 
 
 # World-model fixture rows: 32 x 8 tokens x 6 dims = 1,536 argmaxes for the int8 bar of 95 %
-# (4 rows, 192 argmaxes, failed it by one with the 12,000-step world model: 182 / 192).
+# (4 rows, 192 argmaxes, failed it by one with session 13's 12,000-step experiment: 182 / 192).
 WM_FIXTURE_ROWS = 32
 
 
@@ -340,10 +331,9 @@ def world_model_stage(preset, N, m, out, tr, ho, ids_tr, ids_ho, levels, log=pri
     the held-out evaluation inputs and the model config."""
     log(f"[{preset.name}] world model, {N} tokens")
     wcfg = WorldModelConfig(tokens=N, levels=levels, **(preset.wm_cfg if wm_cfg is None else wm_cfg))
-    tc = wm_train_config(preset, N)
-    wm, st = train(wcfg, tc, ids_tr, tr, log)
+    wm, st = train(wcfg, preset.wm, ids_tr, tr, log)
     m.update(st)
-    m["wm_steps"] = tc.steps
+    m["wm_steps"] = preset.wm.steps
     m["wm_params"] = sum(p.numel() for p in wm.parameters())
     wm_f32 = out / f"world_model_{N}tok.onnx"
     wmm = export.export_world_model(wm, wm_f32, m["tokenizer_id"])
@@ -439,7 +429,7 @@ def main(argv=None):
     if args.wm_steps is not None:
         if args.wm_steps < 1:
             raise SystemExit(f"--wm-steps {args.wm_steps}: expected at least 1")
-        preset = replace(preset, wm=replace(preset.wm, steps=args.wm_steps), wm_steps={})
+        preset = replace(preset, wm=replace(preset.wm, steps=args.wm_steps))
     variants = tuple(int(v) for v in args.variants.split(",")) if args.variants else None
     if variants:
         preset = replace(preset, variants=variants)
