@@ -5,7 +5,8 @@
 //! [`plan8_core::world_model::WorldModel`] so that the CEM planner can drive it. An f32 world
 //! model of plan8's export form runs by default on [`native`], a forward pass written for its
 //! shape (tract spends the tiny model's calls in per-operator overhead; the native pass is
-//! checked against tract every time it is loaded); [`Runtime`] chooses. Every model is
+//! checked every time it is loaded, against the logits its exporter recorded or else against
+//! tract's); [`Runtime`] chooses. Every model is
 //! checked against the contract of `onnx/CONTRACT.md` when it is loaded — metadata, tensor
 //! names, types and shapes, and the tokenizer id shared by encoder and world model — and the
 //! errors name the file, the tensor or key, what was expected and what was found. Loading
@@ -31,7 +32,7 @@ pub mod world_model;
 pub use contract::{ModelInfo, ModelKind};
 pub use error::{ModelError, Result};
 pub use float::Arithmetic;
-pub use native::NativeWorldModel;
+pub use native::{NativeWorldModel, ParityReference, REFERENCE_LOGITS_KEY};
 pub use tokenizer::Encoder;
 pub use world_model::{LoadOptions, OnnxWorldModel, Runtime, default_lanes};
 

@@ -133,6 +133,13 @@ pub fn set_meta(m: &mut ModelProto, key: &str, value: &str) {
     }
 }
 
+/// A model file's protobuf, decoded (for tests that edit a shipped model's metadata).
+pub fn read_model(path: &std::path::Path) -> std::io::Result<ModelProto> {
+    let bytes = std::fs::read(path)?;
+    ModelProto::decode(bytes.as_slice())
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+}
+
 /// The protobuf bytes of a model.
 pub fn to_bytes(m: &ModelProto) -> Vec<u8> {
     m.encode_to_vec()

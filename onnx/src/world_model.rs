@@ -118,8 +118,8 @@ fn copy_output_f32(model: &str, out: &TVec<TValue>, into: &mut [f32]) -> Result<
 /// A loaded world model, ready to be driven by the planner.
 ///
 /// It runs on one of two engines ([`Runtime`]): tract, or plan8's native forward pass
-/// ([`NativeWorldModel`], f32 exports of plan8's export form only, checked against tract when
-/// loaded). On tract a batch is split into contiguous chunks, one per lane; the lanes (tract
+/// ([`NativeWorldModel`], f32 exports of plan8's export form only, checked when loaded against
+/// the logits the file records, or tract's). On tract a batch is split into contiguous chunks, one per lane; the lanes (tract
 /// states sharing one plan) run at the same time, lane 0 on the caller's thread. Each chunk's
 /// input tensors are refilled in place, so after the first plan no call allocates an input of
 /// ours.

@@ -8,7 +8,10 @@ use std::path::{Path, PathBuf};
 
 use plan8_core::{Action, Rng, WorldModel};
 use plan8_onnx::synthetic::{self, to_bytes, write_temp};
-use plan8_onnx::{Arithmetic, LoadOptions, ModelError, NativeWorldModel, OnnxWorldModel, Runtime};
+use plan8_onnx::{
+    Arithmetic, LoadOptions, ModelError, NativeWorldModel, OnnxWorldModel, ParityReference,
+    REFERENCE_LOGITS_KEY, Runtime,
+};
 
 fn shipped(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -236,6 +239,56 @@ fn native_refuses_int8_and_graphs_it_does_not_read_with_a_clear_error() {
         "{:?}",
         auto.fallback()
     );
+}
+
+#[test]
+fn native_checks_against_the_recorded_reference_and_refuses_a_wrong_one() {
+    let options = LoadOptions {
+        lanes: 2,
+        runtime: Runtime::Native,
+        ..Default::default()
+    };
+    // The shipped f32 world models record onnxruntime's logits on the probe batch: no tract at
+    // load.
+    for name in ["world_model_8tok.onnx", "world_model_16tok.onnx"] {
+        let m = NativeWorldModel::load_with(&shipped(name), options).unwrap();
+        assert_eq!(m.parity_reference(), ParityReference::Recorded, "{name}");
+    }
+    let proto = synthetic::read_model(&shipped("world_model_8tok.onnx")).unwrap();
+    let value = proto
+        .metadata_props
+        .iter()
+        .find(|p| p.key == REFERENCE_LOGITS_KEY)
+        .map(|p| p.value.clone())
+        .unwrap();
+    let load_with_value = |v: &str, file: &str| {
+        let mut p = proto.clone();
+        synthetic::set_meta(&mut p, REFERENCE_LOGITS_KEY, v);
+        let path = write_temp("native-reference", file, &to_bytes(&p)).unwrap();
+        NativeWorldModel::load_with(&path, options)
+    };
+    // Without the key, tract is the reference.
+    let m = load_with_value("", "none.onnx").unwrap();
+    assert_eq!(m.parity_reference(), ParityReference::Tract);
+    // One recorded logit 0.05 off (the tolerance: 1e-4 of the largest, ~21) is refused.
+    let (prefix, hex) = value.split_at(value.find(':').unwrap() + 1);
+    let first = f32::from_bits(u32::from_str_radix(&hex[..8], 16).unwrap());
+    let moved = format!("{prefix}{:08x}{}", (first + 0.05).to_bits(), &hex[8..]);
+    let err = load_with_value(&moved, "moved.onnx").err().unwrap();
+    assert!(matches!(err, ModelError::Native { .. }), "{err}");
+    assert!(err.to_string().contains("recorded"), "{err}");
+    // Malformed values are errors that say what is wrong.
+    let short = &value[..value.len() - 8];
+    let not_hex = format!("{prefix}zzzzzzzz{}", &hex[8..]);
+    let other_probe = value.replacen("probe1", "probe9", 1);
+    for (v, says) in [
+        (short, "hexadecimal digits"),
+        (not_hex.as_str(), "logit 0"),
+        (other_probe.as_str(), "probe batch"),
+    ] {
+        let err = load_with_value(v, "bad.onnx").err().unwrap();
+        assert!(err.to_string().contains(says), "{says}: {err}");
+    }
 }
 
 #[test]

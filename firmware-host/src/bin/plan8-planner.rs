@@ -61,7 +61,8 @@ struct Args {
     #[arg(long, default_value = "auto")]
     arithmetic: Arithmetic,
     /// What computes the world model: auto (plan8's native forward pass for an f32 export
-    /// computed in f32, checked against tract when loaded; tract for int8 and f16), tract, or
+    /// computed in f32, checked when loaded against the logits the file records or tract's;
+    /// tract for int8 and f16), tract, or
     /// native (an error if it cannot read the file).
     #[arg(long, default_value = "auto")]
     runtime: Runtime,

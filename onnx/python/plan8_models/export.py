@@ -1,5 +1,10 @@
 """ONNX export per onnx/CONTRACT.md, int8 static quantisation (onnxruntime QOperator format,
-MatMul only), the tokenizer id, and graph facts (MatMul FLOPs, op counts)."""
+MatMul only), the tokenizer id, the reference logits a world model records for the native
+runtime's parity check, and graph facts (MatMul FLOPs, op counts).
+
+  python -m plan8_models.export record-reference onnx/models/world_model_8tok.onnx ...
+
+records (or re-records) the reference logits in existing f32 world-model files."""
 
 import hashlib
 from pathlib import Path
@@ -13,6 +18,13 @@ from . import fsq
 
 CONTRACT = "1"
 OPSET = 17
+
+# The native runtime's parity probe (onnx/src/native/mod.rs: PROBE_ROWS, REFERENCE_FORMAT,
+# REFERENCE_LOGITS_KEY, probe_batch): a world model records its logits on that batch, and the
+# runtime compares its own with them at load instead of running tract.
+PROBE_ROWS = 7
+REFERENCE_KEY = "plan8.reference_logits"
+REFERENCE_FORMAT = "probe1:"
 
 
 def _levels_str(levels):
@@ -92,7 +104,64 @@ def export_world_model(wm, path, tok_id):
     meta = {"plan8.contract": CONTRACT, "plan8.kind": "world_model", "plan8.levels": _levels_str(cfg.levels),
             "plan8.tokens": str(cfg.tokens), "plan8.history": str(cfg.history), "plan8.head": cfg.head,
             "plan8.tokenizer_id": tok_id, "plan8.precision": "f32", "plan8.dt_s": str(cfg.dt_s)}
-    return _finish(path, meta, {"logits": ["B", cfg.tokens, cfg.width]})
+    m = _finish(path, meta, {"logits": ["B", cfg.tokens, cfg.width]})
+    if cfg.head != "factorized":
+        return m  # the native runtime computes factorized heads only
+    record_reference_logits(path)
+    return onnx.load(str(path))
+
+
+def probe_batch(tokens, history, mask_id):
+    """The native runtime's parity probe batch, draw for draw (`probe_batch` in
+    onnx/src/native/mod.rs): ids scattered over the codebook by xorshift32 from 0x9e3779b9,
+    mask ids included, and actions computed in float32 as the Rust code does. Returns
+    (history int64 [7, tau, N], action float32 [7, 3], targets int64 [7, N])."""
+    state = 0x9E3779B9
+
+    def draw():
+        nonlocal state
+        state ^= (state << 13) & 0xFFFFFFFF
+        state ^= state >> 17
+        state ^= (state << 5) & 0xFFFFFFFF
+        return state
+
+    def token(masked):
+        r = draw()
+        return mask_id if masked and r % 3 == 0 else r % (mask_id + 1)
+
+    rows = PROBE_ROWS
+    hist = [token(i % 11 == 0) for i in range(rows * history * tokens)]
+    targets = [token(True) for _ in range(rows * tokens)]
+    f = np.float32
+    actions = [[f(0.3) * f(r) - f(0.9), f(0.1) * f(r) - f(0.3), f(0.2) - f(0.07) * f(r)] for r in range(rows)]
+    return (np.array(hist, dtype=np.int64).reshape(rows, history, tokens),
+            np.array(actions, dtype=np.float32),
+            np.array(targets, dtype=np.int64).reshape(rows, tokens))
+
+
+def record_reference_logits(path):
+    """Runs the f32 world model at `path` in onnxruntime on the probe batch and records its
+    logits in the file's metadata (REFERENCE_KEY: REFERENCE_FORMAT, then each float32's bits as
+    8 hex digits, row-major [7, N, width]). Returns the logits."""
+    import onnxruntime as ort
+
+    m = onnx.load(str(path))
+    meta = metadata(m)
+    if (meta.get("plan8.kind"), meta.get("plan8.precision"), meta.get("plan8.head")) != ("world_model", "f32", "factorized"):
+        raise ValueError(f"{path}: reference logits are recorded for f32 factorized-head world models only "
+                         f"(kind {meta.get('plan8.kind')!r}, precision {meta.get('plan8.precision')!r}, "
+                         f"head {meta.get('plan8.head')!r})")
+    tokens, history = int(meta["plan8.tokens"]), int(meta["plan8.history"])
+    mask_id = fsq.codebook_size(tuple(int(l) for l in meta["plan8.levels"].split(",")))
+    h, a, t = probe_batch(tokens, history, mask_id)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    logits = sess.run(["logits"], {"history": h, "action": a, "targets": t})[0].astype(np.float32)
+    if not np.isfinite(logits).all():
+        raise ValueError(f"{path}: the probe batch gives non-finite logits")
+    meta[REFERENCE_KEY] = REFERENCE_FORMAT + "".join(f"{v:08x}" for v in logits.reshape(-1).view(np.uint32))
+    set_metadata(m, meta)
+    onnx.save(m, str(path))
+    return logits
 
 
 def matmul_nodes(model_path):
@@ -128,6 +197,7 @@ def quantize_int8(f32_path, int8_path, calibration, per_channel=False, exclude=(
     f32 = onnx.load(str(f32_path))
     meta = metadata(f32)
     meta["plan8.precision"] = "int8"
+    meta.pop(REFERENCE_KEY, None)  # f32 logits; the native runtime runs f32 only
     shapes = {o.name: [d.dim_param or d.dim_value for d in o.type.tensor_type.shape.dim] for o in f32.graph.output}
     return _finish(int8_path, meta, shapes)
 
@@ -161,3 +231,22 @@ def op_counts(model):
     for n in model.graph.node:
         counts[n.op_type] = counts.get(n.op_type, 0) + 1
     return dict(sorted(counts.items()))
+
+
+def main(argv=None):
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m plan8_models.export",
+                                 description="Records the native runtime's reference logits in f32 world-model files.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    rec = sub.add_parser("record-reference", help="run each world model in onnxruntime on the parity probe batch "
+                                                  "and record its logits in the file's metadata")
+    rec.add_argument("paths", nargs="+", help="f32 world-model ONNX files (rewritten in place)")
+    args = ap.parse_args(argv)
+    for p in args.paths:
+        logits = record_reference_logits(p)
+        print(f"{p}: recorded {logits.size} reference logits (largest |logit| {np.abs(logits).max():.3f})")
+
+
+if __name__ == "__main__":
+    main()

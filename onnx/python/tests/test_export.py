@@ -89,10 +89,40 @@ def test_world_model_graphs_follow_the_contract(tiny):
                        ("targets", onnx.TensorProto.INT64, ["B", 8])]
         assert outs == [("logits", onnx.TensorProto.FLOAT, ["B", 8, width])]
         meta = export.metadata(m)
-        assert set(meta) == WM_KEYS
+        # f32 factorized world models also record the native runtime's reference logits.
+        recorded = {export.REFERENCE_KEY} if (head, prec) == ("factorized", "f32") else set()
+        assert set(meta) == WM_KEYS | recorded
         assert (meta["plan8.kind"], meta["plan8.head"], meta["plan8.precision"]) == ("world_model", head, prec)
         assert meta["plan8.history"] == "4" and meta["plan8.dt_s"] == "0.25"
         assert meta["plan8.tokenizer_id"] == tiny["tokenizer_id"]
+
+
+def test_recorded_reference_logits_are_onnxruntimes_on_the_probe_batch(tiny, tmp_path):
+    path = tiny["dir"] / "wm_factorized.onnx"
+    value = export.metadata(onnx.load(str(path)))[export.REFERENCE_KEY]
+    assert value.startswith(export.REFERENCE_FORMAT)
+    hexes = value[len(export.REFERENCE_FORMAT):]
+    assert len(hexes) == export.PROBE_ROWS * 8 * 39 * 8 and re.fullmatch("[0-9a-f]+", hexes)
+    recorded = np.array([int(hexes[i:i + 8], 16) for i in range(0, len(hexes), 8)], dtype=np.uint32).view(np.float32)
+    h, a, t = export.probe_batch(8, 4, 64000)
+    # The probe scatters ids over the whole codebook, the mask id included, in all three inputs'
+    # shapes; the actions are the Rust probe's float32 values.
+    assert h.shape == (7, 4, 8) and t.shape == (7, 8) and a.shape == (7, 3)
+    assert h.min() >= 0 and h.max() <= 64000 and (h == 64000).any() and (t == 64000).any()
+    assert a[0].tolist() == [np.float32(-0.9), np.float32(-0.3), np.float32(0.2)]
+    out = _sess(path).run(["logits"], {"history": h, "action": a, "targets": t})[0]
+    assert np.array_equal(out.reshape(-1), recorded)
+    # Encoders, int8 and joint heads record nothing (the native runtime does not run them).
+    for name in ("encoder.onnx", "wm_factorized_int8.onnx", "wm_joint.onnx"):
+        assert export.REFERENCE_KEY not in export.metadata(onnx.load(str(tiny["dir"] / name))), name
+        copy = tmp_path / name
+        copy.write_bytes((tiny["dir"] / name).read_bytes())
+        try:
+            export.record_reference_logits(copy)
+        except ValueError as e:
+            assert "f32 factorized-head world models only" in str(e)
+        else:
+            raise AssertionError(f"{name}: recorded reference logits")
 
 
 def test_graphs_have_no_gemm_and_int8_uses_qlinearmatmul_without_value_info(tiny):

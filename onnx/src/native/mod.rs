@@ -18,8 +18,13 @@
 //! The weights are read from the ONNX file itself (the `weights` module; the export form it
 //! reads is described in `onnx/CONTRACT.md`); the model is refused when the
 //! graph is not the export form plan8 writes, and [`NativeWorldModel::load_with`] compares its
-//! logits with tract's on probe inputs before returning it, so a file this module misreads is
-//! an error at load time, never a silently different model. f32 exports only.
+//! logits on a fixed probe batch with a reference before returning it, so a file this module
+//! misreads is an error at load time, never a silently different model. The reference is the
+//! exporter's own logits on that batch where the file records them
+//! ([`REFERENCE_LOGITS_KEY`], written by `plan8_models.export` with onnxruntime), else tract's,
+//! computed at load. The recorded reference keeps tract out of the planner's process: a
+//! load that runs tract touches ~11 MB more of its code and heap (`plan_fingerprint`'s peak
+//! RSS 25.3 MB against 14.1 MB). f32 exports only.
 
 mod forward;
 mod gemm;
@@ -56,7 +61,34 @@ pub struct NativeWorldModel {
     lane_count: usize,
     head: HeadKind,
     isa: Isa,
+    parity: ParityReference,
 }
+
+/// What a [`NativeWorldModel`]'s logits were compared with at load.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParityReference {
+    /// The exporter's logits on the probe batch, recorded in the file
+    /// ([`REFERENCE_LOGITS_KEY`]).
+    Recorded,
+    /// tract's logits on the probe batch, computed at load (the file records none).
+    Tract,
+    /// Nothing yet (a model loaded for a test without its check).
+    Unchecked,
+}
+
+/// The metadata key under which an exporter records the model's logits on the parity probe
+/// batch: [`REFERENCE_FORMAT`], then 8 hexadecimal digits per logit (an f32's bits, most
+/// significant digit first), `[PROBE_ROWS, N, width]` in row-major order. Optional; see
+/// `onnx/CONTRACT.md`.
+pub const REFERENCE_LOGITS_KEY: &str = "plan8.reference_logits";
+
+/// The prefix of [`REFERENCE_LOGITS_KEY`]'s value, naming the probe batch it was computed on
+/// (`probe1`: [`PROBE_ROWS`] rows drawn by the xorshift32 recipe of `probe_batch`, which
+/// `plan8_models.export.probe_batch` repeats).
+pub const REFERENCE_FORMAT: &str = "probe1:";
+
+/// Rows of the parity probe batch.
+pub const PROBE_ROWS: usize = 7;
 
 /// Largest difference from tract's logits accepted at load, relative to the largest logit
 /// (measured on the shipped model: about 1e-6).
@@ -64,23 +96,31 @@ pub const PARITY_TOLERANCE: f32 = 1e-4;
 
 impl NativeWorldModel {
     /// Loads `path` with `options.lanes` lanes (`options.batch` and `options.arithmetic` are
-    /// tract's and ignored: this runs f32), then checks it against tract on probe inputs.
+    /// tract's and ignored: this runs f32), then checks its logits on the probe batch against
+    /// the ones the file records, or against tract's where it records none
+    /// ([`ParityReference`]).
     pub fn load_with(path: &Path, options: LoadOptions) -> Result<Self> {
-        let m = Self::load_unchecked(path, options.lanes)?;
-        let reference = OnnxWorldModel::load_with(
-            path,
-            LoadOptions {
-                lanes: 1,
-                batch: None,
-                arithmetic: crate::Arithmetic::F32,
-                runtime: Runtime::Tract,
-            },
-        )?;
-        m.check_against(reference)
+        let (m, recorded) = Self::load_unchecked(path, options.lanes)?;
+        match recorded {
+            Some(logits) => m.check_against_recorded(&logits),
+            None => {
+                let reference = OnnxWorldModel::load_with(
+                    path,
+                    LoadOptions {
+                        lanes: 1,
+                        batch: None,
+                        arithmetic: crate::Arithmetic::F32,
+                        runtime: Runtime::Tract,
+                    },
+                )?;
+                m.check_against(reference)
+            }
+        }
     }
 
-    /// Loads `path` with `lanes` lanes without the parity check.
-    fn load_unchecked(path: &Path, lanes: usize) -> Result<Self> {
+    /// Loads `path` with `lanes` lanes without the parity check; also returns the reference
+    /// logits the file records, if any (checked for their length).
+    fn load_unchecked(path: &Path, lanes: usize) -> Result<(Self, Option<Vec<f32>>)> {
         let proto = read_proto(path)?;
         let info = ModelInfo::from_proto(path, &proto, ModelKind::WorldModel)?;
         if info.precision != "f32" {
@@ -103,11 +143,21 @@ impl NativeWorldModel {
             width,
             mask_id,
         )?;
+        let recorded = proto
+            .metadata_props
+            .iter()
+            .find(|p| p.key == REFERENCE_LOGITS_KEY)
+            .map(|p| parse_reference(&p.value, PROBE_ROWS * info.tokens * width))
+            .transpose()
+            .map_err(|reason| ModelError::Native {
+                path: path.to_path_buf(),
+                reason: format!("its {REFERENCE_LOGITS_KEY} metadata: {reason}"),
+            })?;
         let name = path
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        Ok(Self {
+        let m = Self {
             info,
             name,
             weights,
@@ -115,15 +165,16 @@ impl NativeWorldModel {
             lane_count: lanes.max(1),
             head,
             isa: Isa::detect(),
-        })
+            parity: ParityReference::Unchecked,
+        };
+        Ok((m, recorded))
     }
 
-    /// Compares this model's logits with `reference`'s on a fixed probe batch.
-    fn check_against(mut self, mut reference: OnnxWorldModel) -> Result<Self> {
-        let (n, tau, width) = (self.tokens(), self.history_len(), self.weights.width);
-        let rows = 7;
+    /// The fixed probe batch of the parity check: `(history, targets, actions)` for
+    /// [`PROBE_ROWS`] rows, ids scattered over the codebook (mask ids included) by xorshift32.
+    fn probe_batch(&self) -> (Vec<u16>, Vec<u16>, Vec<Action>) {
+        let (n, tau, rows) = (self.tokens(), self.history_len(), PROBE_ROWS);
         let mask = u16::try_from(self.weights.mask_id).unwrap_or(u16::MAX);
-        // A fixed scatter of ids over the codebook (mask ids included) and of actions.
         let mut state = 0x9e37_79b9_u32;
         let mut next = || {
             state ^= state << 13;
@@ -150,27 +201,61 @@ impl NativeWorldModel {
                 )
             })
             .collect();
-        let mut ours = vec![0.0; rows * n * width];
-        let mut theirs = vec![0.0; rows * n * width];
+        (history, targets, actions)
+    }
+
+    /// This model's logits on the probe batch.
+    fn probe_logits(&mut self) -> Result<Vec<f32>> {
+        let (history, targets, actions) = self.probe_batch();
+        let mut ours = vec![0.0; PROBE_ROWS * self.tokens() * self.weights.width];
         self.set_context(&history, &actions)?;
         self.predict(&targets, &mut ours)?;
+        self.lanes.clear();
+        Ok(ours)
+    }
+
+    /// Compares this model's logits with `reference`'s on the probe batch.
+    fn check_against(mut self, mut reference: OnnxWorldModel) -> Result<Self> {
+        let ours = self.probe_logits()?;
+        let (history, targets, actions) = self.probe_batch();
+        let mut theirs = vec![0.0; ours.len()];
         reference.set_context(&history, &actions)?;
         reference.predict(&targets, &mut theirs)?;
+        self.accept_if_close(&ours, &theirs, "tract's")?;
+        self.parity = ParityReference::Tract;
+        Ok(self)
+    }
+
+    /// Compares this model's logits with the ones its file records for the probe batch.
+    fn check_against_recorded(mut self, recorded: &[f32]) -> Result<Self> {
+        let ours = self.probe_logits()?;
+        self.accept_if_close(&ours, recorded, "the ones its exporter recorded")?;
+        self.parity = ParityReference::Recorded;
+        Ok(self)
+    }
+
+    /// An error unless `ours` lies within [`PARITY_TOLERANCE`] of `theirs` (relative to the
+    /// largest of `theirs`); `whose` names them in the message.
+    fn accept_if_close(&self, ours: &[f32], theirs: &[f32], whose: &str) -> Result<()> {
         let scale = theirs.iter().fold(1.0f32, |m, v| m.max(v.abs()));
         let diff = ours
             .iter()
-            .zip(&theirs)
+            .zip(theirs)
             .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
-        if diff.is_nan() || diff > PARITY_TOLERANCE * scale {
+        if ours.len() != theirs.len() || diff.is_nan() || diff > PARITY_TOLERANCE * scale {
             return Err(ModelError::Native {
                 path: self.info.path.clone(),
                 reason: format!(
-                    "its logits differ from tract's by up to {diff:.3e} on probe inputs (largest logit {scale:.3}); the graph is not the export form this runtime reads"
+                    "its logits differ from {whose} by up to {diff:.3e} on probe inputs (largest logit {scale:.3}); the graph is not the export form this runtime reads"
                 ),
             });
         }
-        self.lanes.clear();
-        Ok(self)
+        Ok(())
+    }
+
+    /// What the logits were compared with at load.
+    pub fn parity_reference(&self) -> ParityReference {
+        self.parity
     }
 
     /// The checked metadata.
@@ -339,6 +424,36 @@ fn on_lanes<T: Send>(
     })
 }
 
+/// The `expected` logits of a [`REFERENCE_LOGITS_KEY`] value, or why it is not one.
+fn parse_reference(value: &str, expected: usize) -> std::result::Result<Vec<f32>, String> {
+    let Some(hex) = value.strip_prefix(REFERENCE_FORMAT) else {
+        let start: String = value.chars().take(12).collect();
+        return Err(format!(
+            "it starts with {start:?}, not {REFERENCE_FORMAT:?} (a probe batch this runtime does not know)"
+        ));
+    };
+    if hex.len() != expected * 8 {
+        return Err(format!(
+            "{} hexadecimal digits, {expected} logits need {}",
+            hex.len(),
+            expected * 8
+        ));
+    }
+    hex.as_bytes()
+        .chunks_exact(8)
+        .enumerate()
+        .map(|(i, c)| {
+            std::str::from_utf8(c)
+                .ok()
+                .filter(|s| s.bytes().all(|b| b.is_ascii_hexdigit()))
+                .and_then(|s| u32::from_str_radix(s, 16).ok())
+                .map(f32::from_bits)
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("logit {i} is not 8 hexadecimal digits of a finite f32"))
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -349,7 +464,7 @@ mod tests {
     #[test]
     fn baseline_loops_match_the_detected_ones() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/world_model_8tok.onnx");
-        let mut m = NativeWorldModel::load_unchecked(&path, 2).unwrap();
+        let (mut m, _) = NativeWorldModel::load_unchecked(&path, 2).unwrap();
         let rows = 9;
         let history: Vec<u16> = (0..rows * 32).map(|i| (i * 7919 % 64_001) as u16).collect();
         let targets: Vec<u16> = (0..rows * 8)
