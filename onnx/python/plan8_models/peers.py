@@ -5,9 +5,14 @@ and with PyTorch eager (`torch.inference_mode`), on the same models, the same NW
 world-model calls per plan.
 
 Each peer is its own process, run in turn round after round so that the machine's drift hits
-all of them alike; each process's peak RSS comes from the kernel (wait4's ru_maxrss). The Rust
-peer is `plan8-sim bench-plan --json --with-inputs`, whose JSON also carries the tokens every
-plan started from; the Python peers plan from exactly those tokens.
+all of them alike. Each process's peak RSS is its own VmHWM (/proc/self/status), which it
+reports at the end: wait4's ru_maxrss of a child spawned from this Python process starts from
+this process's own ~28 MB (the kernel carries the pre-exec high-water mark over), a floor that
+hid the Rust planner's figure; ru_maxrss stays the fallback where VmHWM is missing. The
+tokens every plan starts from are made once, before the rounds, by `plan8-sim bench-plan
+--json --with-inputs` (which renders and encodes frames of the world); every peer then plans
+from exactly those tokens, the Rust ones as `plan8-sim bench-plan --inputs FILE`, a process
+that loads only the world model (no encoder, renderer or peak probe), as the Python ones do.
 
   python -m plan8_models.peers --sim target/release/plan8-sim --rounds 3 --plans 5
 
@@ -54,12 +59,23 @@ def child(args):
         if inp["timed"]:
             times.append(dt)
     print(json.dumps({"times_ms": times, "model_calls_per_plan": calls,
-                      "torch_imported": "torch" in sys.modules}))
+                      "torch_imported": "torch" in sys.modules, "peak_rss_mb": own_peak_rss_mb()}))
+
+
+def own_peak_rss_mb():
+    """This process's peak resident memory in MB (VmHWM of /proc/self/status), or None."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
 
 
 def run_peer_rusage(argv):
-    """Runs one peer process; returns (its last stdout line as JSON, its peak RSS in MB, wall
-    seconds). posix_spawn + wait4, so that the rusage is this child's alone."""
+    """Runs one peer process; returns (its last stdout line as JSON, its peak RSS in MB: the
+    `peak_rss_mb` it reports, else wait4's ru_maxrss, and wall seconds)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         pid = os.posix_spawn(argv[0], argv, dict(os.environ),
@@ -76,7 +92,9 @@ def run_peer_rusage(argv):
     lines = [l for l in o.splitlines() if l.strip()]
     if not lines:
         raise SystemExit(f"peers: `{' '.join(argv)}` printed nothing:\n{e[-3000:]}")
-    return json.loads(lines[-1]), ru.ru_maxrss / 1024, wall
+    rep = json.loads(lines[-1])
+    own = rep.get("peak_rss_mb")
+    return rep, own if own is not None else ru.ru_maxrss / 1024, wall
 
 
 def pct(v, q):
@@ -114,14 +132,20 @@ def main(argv=None):
     inputs_file = Path(tempfile.mkdtemp(prefix="plan8-peers-")) / "inputs.json"
     py = [sys.executable, "-m", "plan8_models.peers", "--models", args.models,
           "--threads", str(args.threads), "--inputs", str(inputs_file)]
+    # The inputs: frames of the world, rendered and encoded once (not a peer's figure).
+    make = [sim, "bench-plan", "--json", "--with-inputs", "--world-seed", str(args.world_seed),
+            "--plans", str(args.plans), "--warmup", str(args.warmup), "--lanes", str(args.threads),
+            "--tokens", str(args.tokens), "--models", args.models]
+    rep, mb, wall = run_peer_rusage(make)
+    inputs_file.write_text(json.dumps(rep["inputs"]))
+    print(f"inputs: {len(rep['inputs'])} plans' tokens from world {args.world_seed} "
+          f"(that process, with encoder, renderer and peak probe: peak RSS {mb:.0f} MB)", file=sys.stderr)
     for r in range(args.rounds):
         for peer, runtime in (("rust-native", "native"), ("rust-tract", "tract")):
-            rust = [sim, "bench-plan", "--json", "--with-inputs", "--world-seed", str(args.world_seed),
-                    "--plans", str(args.plans), "--warmup", str(args.warmup), "--lanes", str(args.threads),
-                    "--tokens", str(args.tokens), "--models", args.models, "--runtime", runtime]
+            rust = [sim, "bench-plan", "--json", "--with-inputs", "--inputs", str(inputs_file),
+                    "--lanes", str(args.threads), "--tokens", str(args.tokens), "--models", args.models,
+                    "--runtime", runtime]
             rep, mb, wall = run_peer_rusage(rust)
-            # Both runtimes plan from the same tokens (the world seed fixes them).
-            inputs_file.write_text(json.dumps(rep["inputs"]))
             times[peer] += rep["plan_times_ms"]
             rss[peer].append(mb)
             calls[peer] = rep["model_calls_per_plan"]
@@ -152,9 +176,8 @@ def main(argv=None):
         print(f"{p:<20} {med:>9.1f} ms {p95:>6.0f} ms {med / base:>6.2f}x {peak:>7.0f} MB {peak / base_rss:>6.2f}x {calls[p]:>6}")
     if len(set(calls.values())) != 1:
         print(f"peers: WARNING: world-model calls per plan differ: {calls}", file=sys.stderr)
-    print("(every figure pools all rounds; 'x rust' is against rust-native; the Rust processes also\n"
-          " render and encode their inputs and run a 2 s matmul-peak probe, the Python ones load them\n"
-          " from a file)")
+    print("(every figure pools all rounds; 'x rust' is against rust-native; every peer plans from the\n"
+          " same tokens, read from a file, and loads only its world model)")
     if args.json:
         print(json.dumps(summary))
 

@@ -130,6 +130,13 @@ struct BenchArgs {
     /// planner can plan from the same tokens (scripts/peers.sh).
     #[arg(long, requires = "json")]
     with_inputs: bool,
+    /// Plan from the history and goal tokens of FILE (the `inputs` array of an earlier
+    /// `--json --with-inputs` report, alone) instead of frames of --world-seed; the plans it
+    /// marks timed are timed, overriding --plans and --warmup. The process then loads only the
+    /// world model: no encoder, world, renderer or peak probe, so its peak memory is the
+    /// planner's (scripts/peers.sh).
+    #[arg(long, value_name = "FILE")]
+    inputs: Option<PathBuf>,
     /// The search to time: nwm (the paper's open-loop protocol, 80 x 3 rollouts x 8 steps,
     /// straight-line candidates) or closed-loop (the planner node's default: the same budget,
     /// arc candidates); the options below change it.
@@ -742,6 +749,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         runtime: a.runtime,
         peak_probe: std::time::Duration::from_secs(2),
         with_inputs: a.with_inputs,
+        inputs: a.inputs.as_deref().map(read_plan_inputs).transpose()?,
         cem: a.overrides.apply(match a.search {
             BenchSearch::Nwm => plan8_core::CemConfig::nwm(usize::from(a.model.tokens)),
             BenchSearch::ClosedLoop => {
@@ -771,6 +779,18 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         println!("{}", plan8_sim_host::eval::report::json_line(&r)?);
     }
     Ok(())
+}
+
+/// The `inputs` array of a `bench-plan --json --with-inputs` report, from `path`.
+fn read_plan_inputs(path: &Path) -> Result<Vec<plan8_sim_host::eval::bench::PlanInput>> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| SimError::InvalidConfig(format!("--inputs {}: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| {
+        SimError::InvalidConfig(format!(
+            "--inputs {}: not a JSON array of plan inputs ({{\"history\": [[...] x 4], \"goal\": [...], \"timed\": bool}}): {e}",
+            path.display()
+        ))
+    })
 }
 
 fn cmd_nwm_eval(a: &NwmEvalArgs) -> Result<()> {

@@ -10,7 +10,12 @@
 //! with a free cost (no model, no MaskGIT); MaskGIT sampling is what remains of the plan. The
 //! encoder's time per camera frame is measured apart. Multiply-adds per plan come from tract's
 //! cost model, and are compared with the machine's matmul peak measured by
-//! [`plan8_onnx::peak`]. Time per tract operator inside a call: `cargo run --release -p
+//! [`plan8_onnx::peak`].
+//!
+//! With [`BenchConfig::inputs`] (`--inputs FILE`) the process only plans: the history and
+//! goal tokens come from an earlier report's `inputs`, and neither the encoder, the world and
+//! its renderer nor the peak probe is loaded or run, so that its peak memory is a planner's
+//! alone, as a peer that plans from the same tokens has it (`scripts/peers.sh`). Time per tract operator inside a call: `cargo run --release -p
 //! plan8-onnx --example profile_ops`.
 
 use std::path::PathBuf;
@@ -22,7 +27,7 @@ use plan8_core::{
     WorldModel,
 };
 use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxWorldModel, Runtime};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
@@ -56,6 +61,9 @@ pub struct BenchConfig {
     /// Put every plan's history and goal tokens in the report (for peers planning the same
     /// inputs).
     pub with_inputs: bool,
+    /// Plan from these tokens instead of frames of `world_seed` (the plans they mark timed are
+    /// timed; `plans` and `warmup` are then theirs): no encoder, renderer or peak probe.
+    pub inputs: Option<Vec<PlanInput>>,
     /// The search (its token count must be the model's).
     pub cem: CemConfig,
     /// A name for the search in the report (e.g. `nwm`, `closed-loop`).
@@ -63,7 +71,7 @@ pub struct BenchConfig {
 }
 
 /// The tokens one plan started from.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PlanInput {
     /// The history window, oldest frame first.
     pub history: Vec<Vec<u16>>,
@@ -130,10 +138,16 @@ pub struct BenchReport {
     pub gflop_per_plan: f64,
     /// `gflop_per_plan` over the median time in the world model.
     pub achieved_gflop_per_s: f64,
-    /// The machine's f32 matmul peak as tract reaches it, all lanes' threads together.
+    /// The machine's f32 matmul peak as tract reaches it, all lanes' threads together (0 when
+    /// planning from given inputs: not measured).
     pub matmul_peak_gflop_per_s: f64,
     /// `achieved_gflop_per_s / matmul_peak_gflop_per_s`.
     pub fraction_of_peak: f64,
+    /// This process's peak resident memory at the end of the run, MB (`VmHWM` of
+    /// `/proc/self/status`; absent where the OS does not say). Unlike a parent's `wait4`
+    /// figure it never includes the parent's own pages, which a spawned child's count starts
+    /// from.
+    pub peak_rss_mb: Option<f64>,
 }
 
 /// Adds up the time spent inside a world model, split by phase, and counts its calls.
@@ -231,8 +245,14 @@ pub fn run_bench(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> R
         arithmetic: cfg.arithmetic,
         runtime: cfg.runtime,
     };
-    let (mut encoder, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
-        .map_err(SimError::from)?;
+    let (mut encoder, wm) = if cfg.inputs.is_some() {
+        let wm = OnnxWorldModel::load_with(&cfg.world_model, options).map_err(SimError::from)?;
+        (None, wm)
+    } else {
+        let (e, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
+            .map_err(SimError::from)?;
+        (Some(e), wm)
+    };
     if wm.head() != HeadKind::Factorized {
         return Err(SimError::Model(format!(
             "{}: bench-plan runs factorized-head world models",
@@ -240,8 +260,8 @@ pub fn run_bench(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> R
         )));
     }
     match wm.info().tokens {
-        8 => bench::<8>(cfg, &mut encoder, wm, &mut progress),
-        16 => bench::<16>(cfg, &mut encoder, wm, &mut progress),
+        8 => bench::<8>(cfg, encoder.as_mut(), wm, &mut progress),
+        16 => bench::<16>(cfg, encoder.as_mut(), wm, &mut progress),
         n => Err(SimError::Model(format!(
             "{}: {n} tokens per frame; bench-plan runs 8 or 16",
             cfg.world_model.display()
@@ -249,15 +269,75 @@ pub fn run_bench(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> R
     }
 }
 
+/// Where a plan's history and goal tokens come from.
+enum Source<'a> {
+    /// Frames of a world, rendered and encoded.
+    Frames {
+        world: Box<World>,
+        renderer: Renderer,
+        encoder: &'a mut Encoder,
+    },
+    /// An earlier report's tokens.
+    Given(&'a [PlanInput]),
+}
+
+/// Plan `i`'s history window and goal from given tokens, checked against the model's shape.
+fn given<const N: usize>(
+    input: &PlanInput,
+    i: usize,
+    codebook: usize,
+) -> Result<(HistoryWindow<N, 4>, TokenFrame<N>)> {
+    let bad = |what: String| SimError::InvalidConfig(format!("--inputs: plan {i}: {what}"));
+    let frame = |v: &[u16], what: &str| -> Result<[u16; N]> {
+        if let Some(&id) = v.iter().find(|&&id| usize::from(id) >= codebook) {
+            return Err(bad(format!(
+                "{what} holds token {id}; the codebook has {codebook}"
+            )));
+        }
+        <[u16; N]>::try_from(v)
+            .map_err(|_| bad(format!("{what} has {} tokens, the model {N}", v.len())))
+    };
+    if input.history.len() != 4 {
+        return Err(bad(format!(
+            "{} history frames, the planner takes 4",
+            input.history.len()
+        )));
+    }
+    let mut history = HistoryWindow::new();
+    for (k, f) in input.history.iter().enumerate() {
+        history.push(frame(f, &format!("history frame {k}"))?);
+    }
+    Ok((history, TokenFrame::new(frame(&input.goal, "the goal")?)))
+}
+
 fn bench<const N: usize>(
     cfg: &BenchConfig,
-    encoder: &mut Encoder,
+    encoder: Option<&mut Encoder>,
     wm: OnnxWorldModel,
     progress: &mut impl FnMut(usize, usize),
 ) -> Result<BenchReport> {
     let info = wm.info().clone();
-    let world = World::generate(cfg.world_seed);
-    let mut renderer = Renderer::new(CameraConfig::for_encoder_image(encoder.info().image)?)?;
+    let mut source = match (&cfg.inputs, encoder) {
+        (Some(inputs), _) => {
+            if !inputs.iter().any(|p| p.timed) {
+                return Err(SimError::InvalidConfig(
+                    "--inputs: the file marks no plan as timed".into(),
+                ));
+            }
+            Source::Given(inputs)
+        }
+        (None, Some(encoder)) => Source::Frames {
+            world: Box::new(World::generate(cfg.world_seed)),
+            renderer: Renderer::new(CameraConfig::for_encoder_image(encoder.info().image)?)?,
+            encoder,
+        },
+        (None, None) => {
+            return Err(SimError::InvalidConfig(
+                "bench-plan needs an encoder or given inputs".into(),
+            ));
+        }
+    };
+    let codebook = usize::from(info.fsq.codebook_size());
     let fma_per_row = wm.fma_per_row();
     let lanes = wm.lanes();
     let arithmetic = wm.arithmetic();
@@ -280,16 +360,33 @@ fn bench<const N: usize>(
         (vec![], vec![], vec![], vec![], vec![], vec![]);
     let (mut calls, mut rows_per_plan) = (0, 0);
     let mut inputs = Vec::new();
-    let total = cfg.warmup + cfg.plans;
+    let total = match &source {
+        Source::Given(given) => given.len(),
+        Source::Frames { .. } => cfg.warmup + cfg.plans,
+    };
+    let mut timed_plans = 0;
     for i in 0..total {
-        let spec = EpisodeSpec::new(&world, i as u32, cfg.goal_steps)?;
         let mut enc_times = Vec::new();
-        let (history, goal) = frames::<N>(&world, &spec, &mut renderer, encoder, &mut enc_times)?;
+        let (history, goal, timed) = match &mut source {
+            Source::Frames {
+                world,
+                renderer,
+                encoder,
+            } => {
+                let spec = EpisodeSpec::new(world, i as u32, cfg.goal_steps)?;
+                let (h, g) = frames::<N>(world, &spec, renderer, encoder, &mut enc_times)?;
+                (h, g, i >= cfg.warmup)
+            }
+            Source::Given(given) => {
+                let (h, g) = self::given::<N>(&given[i], i, codebook)?;
+                (h, g, given[i].timed)
+            }
+        };
         if cfg.with_inputs {
             inputs.push(PlanInput {
                 history: history.frames().iter().map(|f| f.to_vec()).collect(),
                 goal: goal.tokens.to_vec(),
-                timed: i >= cfg.warmup,
+                timed,
             });
         }
         model.observer.reset();
@@ -318,7 +415,8 @@ fn bench<const N: usize>(
             .frame_costs(&finals, &mut costs)
             .map_err(SimError::from)?;
         let cost_elapsed = tc.elapsed();
-        if i >= cfg.warmup {
+        if timed {
+            timed_plans += 1;
             let ms = |d: Duration| d.as_secs_f64() * 1e3;
             let rest = ms(elapsed - model.observer.spent().min(elapsed));
             let cost = ms(cost_elapsed) * batches_per_plan as f64;
@@ -343,8 +441,14 @@ fn bench<const N: usize>(
     } else {
         0.0
     };
-    let peak = plan8_onnx::peak::matmul_peak(lanes, cfg.peak_probe).map_err(SimError::from)?;
-    let peak_gflop = 2.0 * peak.gfma_per_s;
+    let peak_gflop = match source {
+        Source::Given(_) => 0.0,
+        Source::Frames { .. } => {
+            let peak =
+                plan8_onnx::peak::matmul_peak(lanes, cfg.peak_probe).map_err(SimError::from)?;
+            2.0 * peak.gfma_per_s
+        }
+    };
     Ok(BenchReport {
         machine: machine_description(),
         inputs: cfg.with_inputs.then_some(inputs),
@@ -354,7 +458,7 @@ fn bench<const N: usize>(
         arithmetic: arithmetic.name(),
         runtime: runtime.name(),
         lanes,
-        plans: cfg.plans,
+        plans: timed_plans,
         search: format!(
             "{} ({} x {} x {} x {})",
             cfg.search, cem.population, cem.iterations, cem.rollouts, cem.horizon
@@ -380,5 +484,6 @@ fn bench<const N: usize>(
         } else {
             0.0
         },
+        peak_rss_mb: crate::demo::peak_rss_kb(std::process::id()).map(|kb| kb as f64 / 1024.0),
     })
 }

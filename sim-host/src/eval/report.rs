@@ -113,6 +113,19 @@ impl fmt::Display for BenchReport {
             r.cost_per_plan_ms.median,
             r.cem_sampling_and_refit_ms.median
         )?;
+        if r.encode_ms.n == 0 {
+            // Planned from given tokens: no encoder ran, and the peak was not probed.
+            writeln!(
+                f,
+                "  planned from given tokens (no encoder, no peak probe); latent cost of 240 frames {:.3} ms",
+                r.cost_batch_ms.median
+            )?;
+            return write!(
+                f,
+                "  {:.2} GFLOP per plan -> {:.1} GFLOP/s in the world model on {} thread(s)",
+                r.gflop_per_plan, r.achieved_gflop_per_s, r.lanes
+            );
+        }
         writeln!(
             f,
             "  encoder {:.2} ms per frame; latent cost of 240 frames {:.3} ms",
