@@ -270,7 +270,7 @@ impl MaskGitSampler {
                     .map_err(SampleError::Model)?;
             }
             model
-                .predict(
+                .predict_masked(
                     s.targets[..b].as_flattened(),
                     s.logits[..b].as_flattened_mut().as_flattened_mut(),
                 )

@@ -61,6 +61,14 @@ pub trait WorldModel {
     /// (`B × N × W`), for the context last set.
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error>;
 
+    /// [`WorldModel::predict`] for a caller that reads only the logits of the positions whose
+    /// target is the mask id, as the MaskGIT sampler does: a model may leave the logits of the
+    /// other positions unspecified and skip the work that only they need. The logits it does
+    /// write are the ones `predict` writes. The default predicts every position.
+    fn predict_masked(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
+        self.predict(targets, logits)
+    }
+
     /// Runs `work` over `rows` in consecutive chunks, which an implementation with threads may
     /// run at once (the MaskGIT sampler hands it the per-rollout sampling after each
     /// [`WorldModel::predict`]: every row has its own random stream, so the result does not
@@ -87,6 +95,9 @@ impl<T: WorldModel + ?Sized> WorldModel for &mut T {
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
         (**self).predict(targets, logits)
     }
+    fn predict_masked(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
+        (**self).predict_masked(targets, logits)
+    }
     fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
         (**self).for_each_chunk(rows, work)
     }
@@ -99,11 +110,11 @@ pub trait Observer {
     fn before_context(&mut self) {}
     /// After [`WorldModel::set_context`].
     fn after_context(&mut self) {}
-    /// Before [`WorldModel::predict`] of `rows` rollouts.
+    /// Before [`WorldModel::predict`] (or [`WorldModel::predict_masked`]) of `rows` rollouts.
     fn before_predict(&mut self, rows: usize) {
         let _ = rows;
     }
-    /// After [`WorldModel::predict`].
+    /// After [`WorldModel::predict`] (or [`WorldModel::predict_masked`]).
     fn after_predict(&mut self) {}
 }
 
@@ -146,6 +157,13 @@ impl<M: WorldModel, O: Observer> WorldModel for Observed<M, O> {
         self.observer
             .before_predict(targets.len() / self.inner.tokens().max(1));
         let r = self.inner.predict(targets, logits);
+        self.observer.after_predict();
+        r
+    }
+    fn predict_masked(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
+        self.observer
+            .before_predict(targets.len() / self.inner.tokens().max(1));
+        let r = self.inner.predict_masked(targets, logits);
         self.observer.after_predict();
         r
     }

@@ -1,6 +1,9 @@
 //! One world-model call in tract and in the native runtime, side by side: the same inputs
 //! (a batch of rollout rows, one context and MaskGIT-like predicts on it), rounds
-//! alternating between the two, medians printed, and the largest logit difference.
+//! alternating between the two, medians printed, and the largest logit difference. Then the
+//! native runtime's `predict` against its `predict_masked` on one MaskGIT frame's targets
+//! (8, 7, 5 and 3 of 8 tokens masked in every row, as the 4-step cosine schedule has them),
+//! alternating in the same way.
 //!
 //! `cargo run --release -p plan8-onnx --example native_vs_tract -- WORLD_MODEL.onnx [BATCH] [ROUNDS] [LANES]`
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -14,6 +17,28 @@ use plan8_onnx::{LoadOptions, NativeWorldModel, OnnxWorldModel, Runtime};
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
+}
+
+/// One context and 4 predicts on `frames` (a MaskGIT frame), with `predict_masked` when
+/// `masked`; returns ms per predict-with-context.
+fn schedule<M: WorldModel>(
+    m: &mut M,
+    history: &[u16],
+    actions: &[Action],
+    frames: &[Vec<u16>],
+    logits: &mut [f32],
+    masked: bool,
+) -> f64 {
+    let t = Instant::now();
+    m.set_context(history, actions).map_err(|_| ()).unwrap();
+    for targets in frames {
+        if masked {
+            m.predict_masked(targets, logits).map_err(|_| ()).unwrap();
+        } else {
+            m.predict(targets, logits).map_err(|_| ()).unwrap();
+        }
+    }
+    t.elapsed().as_secs_f64() * 1e3 / frames.len() as f64
 }
 
 /// One context and 4 predicts (a MaskGIT frame of 8 tokens); returns ms per predict-with-context.
@@ -124,5 +149,49 @@ fn main() {
     println!(
         "{batch} rows, {lanes} lanes, per call (context amortised over 4 calls): tract {ma:.2} ms, native {mb:.2} ms ({:.2}x faster)",
         ma / mb
+    );
+    if n != 8 {
+        return;
+    }
+    // The 4-step schedule's masked tokens per row: 8, 7, 5, 3 (a row's first k positions).
+    let frames: Vec<Vec<u16>> = [8, 7, 5, 3]
+        .iter()
+        .map(|&k| {
+            (0..batch * n)
+                .map(|i| {
+                    if i % n < k {
+                        64_000
+                    } else {
+                        rnd(64_000) as u16
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let (mut tf, mut tm) = (Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        for _ in 0..3 {
+            tf.push(schedule(
+                &mut native,
+                &history,
+                &actions,
+                &frames,
+                &mut b,
+                false,
+            ));
+            tm.push(schedule(
+                &mut native,
+                &history,
+                &actions,
+                &frames,
+                &mut b,
+                true,
+            ));
+        }
+    }
+    let (mf, mm) = (median(&mut tf), median(&mut tm));
+    println!(
+        "native, one MaskGIT frame (8, 7, 5, 3 masked per row), per call: predict {mf:.2} ms, predict_masked {mm:.2} ms ({:.2}x faster)",
+        mf / mm
     );
 }

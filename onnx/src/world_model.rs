@@ -497,6 +497,15 @@ impl WorldModel for OnnxWorldModel {
         crate::lanes::for_each_chunk(self.lanes(), rows, work);
     }
 
+    /// On the native runtime only the masked positions' logits
+    /// ([`NativeWorldModel`]'s `predict_masked`); tract computes every position.
+    fn predict_masked(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {
+        match &mut self.engine {
+            Engine::Native(m) => m.predict_masked(targets, logits),
+            Engine::Tract { .. } => self.predict(targets, logits),
+        }
+    }
+
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {
         let (n, width) = (self.info.tokens, self.width);
         let name = &self.name;

@@ -242,6 +242,73 @@ fn native_refuses_int8_and_graphs_it_does_not_read_with_a_clear_error() {
 }
 
 #[test]
+fn masked_only_logits_are_the_full_pass_logits_bit_for_bit() {
+    for (name, lanes) in [("world_model_8tok.onnx", 2), ("world_model_16tok.onnx", 1)] {
+        let mut wm = load(&shipped(name), Runtime::Native, lanes);
+        let (n, width) = (wm.tokens(), wm.head().width(&wm.info().fsq));
+        let mask = wm.info().fsq.codebook_size();
+        let b = 13;
+        let (h, a, mut t) = inputs(&wm, b, 11);
+        let full_of = |wm: &mut OnnxWorldModel, t: &[u16]| {
+            let mut out = vec![0.0; t.len() * width];
+            wm.predict(t, &mut out).unwrap();
+            out
+        };
+        wm.set_context(&h, &a).unwrap();
+        // Every row with k masked positions, at different places in each row (k = n: all).
+        let mut rng = Rng::new(5);
+        for k in [1, 3, n - 1, n] {
+            for row in t.chunks_exact_mut(n) {
+                for v in row.iter_mut() {
+                    *v = rng.below(u32::from(mask)) as u16;
+                }
+                let mut placed = 0;
+                while placed < k {
+                    let p = rng.below(n as u32) as usize;
+                    if row[p] != mask {
+                        row[p] = mask;
+                        placed += 1;
+                    }
+                }
+            }
+            let full = full_of(&mut wm, &t);
+            let mut masked = vec![0.0; t.len() * width];
+            wm.predict_masked(&t, &mut masked).unwrap();
+            for (i, &id) in t.iter().enumerate() {
+                let (f, m) = (
+                    &full[i * width..(i + 1) * width],
+                    &masked[i * width..(i + 1) * width],
+                );
+                if id == mask {
+                    assert!(
+                        f.iter().zip(m).all(|(x, y)| x.to_bits() == y.to_bits()),
+                        "{name}, k = {k}: position {i} differs"
+                    );
+                } else {
+                    assert!(
+                        m.iter().all(|v| v.is_nan()),
+                        "{name}, k = {k}: position {i}"
+                    );
+                }
+            }
+        }
+        // Rows with different numbers of masked positions: every position, as `predict`.
+        t[0] = mask;
+        t[1] = 7;
+        t[n] = 9;
+        let full = full_of(&mut wm, &t);
+        let mut masked = vec![0.0; t.len() * width];
+        wm.predict_masked(&t, &mut masked).unwrap();
+        assert!(
+            full.iter()
+                .zip(&masked)
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "{name}: uneven rows"
+        );
+    }
+}
+
+#[test]
 fn native_checks_against_the_recorded_reference_and_refuses_a_wrong_one() {
     let options = LoadOptions {
         lanes: 2,

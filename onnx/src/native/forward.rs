@@ -146,6 +146,10 @@ pub(crate) struct Work {
     scores: Vec<f32>,
     /// `[d / heads, N]`: one row's and head's self-attention keys, transposed.
     kt: Vec<f32>,
+    /// `[rows, k]`: the masked positions of each row, when only theirs are computed.
+    sel: Vec<usize>,
+    /// `[rows, k, width]`: their logits, before they are put in place.
+    lc: Vec<f32>,
 }
 
 fn fit(v: &mut Vec<f32>, len: usize) {
@@ -471,7 +475,45 @@ fn transpose_keys(k: &[f32], ks: usize, off: usize, dh: usize, nk: usize, kt: &m
     }
 }
 
-/// Logits `[rows, N, width]` for target ids `[rows, N]` under `ctx`.
+/// How many targets of each row are the mask id, if every row has the same number.
+fn masked_per_row(targets: &[u16], n: usize, mask: usize) -> Option<usize> {
+    let mut rows = targets.chunks_exact(n.max(1));
+    let count = |row: &[u16]| row.iter().filter(|&&t| usize::from(t) == mask).count();
+    let k = count(rows.next()?);
+    rows.all(|row| count(row) == k).then_some(k)
+}
+
+/// Moves the masked tokens' activations of every row (`[rows, N, d]` in `x`) to the front of
+/// `x` as `[rows, k, d]`, in position order, and records their positions in `sel`. In place:
+/// a token only ever moves towards the front.
+fn keep_masked(
+    x: &mut [f32],
+    targets: &[u16],
+    mask: usize,
+    n: usize,
+    d: usize,
+    sel: &mut Vec<usize>,
+) {
+    sel.clear();
+    let mut to = 0;
+    for (r, row) in targets.chunks_exact(n).enumerate() {
+        for (p, &t) in row.iter().enumerate() {
+            if usize::from(t) == mask {
+                let from = (r * n + p) * d;
+                x.copy_within(from..from + d, to * d);
+                sel.push(p);
+                to += 1;
+            }
+        }
+    }
+}
+
+/// Logits `[rows, N, width]` for target ids `[rows, N]` under `ctx`. With `masked_only`,
+/// only the positions whose target is the mask id get theirs (the others are set to NaN)
+/// when every row has the same number of them: after the last block's self-attention a token
+/// no longer mixes with the others (cross-attention, the MLP and the head act on each token
+/// alone), so the rest of that block and the head run on the masked tokens only. Their
+/// logits are the ones the full pass computes, bit for bit: every output is the same sum.
 #[inline(always)]
 fn predict_body<const FMA: bool>(
     w: &Weights,
@@ -479,6 +521,7 @@ fn predict_body<const FMA: bool>(
     targets: &[u16],
     logits: &mut [f32],
     work: &mut Work,
+    masked_only: bool,
 ) -> Result<(), Fault> {
     let (d, n, rows) = (w.d, w.tokens, ctx.rows);
     let m = rows * n;
@@ -513,7 +556,14 @@ fn predict_body<const FMA: bool>(
     }
     let dh = d / w.heads;
     let stride = 9 * d;
-    for (b, mods) in w.blocks.iter().zip(&ctx.mods) {
+    // Tokens per row after the last block's self-attention (`k` when only the masked ones run).
+    let keep = masked_only
+        .then(|| masked_per_row(targets, n, w.mask_id))
+        .flatten()
+        .filter(|&k| k > 0 && k < n);
+    let mut tn = n;
+    let blocks = w.blocks.len();
+    for (bi, (b, mods)) in w.blocks.iter().zip(&ctx.mods).enumerate() {
         // The block's 9 d adaLN values: (shift, scale, gate) for self-attention at 0, for
         // cross-attention at 3 d, for the MLP at 6 d.
         let at = |k: usize| Modulation {
@@ -546,17 +596,26 @@ fn predict_body<const FMA: bool>(
         }
         linear::<FMA>(&b.self_out, &work.o, m, &mut work.y)?;
         gated_add(&mut work.x, &work.y, d, n, mods, stride, 2 * d);
+        if bi + 1 == blocks
+            && let Some(k) = keep
+        {
+            keep_masked(&mut work.x, targets, w.mask_id, n, d, &mut work.sel);
+            tn = k;
+        }
+        // From here on `tn` tokens per row, `mt` in all.
+        let mt = rows * tn;
+        let (x, h) = (&mut work.x[..mt * d], &mut work.h[..mt * d]);
         // Cross-attention to the history's keys and values.
-        norm_modulate(&work.x, &mut work.h, d, n, w.eps, at(3));
-        linear::<FMA>(&b.cross_q, &work.h, m, &mut work.y)?;
+        norm_modulate(x, h, d, tn, w.eps, at(3));
+        linear::<FMA>(&b.cross_q, h, mt, &mut work.y)?;
         for r in 0..rows {
-            let q = &work.y[r * n * d..(r + 1) * n * d];
+            let q = &work.y[r * tn * d..(r + 1) * tn * d];
             let v = &ctx.hv[r * t * d..(r + 1) * t * d];
-            let o = &mut work.o[r * n * d..(r + 1) * n * d];
+            let o = &mut work.o[r * tn * d..(r + 1) * tn * d];
             for hh in 0..w.heads {
                 let off = hh * dh;
                 let kt = &ctx.hkt[(r * w.heads + hh) * dh * t..(r * w.heads + hh + 1) * dh * t];
-                for i in 0..n {
+                for i in 0..tn {
                     attend::<FMA>(
                         &q[i * d + off..],
                         kt,
@@ -569,14 +628,14 @@ fn predict_body<const FMA: bool>(
                 }
             }
         }
-        linear::<FMA>(&b.cross_out, &work.o, m, &mut work.y)?;
-        gated_add(&mut work.x, &work.y, d, n, mods, stride, 5 * d);
+        linear::<FMA>(&b.cross_out, &work.o, mt, &mut work.y)?;
+        gated_add(x, &work.y, d, tn, mods, stride, 5 * d);
         // MLP.
-        norm_modulate(&work.x, &mut work.h, d, n, w.eps, at(6));
-        linear::<FMA>(&b.fc, &work.h, m, &mut work.f)?;
-        gelu_all(&mut work.f[..m * b.fc.outputs]);
-        linear::<FMA>(&b.proj, &work.f, m, &mut work.y)?;
-        gated_add(&mut work.x, &work.y, d, n, mods, stride, 8 * d);
+        norm_modulate(x, h, d, tn, w.eps, at(6));
+        linear::<FMA>(&b.fc, h, mt, &mut work.f)?;
+        gelu_all(&mut work.f[..mt * b.fc.outputs]);
+        linear::<FMA>(&b.proj, &work.f, mt, &mut work.y)?;
+        gated_add(x, &work.y, d, tn, mods, stride, 8 * d);
     }
     let out = Modulation {
         mods: &ctx.out_mod,
@@ -584,8 +643,20 @@ fn predict_body<const FMA: bool>(
         shift: 0,
         scale: d,
     };
-    norm_modulate(&work.x, &mut work.h, d, n, w.eps, out);
-    linear::<FMA>(&w.head, &work.h, m, logits)
+    let mt = rows * tn;
+    norm_modulate(&work.x[..mt * d], &mut work.h[..mt * d], d, tn, w.eps, out);
+    if tn == n {
+        return linear::<FMA>(&w.head, &work.h, m, logits);
+    }
+    let width = w.width;
+    fit(&mut work.lc, mt * width);
+    linear::<FMA>(&w.head, &work.h, mt, &mut work.lc)?;
+    logits.fill(f32::NAN);
+    for (j, (&p, l)) in work.sel.iter().zip(work.lc.chunks_exact(width)).enumerate() {
+        let at = ((j / tn) * n + p) * width;
+        logits[at..at + width].copy_from_slice(l);
+    }
+    Ok(())
 }
 
 /// Whether the baseline copy of the loops fuses multiply-adds: aarch64's baseline (NEON) has
@@ -633,8 +704,9 @@ fn predict_avx2(
     targets: &[u16],
     logits: &mut [f32],
     work: &mut Work,
+    masked_only: bool,
 ) -> Result<(), Fault> {
-    predict_body::<true>(w, ctx, targets, logits, work)
+    predict_body::<true>(w, ctx, targets, logits, work, masked_only)
 }
 
 /// Fills `ctx` for `rows` rows from their history ids `[rows, tau N]` and actions `[rows, 3]`.
@@ -654,7 +726,8 @@ pub(crate) fn set_context(
     }
 }
 
-/// Logits `[rows, N, width]` for target ids `[rows, N]` under `ctx`.
+/// Logits `[rows, N, width]` for target ids `[rows, N]` under `ctx`; with `masked_only`
+/// those of the masked positions only, where every row has as many (the others NaN).
 pub(crate) fn predict(
     isa: Isa,
     w: &Weights,
@@ -662,12 +735,13 @@ pub(crate) fn predict(
     targets: &[u16],
     logits: &mut [f32],
     work: &mut Work,
+    masked_only: bool,
 ) -> Result<(), Fault> {
     match isa {
         #[cfg(target_arch = "x86_64")]
         #[allow(unsafe_code)]
         // SAFETY: `Isa::Avx2` is only made by `Isa::detect` on a CPU that has AVX2 and FMA.
-        Isa::Avx2 => unsafe { predict_avx2(w, ctx, targets, logits, work) },
-        Isa::Baseline => predict_body::<BASELINE_FMA>(w, ctx, targets, logits, work),
+        Isa::Avx2 => unsafe { predict_avx2(w, ctx, targets, logits, work, masked_only) },
+        Isa::Baseline => predict_body::<BASELINE_FMA>(w, ctx, targets, logits, work, masked_only),
     }
 }

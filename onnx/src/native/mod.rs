@@ -357,6 +357,30 @@ impl WorldModel for NativeWorldModel {
     }
 
     fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {
+        self.predict_on_lanes(targets, logits, false)
+    }
+
+    /// Only the masked positions' logits, where every row has as many masked positions (the
+    /// others are NaN): the last block's cross-attention and MLP and the head skip the other
+    /// tokens (`bench-plan`: see `docs/performance.md`).
+    fn predict_masked(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<()> {
+        self.predict_on_lanes(targets, logits, true)
+    }
+
+    fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
+        crate::lanes::for_each_chunk(self.lane_count, rows, work);
+    }
+}
+
+impl NativeWorldModel {
+    /// [`WorldModel::predict`] (or, with `masked_only`, [`WorldModel::predict_masked`]) with
+    /// each lane's rows on its own thread.
+    fn predict_on_lanes(
+        &mut self,
+        targets: &[u16],
+        logits: &mut [f32],
+        masked_only: bool,
+    ) -> Result<()> {
         let (n, width) = (self.info.tokens, self.weights.width);
         let Some(b) = self.lanes.last().map(|c| c.start + c.len) else {
             return Err(self.run_err("predict called before set_context".into()));
@@ -381,17 +405,13 @@ impl WorldModel for NativeWorldModel {
         let run = |(lane, out): &mut (&mut Lane, &mut [f32])| {
             let t = &targets[lane.start * n..(lane.start + lane.len) * n];
             let lane = &mut **lane;
-            forward::predict(isa, weights, &lane.ctx, t, out, &mut lane.work)
+            forward::predict(isa, weights, &lane.ctx, t, out, &mut lane.work, masked_only)
         };
         let results = on_lanes(&mut jobs, &run);
         results
             .into_iter()
             .find_map(|r| r.err())
             .map_or(Ok(()), |e| Err(self.run_err(e)))
-    }
-
-    fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
-        crate::lanes::for_each_chunk(self.lane_count, rows, work);
     }
 }
 
