@@ -382,7 +382,25 @@ pub struct Camera<T: FrameTokenizer> {
     pub last_frame: Vec<u8>,
 }
 
+/// Control ticks reserved per episode by [`Camera::start_episode_at`] (an episode of goals `K`
+/// steps away takes at most 3 + 3 K ticks).
+pub const PAIRED_EPISODE_TICKS: u32 = 1024;
+/// Sequence numbers reserved per episode by [`Camera::start_episode_at`] (resends reuse theirs).
+pub const PAIRED_EPISODE_SEQS: u16 = 1024;
+
 impl<T: FrameTokenizer> Camera<T> {
+    /// Moves the tick counter and the observation sequence number to the base of episode
+    /// `index` ([`PAIRED_EPISODE_TICKS`] and [`PAIRED_EPISODE_SEQS`] per episode), so that the
+    /// plan seeds of the episode that follows depend on its index (and goal id) alone, not on
+    /// how many ticks the earlier episodes took: two runs that part in one episode (a stop on
+    /// a faulty link, an earlier success) stay paired in the ones after it. Sequence numbers
+    /// wrap every 64 episodes; the goal id in every seed keeps those apart.
+    pub fn start_episode_at(&mut self, index: u32) {
+        self.ticks = index.wrapping_mul(PAIRED_EPISODE_TICKS);
+        let seq = (index as u16).wrapping_mul(PAIRED_EPISODE_SEQS);
+        self.session.skip_seq(seq.wrapping_sub(self.session.seq()));
+    }
+
     /// A camera over `link`.
     pub fn new(
         world: World,

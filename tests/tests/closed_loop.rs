@@ -78,6 +78,7 @@ fn eval_config(
         dynamics: Dynamics::Model,
         cost: CostKind::Tokens,
         realtime: false,
+        paired_seeds: false,
         runtime: plan8_onnx::Runtime::Auto,
     }
 }
@@ -278,4 +279,68 @@ fn camera_and_planner_talk_over_a_real_pty_pair() {
         stats.plans >= 1 && stats.frames_rejected() == 0,
         "{stats:?}"
     );
+}
+
+/// Records every plan seed it is given and plans a stop.
+struct SeedLog(Vec<u64>);
+
+impl plan8_sim_host::camera::LocalPlanner for SeedLog {
+    fn set_goal(&mut self, _: &World, _: plan8_sim_host::Pose) -> plan8_sim_host::Result<()> {
+        Ok(())
+    }
+    fn plan(
+        &mut self,
+        _: &World,
+        _: plan8_sim_host::Pose,
+        seed: u64,
+    ) -> plan8_sim_host::Result<Vec<plan8_core::Action>> {
+        self.0.push(seed);
+        Ok(vec![plan8_core::Action::STOP])
+    }
+}
+
+#[test]
+fn paired_seeds_keep_an_episodes_plan_seeds_whatever_the_episode_before_took() {
+    let (enc_path, _) = models("paired");
+    // Episode 1's plan seeds after an episode 0 of `first_steps` goal steps (its budget: 3×).
+    let seeds_of_episode_1 = |first_steps: u32, paired: bool| {
+        let link = CameraLink::with_transport(
+            Box::<plan8_sim_host::eval::lockstep::Unconnected>::default(),
+            None,
+            None,
+            false,
+            None,
+        );
+        let world = World::generate(5);
+        let mut camera = Camera::new(
+            world.clone(),
+            Renderer::new(CameraConfig::default()).unwrap(),
+            Encoder::load(&enc_path).unwrap(),
+            link,
+            LoopOptions::default(),
+        );
+        let mut log = SeedLog(Vec::new());
+        for (index, steps) in [(0, first_steps), (1, 8)] {
+            if paired {
+                camera.start_episode_at(index);
+            }
+            log.0.clear();
+            let spec = EpisodeSpec::new(&world, index, steps).unwrap();
+            let out = camera
+                .run_episode_local(spec, &mut log, |_, _, _| {})
+                .unwrap();
+            assert_eq!(
+                out.steps,
+                3 * steps,
+                "a planner that stops uses the whole budget"
+            );
+        }
+        log.0
+    };
+    let (short, long) = (seeds_of_episode_1(4, true), seeds_of_episode_1(8, true));
+    assert_eq!(short.len(), 24);
+    assert_eq!(short, long, "paired: episode 1 plans with the same seeds");
+    // Without pairing the 12 ticks episode 0 did not take move every later seed.
+    let (short, long) = (seeds_of_episode_1(4, false), seeds_of_episode_1(8, false));
+    assert!(short.iter().zip(&long).all(|(a, b)| a != b));
 }

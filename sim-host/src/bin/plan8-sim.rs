@@ -232,6 +232,13 @@ struct EvalArgs {
     /// episodes on any machine; plan latency is still measured).
     #[arg(long)]
     realtime: bool,
+    /// Start every episode's tick and sequence numbers (which the plan seeds mix in) at a base
+    /// set by the episode's index, not where the previous episode ended, so that two runs
+    /// that part in one episode (a stop on a faulty link, a success one step earlier) plan
+    /// the later episodes with the same seeds: a paired comparison. Changes which seeds every
+    /// episode after the first gets, so its figures are not comparable with runs without it.
+    #[arg(long)]
+    paired_seeds: bool,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -913,6 +920,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         dynamics: a.dynamics,
         cost: a.cost,
         realtime: a.realtime,
+        paired_seeds: a.paired_seeds,
         runtime: a.runtime,
     };
     let runs: Vec<(Dynamics, CostKind)> = if a.decompose {

@@ -69,6 +69,10 @@ pub struct EvalConfig {
     pub cost: CostKind,
     /// Run the planner on its own thread on the wall clock (otherwise in lockstep).
     pub realtime: bool,
+    /// Start every episode's ticks and sequence numbers at a base set by its index
+    /// ([`crate::camera::Camera::start_episode_at`]), so that runs which part in one episode
+    /// stay paired in the others.
+    pub paired_seeds: bool,
     /// What computes the world model (model dynamics).
     pub runtime: plan8_onnx::Runtime,
 }
@@ -171,6 +175,9 @@ pub struct EvalSummary {
     pub cost: &'static str,
     /// `lockstep` or `realtime`.
     pub timing: &'static str,
+    /// Whether every episode's plan seeds started from a base set by its index
+    /// (`--paired-seeds`) rather than from where the previous episode ended.
+    pub paired_seeds: bool,
     /// Every episode, in order.
     pub outcomes: Vec<EpisodeRecord>,
     /// Wall time, seconds.
@@ -415,6 +422,9 @@ pub fn run_eval(
         camera.set_world(World::generate(seed));
         for e in 0..cfg.episodes_per_world {
             let spec = EpisodeSpec::new(camera.world(), e, cfg.goal_steps)?;
+            if cfg.paired_seeds {
+                camera.start_episode_at(outcomes.len() as u32);
+            }
             let out = match local.as_mut() {
                 Some(p) => camera.run_episode_local(spec, p.as_mut(), |_, _, _| {})?,
                 None => camera.run_episode(spec, |_, _, _| {})?,
@@ -488,6 +498,7 @@ pub fn run_eval(
             (Dynamics::Model, true) => "realtime",
             _ => "lockstep",
         },
+        paired_seeds: cfg.paired_seeds,
         outcomes: outcomes
             .iter()
             .map(|o| EpisodeRecord {
