@@ -394,11 +394,18 @@ impl<T: FrameTokenizer> Camera<T> {
     /// plan seeds of the episode that follows depend on its index (and goal id) alone, not on
     /// how many ticks the earlier episodes took: two runs that part in one episode (a stop on
     /// a faulty link, an earlier success) stay paired in the ones after it. Sequence numbers
-    /// wrap every 64 episodes; the goal id in every seed keeps those apart.
+    /// wrap every 64 episodes; the goal id in every seed keeps those apart. The sequence
+    /// number only ever moves forward (the planner drops an observation older than its
+    /// newest): should the last episode have used more than its share, the base moves on by
+    /// whole shares, and that episode's successors are no longer paired.
     pub fn start_episode_at(&mut self, index: u32) {
         self.ticks = index.wrapping_mul(PAIRED_EPISODE_TICKS);
-        let seq = (index as u16).wrapping_mul(PAIRED_EPISODE_SEQS);
-        self.session.skip_seq(seq.wrapping_sub(self.session.seq()));
+        let mut seq = (index as u16).wrapping_mul(PAIRED_EPISODE_SEQS);
+        let now = self.session.seq();
+        while (seq.wrapping_sub(now) as i16) < 0 {
+            seq = seq.wrapping_add(PAIRED_EPISODE_SEQS);
+        }
+        self.session.skip_seq(seq.wrapping_sub(now));
     }
 
     /// A camera over `link`.
