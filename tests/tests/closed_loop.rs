@@ -78,7 +78,7 @@ fn eval_config(
         dynamics: Dynamics::Model,
         cost: CostKind::Tokens,
         realtime: false,
-        paired_seeds: false,
+        paired_seeds: true,
         runtime: plan8_onnx::Runtime::Auto,
     }
 }

@@ -232,13 +232,14 @@ struct EvalArgs {
     /// episodes on any machine; plan latency is still measured).
     #[arg(long)]
     realtime: bool,
-    /// Start every episode's tick and sequence numbers (which the plan seeds mix in) at a base
-    /// set by the episode's index, not where the previous episode ended, so that two runs
-    /// that part in one episode (a stop on a faulty link, a success one step earlier) plan
-    /// the later episodes with the same seeds: a paired comparison. Changes which seeds every
-    /// episode after the first gets, so its figures are not comparable with runs without it.
+    /// Carry every episode's tick and sequence numbers (which the plan seeds mix in) over from
+    /// where the previous episode ended, as runs before session 15 did. Without it (the
+    /// default) they start at a base set by the episode's index, so that two runs that part in
+    /// one episode (a stop on a faulty link, a success one step earlier, another cost) plan
+    /// the later episodes with the same seeds: a paired comparison. The two give every episode
+    /// after the first other seeds, so their figures are not comparable episode by episode.
     #[arg(long)]
-    paired_seeds: bool,
+    chained_seeds: bool,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -920,7 +921,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         dynamics: a.dynamics,
         cost: a.cost,
         realtime: a.realtime,
-        paired_seeds: a.paired_seeds,
+        paired_seeds: !a.chained_seeds,
         runtime: a.runtime,
     };
     let runs: Vec<(Dynamics, CostKind)> = if a.decompose {
@@ -937,7 +938,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         };
         eprintln!(
             "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}; \
-             {} dynamics, {} cost, {} plans of {} x {} (elites {}, rollouts {}), {}",
+             {} dynamics, {} cost, {} plans of {} x {} (elites {}, rollouts {}), {}, {} seeds",
             a.world_seeds,
             a.episodes_per_world,
             a.goal_steps,
@@ -955,7 +956,8 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
                 "real time"
             } else {
                 "lockstep"
-            }
+            },
+            if a.chained_seeds { "chained" } else { "paired" }
         );
         let summary = run_eval(&cfg, |o, i, n| {
             eprintln!(

@@ -176,7 +176,7 @@ pub struct EvalSummary {
     /// `lockstep` or `realtime`.
     pub timing: &'static str,
     /// Whether every episode's plan seeds started from a base set by its index
-    /// (`--paired-seeds`) rather than from where the previous episode ended.
+    /// (the default; `--chained-seeds` carries them over from the previous episode instead).
     pub paired_seeds: bool,
     /// Every episode, in order.
     pub outcomes: Vec<EpisodeRecord>,
