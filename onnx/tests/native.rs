@@ -66,6 +66,11 @@ fn logits(wm: &mut OnnxWorldModel, h: &[u16], a: &[Action], t: &[u16]) -> Vec<f3
     out
 }
 
+/// Whether `a` and `b` hold the same floats bit for bit.
+fn same_bits(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
 fn worst(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
     a.iter()
@@ -155,9 +160,7 @@ fn kept_history_keys_give_the_logits_of_a_fresh_context_bit_for_bit() {
         let mut fresh = load(&path, Runtime::Native, 2);
         let new = logits(&mut fresh, hist, &a, &t);
         assert!(
-            kept.iter()
-                .zip(&new)
-                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            same_bits(&kept, &new),
             "logits after a partly changed history differ from a fresh model's"
         );
     }
@@ -280,10 +283,7 @@ fn masked_only_logits_are_the_full_pass_logits_bit_for_bit() {
                     &masked[i * width..(i + 1) * width],
                 );
                 if id == mask {
-                    assert!(
-                        f.iter().zip(m).all(|(x, y)| x.to_bits() == y.to_bits()),
-                        "{name}, k = {k}: position {i} differs"
-                    );
+                    assert!(same_bits(f, m), "{name}, k = {k}: position {i} differs");
                 } else {
                     assert!(
                         m.iter().all(|v| v.is_nan()),
@@ -299,12 +299,7 @@ fn masked_only_logits_are_the_full_pass_logits_bit_for_bit() {
         let full = full_of(&mut wm, &t);
         let mut masked = vec![0.0; t.len() * width];
         wm.predict_masked(&t, &mut masked).unwrap();
-        assert!(
-            full.iter()
-                .zip(&masked)
-                .all(|(x, y)| x.to_bits() == y.to_bits()),
-            "{name}: uneven rows"
-        );
+        assert!(same_bits(&full, &masked), "{name}: uneven rows");
     }
 }
 
