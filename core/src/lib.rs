@@ -39,7 +39,7 @@ pub mod selftest;
 pub mod wire;
 pub mod world_model;
 
-pub use cem::{CemConfig, CemPlanner, Parametrisation, Plan, PlanError};
+pub use cem::{CemConfig, CemPlanner, Parametrisation, Plan, PlanError, ScoredFrames};
 pub use cost::{GoalCodes, LatentCost};
 pub use frame::{HistoryWindow, TokenFrame, TokenFrame8, TokenFrame16};
 pub use fsq::{Fsq, FsqError};

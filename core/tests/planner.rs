@@ -2,7 +2,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use plan8_core::analytic::AnalyticWorldModel;
-use plan8_core::cem::{CemConfig, CemPlanner, Parametrisation, PlanError};
+use plan8_core::cem::{CemConfig, CemPlanner, Parametrisation, PlanError, ScoredFrames};
 use plan8_core::maskgit::{MaskGitConfig, RolloutScratch};
 use plan8_core::profile::{HostScratch, NwmPlanner};
 use plan8_core::selftest;
@@ -22,6 +22,16 @@ fn line_goal<const B: usize>(model: &Model<B>, ux: f32, uy: f32, phi: f32) -> To
         f = model.step_greedy(&f, Action::new(ux / 8.0, uy / 8.0, yaw));
     }
     TokenFrame::new(f)
+}
+
+/// MaskGIT without sampling noise or history masking: every rollout of a candidate is alike.
+fn greedy_unmasked() -> MaskGitConfig {
+    MaskGitConfig {
+        temperature: 0.0,
+        gumbel_scale: 0.0,
+        history_mask_ratio: 0.0,
+        ..MaskGitConfig::paper(8)
+    }
 }
 
 #[test]
@@ -165,12 +175,7 @@ fn joint_head_greedy_rollout_matches_the_factorized_head() {
         elites: 2,
         rollouts: 1,
         horizon: 2,
-        maskgit: MaskGitConfig {
-            temperature: 0.0,
-            gumbel_scale: 0.0,
-            history_mask_ratio: 0.0,
-            ..MaskGitConfig::paper(8)
-        },
+        maskgit: greedy_unmasked(),
         ..CemConfig::nwm(8)
     };
     let history = HistoryWindow::filled_with(start());
@@ -185,6 +190,42 @@ fn joint_head_greedy_rollout_matches_the_factorized_head() {
     let b = p2.plan(&mut joint, &history, &goal, &mut sj, 3).unwrap();
     assert_eq!(a.actions, b.actions);
     assert_eq!(a.cost, b.cost);
+}
+
+#[test]
+fn closest_scored_frames_score_each_rollouts_frame_nearest_the_goal() {
+    let fsq = Fsq::default_levels();
+    let mut model: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
+    // The goal lies 2 steps along a line; every candidate is that line (no spread), so its
+    // rollout passes the goal early and moves on past it.
+    let step = Action::new(0.25, 0.075, 0.0);
+    let goal = TokenFrame::new(model.step_greedy(&model.step_greedy(&start(), step), step));
+    let history = HistoryWindow::filled_with(start());
+    let mut scratch = HostScratch::<8>::boxed();
+    let line = |horizon: usize, scored_frames| CemConfig {
+        rollouts: 1,
+        horizon,
+        init_mean: Action::new(0.25 * horizon as f32, 0.075 * horizon as f32, 0.0),
+        init_std: Action::new(0.0, 0.0, 0.0),
+        scored_frames,
+        maskgit: greedy_unmasked(),
+        ..CemConfig::nwm(8)
+    };
+    let mut plan = |cfg| {
+        NwmPlanner::new(cfg, fsq)
+            .unwrap()
+            .plan(&mut model, &history, &goal, &mut scratch, 7)
+            .unwrap()
+    };
+    // The paper's score of a horizon of k steps is the line's k-th frame's.
+    let by_step: Vec<f32> = (1..=8)
+        .map(|k| plan(line(k, ScoredFrames::Final)).cost)
+        .collect();
+    let closest = plan(line(8, ScoredFrames::Closest));
+    assert!(closest.actions().iter().all(|a| *a == step));
+    let nearest = by_step.iter().copied().fold(f32::INFINITY, f32::min);
+    assert_eq!(closest.cost, nearest, "frame costs {by_step:?}");
+    assert!(nearest < by_step[7], "frame costs {by_step:?}");
 }
 
 #[test]

@@ -41,6 +41,50 @@ impl Parametrisation {
     }
 }
 
+/// Which predicted frames of a rollout are scored against the goal.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum ScoredFrames {
+    /// The last frame of the horizon (the paper's protocol).
+    Final,
+    /// The frame of the horizon closest to the goal: the lowest cost over every predicted
+    /// frame, so that a candidate passing the goal before the horizon's end scores there.
+    Closest,
+}
+
+impl ScoredFrames {
+    /// The command-line name: `final` or `closest`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            ScoredFrames::Final => "final",
+            ScoredFrames::Closest => "closest",
+        }
+    }
+}
+
+/// A name that is neither `final` nor `closest`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnknownScoredFrames;
+
+impl core::fmt::Display for UnknownScoredFrames {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("unknown scored frames; expected final or closest")
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for UnknownScoredFrames {}
+
+impl core::str::FromStr for ScoredFrames {
+    type Err = UnknownScoredFrames;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [ScoredFrames::Final, ScoredFrames::Closest]
+            .into_iter()
+            .find(|f| f.name() == s)
+            .ok_or(UnknownScoredFrames)
+    }
+}
+
 /// A name that is not one of [`Parametrisation::name`]'s.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UnknownParametrisation;
@@ -89,8 +133,10 @@ pub struct CemConfig {
     pub min_std: Action,
     /// Limits of one step's action; candidates are clamped so that every step obeys them.
     pub bounds: ActionBounds,
-    /// Latent cost between the final predicted frame and the goal.
+    /// Latent cost between a predicted frame and the goal.
     pub cost: LatentCost,
+    /// Which predicted frames the cost scores: the final one (the paper's) or the closest.
+    pub scored_frames: ScoredFrames,
     /// MaskGIT sampler of every world-model step.
     pub maskgit: MaskGitConfig,
     /// Closed-loop MPC warm start: each plan starts from the previous plan's refitted
@@ -123,6 +169,7 @@ impl CemConfig {
             min_std: Action::new(0.01, 0.01, 0.01),
             bounds: ActionBounds::ROBOT,
             cost: LatentCost::L1,
+            scored_frames: ScoredFrames::Final,
             maskgit: MaskGitConfig::paper(tokens),
             warm_start: false,
             warm_std_floor: 1.0,

@@ -3,7 +3,8 @@
 //! A plan searches action sequences of `horizon` steps: it samples `population` candidates from
 //! a diagonal Gaussian, rolls each out `rollouts` times through the world model with MaskGIT
 //! (sliding the history window by the predicted frame after every step), scores the final frame
-//! of each rollout against the goal with the latent cost, averages the costs per candidate, keeps
+//! of each rollout against the goal with the latent cost (or, with [`ScoredFrames::Closest`],
+//! the lowest cost over the rollout's frames), averages the costs per candidate, keeps
 //! the `elites` cheapest, refits the Gaussian to them and repeats for `iterations`. It returns
 //! the cheapest candidate of the last iteration (Algorithm 1 of the paper's supplement), the
 //! elites' statistics and the number of world-model calls.
@@ -29,7 +30,10 @@
 
 pub mod config;
 
-pub use config::{CemConfig, CemConfigError, Parametrisation, UnknownParametrisation};
+pub use config::{
+    CemConfig, CemConfigError, Parametrisation, ScoredFrames, UnknownParametrisation,
+    UnknownScoredFrames,
+};
 
 use crate::action::{Action, ActionBounds};
 use crate::cost::GoalCodes;
@@ -272,6 +276,8 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                     }
                     scratch.rngs[i] = Rng::new(stream_seed(seed, it, g));
                 }
+                // Lowest cost so far of each row's frames (`ScoredFrames::Closest`).
+                let mut closest = [f32::INFINITY; B];
                 for t in 0..cfg.horizon {
                     for i in 0..b {
                         let j = (start + i) / cfg.rollouts;
@@ -283,12 +289,21 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                         h.copy_within(1.., 0);
                         h[TAU - 1] = scratch.targets[i];
                     }
+                    if cfg.scored_frames == ScoredFrames::Closest {
+                        for (best, frame) in closest.iter_mut().zip(&scratch.targets[..b]) {
+                            let c = goal_codes.frame_cost(frame).map_err(PlanError::Token)?;
+                            *best = best.min(c);
+                        }
+                    }
                 }
                 for i in 0..b {
                     let j = (start + i) / cfg.rollouts;
-                    let c = goal_codes
-                        .frame_cost(&scratch.targets[i])
-                        .map_err(PlanError::Token)?;
+                    let c = match cfg.scored_frames {
+                        ScoredFrames::Final => goal_codes
+                            .frame_cost(&scratch.targets[i])
+                            .map_err(PlanError::Token)?,
+                        ScoredFrames::Closest => closest[i],
+                    };
                     self.costs[j] += c / cfg.rollouts as f32;
                 }
                 start += b;
@@ -585,6 +600,16 @@ mod tests {
             "curve".parse::<Parametrisation>(),
             Err(UnknownParametrisation)
         );
+    }
+
+    #[test]
+    fn scored_frames_names_round_trip() {
+        for f in [ScoredFrames::Final, ScoredFrames::Closest] {
+            assert_eq!(f.name().parse::<ScoredFrames>(), Ok(f));
+        }
+        assert_eq!("last".parse::<ScoredFrames>(), Err(UnknownScoredFrames));
+        assert_eq!(CemConfig::nwm(8).scored_frames, ScoredFrames::Final);
+        assert_eq!(CemConfig::closed_loop(8).scored_frames, ScoredFrames::Final);
     }
 
     #[test]

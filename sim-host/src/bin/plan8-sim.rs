@@ -272,6 +272,22 @@ struct SearchArgs {
     /// warm-starts the mean only).
     #[arg(long)]
     warm_std_floor: Option<f32>,
+    /// MaskGIT's sampling temperature at its first step, annealed to 0 at the last (1, the
+    /// paper's; 0 takes every token's argmax, which with no Gumbel noise and no history
+    /// masking makes every rollout of a candidate the same).
+    #[arg(long)]
+    temperature: Option<f32>,
+    /// Scale of the Gumbel noise on MaskGIT's confidences, annealed like the temperature (1).
+    #[arg(long)]
+    gumbel_scale: Option<f32>,
+    /// Fraction of each history frame's tokens masked at every world-model call (0.2, the
+    /// paper's; 0 to 1).
+    #[arg(long)]
+    history_mask_ratio: Option<f32>,
+    /// Which predicted frames the latent cost scores (model dynamics): final (the last of the
+    /// horizon, the paper's) or closest (the lowest cost over every frame of the rollout).
+    #[arg(long)]
+    scored_frames: Option<plan8_core::ScoredFrames>,
 }
 
 impl SearchArgs {
@@ -291,6 +307,12 @@ impl SearchArgs {
         c.rollouts = self.rollouts.unwrap_or(c.rollouts);
         c.warm_start = self.warm_start.unwrap_or(c.warm_start);
         c.warm_std_floor = self.warm_std_floor.unwrap_or(c.warm_std_floor);
+        c.scored_frames = self.scored_frames.unwrap_or(c.scored_frames);
+        c.maskgit.temperature = self.temperature.unwrap_or(c.maskgit.temperature);
+        c.maskgit.gumbel_scale = self.gumbel_scale.unwrap_or(c.maskgit.gumbel_scale);
+        c.maskgit.history_mask_ratio = self
+            .history_mask_ratio
+            .unwrap_or(c.maskgit.history_mask_ratio);
         c
     }
 }
@@ -938,7 +960,8 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         };
         eprintln!(
             "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}; \
-             {} dynamics, {} cost, {} plans of {} x {} (elites {}, rollouts {}), {}, {} seeds",
+             {} dynamics, {} cost, {} plans of {} x {} (elites {}, rollouts {}, scored frames \
+             {}; MaskGIT temperature {}, Gumbel {}, history mask {}), {}, {} seeds",
             a.world_seeds,
             a.episodes_per_world,
             a.goal_steps,
@@ -952,6 +975,10 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
             cem.iterations,
             cem.elites,
             cem.rollouts,
+            cem.scored_frames.name(),
+            cem.maskgit.temperature,
+            cem.maskgit.gumbel_scale,
+            cem.maskgit.history_mask_ratio,
             if a.realtime && dynamics == Dynamics::Model {
                 "real time"
             } else {

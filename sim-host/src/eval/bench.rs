@@ -460,8 +460,17 @@ fn bench<const N: usize>(
         lanes,
         plans: timed_plans,
         search: format!(
-            "{} ({} x {} x {} x {})",
-            cfg.search, cem.population, cem.iterations, cem.rollouts, cem.horizon
+            "{} ({} x {} x {} x {}, scored frames {}; MaskGIT temperature {}, Gumbel {}, \
+             history mask {})",
+            cfg.search,
+            cem.population,
+            cem.iterations,
+            cem.rollouts,
+            cem.horizon,
+            cem.scored_frames.name(),
+            cem.maskgit.temperature,
+            cem.maskgit.gumbel_scale,
+            cem.maskgit.history_mask_ratio
         ),
         model_calls_per_plan: calls,
         rows_per_call: rows,

@@ -481,7 +481,8 @@ pub fn run_eval(
         world_seeds: format!("{}-{}", cfg.world_seeds.start(), cfg.world_seeds.end()),
         parametrisation: c.parametrisation.name(),
         search: format!(
-            "{} x {} (elites {}, rollouts {}, warm start {})",
+            "{} x {} (elites {}, rollouts {}, warm start {}, scored frames {}; MaskGIT \
+             temperature {}, Gumbel {}, history mask {})",
             c.population,
             c.iterations,
             c.elites,
@@ -490,7 +491,11 @@ pub fn run_eval(
                 format!("std floor {}", c.warm_std_floor)
             } else {
                 "off".into()
-            }
+            },
+            c.scored_frames.name(),
+            c.maskgit.temperature,
+            c.maskgit.gumbel_scale,
+            c.maskgit.history_mask_ratio
         ),
         dynamics: cfg.dynamics.name(),
         cost: cfg.cost.name(),
