@@ -1,5 +1,7 @@
 //! Core benchmarks: FSQ decode + latent L1 cost throughput, wire frame encode/decode, and the
-//! CEM planner's own overhead per plan (NWM configuration) with a world model that does no work.
+//! CEM planner's own overhead per plan (NWM configuration: MaskGIT sampling, CEM and cost) with a
+//! world model that does no work, on logits that are all 0 (as before session 17) and on logits
+//! spread as a trained model's are.
 //!
 //! Run: `cargo bench -p plan8-core --bench core` (add `-- --quick` for a short run).
 #![allow(missing_docs, clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -63,29 +65,38 @@ fn cem_overhead(c: &mut Criterion) {
     let mut scratch = HostScratch::<8>::boxed();
     let history = HistoryWindow::filled_with([1000; 8]);
     let goal = TokenFrame::new([2000; 8]);
+    // Logits spread over [-5, 5) in a pattern of 997 values (a prime, so that rows and FSQ
+    // dimensions see different ones), as a trained model's are; with all logits 0 every
+    // softmax weight is e^0, the exponential's fastest case in libm, not a plan's.
+    let spread: Vec<f32> = (0..997u32)
+        .map(|i| (i * 7919 % 1000) as f32 / 100.0 - 5.0)
+        .collect();
     let mut g = c.benchmark_group("cem");
     g.sample_size(20);
-    g.bench_function("plan_overhead_nwm_8tok_excluding_world_model", |b| {
-        let mut seed = 0;
-        b.iter_batched(
-            || {
-                seed += 1;
-                seed
-            },
-            |s| {
-                planner
-                    .plan(
-                        &mut FixedLogits(Vec::new()),
-                        &history,
-                        &goal,
-                        &mut scratch,
-                        s,
-                    )
-                    .unwrap()
-            },
-            BatchSize::SmallInput,
-        )
-    });
+    for (name, logits) in [
+        ("plan_overhead_nwm_8tok_excluding_world_model", Vec::new()),
+        (
+            "plan_overhead_nwm_8tok_spread_logits_excluding_world_model",
+            spread,
+        ),
+    ] {
+        let mut model = FixedLogits(logits);
+        g.bench_function(name, |b| {
+            let mut seed = 0;
+            b.iter_batched(
+                || {
+                    seed += 1;
+                    seed
+                },
+                |s| {
+                    planner
+                        .plan(&mut model, &history, &goal, &mut scratch, s)
+                        .unwrap()
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
     g.finish();
 }
 

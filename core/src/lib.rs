@@ -10,7 +10,8 @@
 //! of that protocol as a state machine without I/O ([`camera`]), the planner's end
 //! ([`node`]: world model, CEM and rollout buffers behind the protocol, over any `embedded-io`
 //! writer), a small seedable
-//! PRNG ([`rng`]), the MaskGIT sampler ([`maskgit`]), the world-model interface
+//! PRNG ([`rng`]), the MaskGIT sampler ([`maskgit`]), a vectorisable exponential that
+//! gives the same bits on every target ([`exp`]), the world-model interface
 //! ([`world_model`]), the cross-entropy-method planner ([`cem`]), its capacity profiles ([`profile`]) and the logging shim that
 //! routes to defmt or log ([`fmt`]).
 //!
@@ -29,6 +30,7 @@ pub mod analytic;
 pub mod camera;
 pub mod cem;
 pub mod cost;
+pub mod exp;
 pub mod frame;
 pub mod fsq;
 pub mod maskgit;

@@ -16,6 +16,7 @@
 //! thread it ran in.
 
 use crate::action::Action;
+use crate::exp::{EXP_MIN, exp, exp_in_place};
 use crate::fsq::Fsq;
 use crate::rng::Rng;
 use crate::world_model::{HeadKind, WorldModel};
@@ -430,6 +431,9 @@ struct Row<'a, const N: usize, const W: usize> {
 
 /// Longest distribution whose exponentials `categorical` keeps between its two passes.
 const EXP_CACHE: usize = 16;
+/// Exponentials `categorical` computes at once: 8 covers a factorized head's 8- and 5-level
+/// dimensions in one block.
+const EXP_BLOCK: usize = 8;
 
 /// Samples (or, when `greedy`, takes the argmax of) a categorical distribution given by
 /// `logits / t`; returns the index and its log-probability (0 instead unless `want_logp`: a
@@ -462,21 +466,32 @@ fn categorical(
     }
     let inv_t = 1.0 / t;
     // The exponentials of a short distribution (a factorized head's dimension: at most
-    // EXP_CACHE levels) are kept for the draw instead of computed twice: the same values, summed
-    // in the same order, so the same picks bit for bit. `bench-plan`: half the expf calls of
-    // MaskGIT sampling, the planner's largest cost after the world model.
-    let mut cache = [0.0f32; EXP_CACHE];
+    // EXP_CACHE levels) are computed in blocks of EXP_BLOCK (`crate::exp`: the compiler
+    // vectorises them), and kept for the draw instead of computed twice. Non-finite logits get
+    // no weight: they are skipped in both passes.
+    let mut blocks = [[EXP_MIN; EXP_BLOCK]; EXP_CACHE / EXP_BLOCK];
     let cached = logits.len() <= EXP_CACHE;
     let mut total = 0.0f32;
-    for (k, &l) in logits.iter().enumerate() {
-        if l.is_finite() {
-            let e = libm::expf((l - max) * inv_t);
-            if cached {
-                cache[k] = e;
+    if cached {
+        for (c, &l) in blocks.as_flattened_mut().iter_mut().zip(logits) {
+            *c = (l - max) * inv_t;
+        }
+        for block in &mut blocks[..logits.len().div_ceil(EXP_BLOCK)] {
+            exp_in_place(block);
+        }
+        for (&e, &l) in blocks.as_flattened().iter().zip(logits) {
+            if l.is_finite() {
+                total += e;
             }
-            total += e;
+        }
+    } else {
+        for &l in logits {
+            if l.is_finite() {
+                total += exp((l - max) * inv_t);
+            }
         }
     }
+    let cache = blocks.as_flattened();
     let pick = if greedy {
         argmax
     } else {
@@ -488,7 +503,7 @@ fn categorical(
                 acc += if cached {
                     cache[k]
                 } else {
-                    libm::expf((l - max) * inv_t)
+                    exp((l - max) * inv_t)
                 };
                 if u < acc {
                     pick = k;

@@ -6,6 +6,8 @@
 //! adaLN shifts, scales and gates) depends only on what `set_context` is given, so it is
 //! computed once per context and read by every MaskGIT step that follows.
 
+use plan8_core::exp::exp;
+
 use super::gemm::{self, madd};
 use super::weights::{Linear, Weights};
 
@@ -26,34 +28,6 @@ fn linear<const FMA: bool>(l: &Linear, x: &[f32], rows: usize, y: &mut [f32]) ->
     }
     gemm::linear::<FMA>(&l.packed, &l.b, x, rows, y);
     Ok(())
-}
-
-/// `e^x` to within 2 ulp for `x` in [-87, 88] (clamped outside), branch-free so that a loop
-/// of it vectorises: `2^n · p(r)` with `n = round(x / ln 2)`, `r = x - n ln 2` (in two parts)
-/// and a degree-6 polynomial for `e^r` on |r| <= ln 2 / 2. The C library's `expf` is a call
-/// per value: 14 % of a native world-model call before this.
-#[inline(always)]
-pub(crate) fn exp(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    // Adding and subtracting 1.5 * 2^23 rounds to the nearest integer in f32.
-    const ROUND: f32 = 12_582_912.0;
-    let x = x.clamp(-87.0, 88.0);
-    let t = x * LOG2E + ROUND;
-    let n = t - ROUND;
-    let r = (x - n * LN2_HI) - n * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (0.166_666_67
-                    + r * (0.041_666_52 + r * (0.008_333_452 + r * 0.001_388_89)))));
-    // 2^n through the exponent bits: n as an integer is t's bits less ROUND's (n in [-126,
-    // 127] after the clamp). Integer arithmetic on the bits, unlike a float-to-int `as`
-    // (which saturates), vectorises.
-    let n_int = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
-    let scale = f32::from_bits((n_int.wrapping_add(127) as u32) << 23);
-    p * scale
 }
 
 #[inline(always)]
