@@ -77,6 +77,7 @@ fn eval_config(
         cem: CemConfig::closed_loop(8),
         dynamics: Dynamics::Model,
         cost: CostKind::Tokens,
+        cost_model: None,
         realtime: false,
         paired_seeds: true,
         runtime: plan8_onnx::Runtime::Auto,

@@ -217,10 +217,16 @@ struct EvalArgs {
     #[arg(long, default_value = "model")]
     dynamics: plan8_sim_host::eval::oracle::Dynamics,
     /// How each candidate's final state is scored against the goal: tokens (latent cost of
-    /// the encoded final frame), pixels (mean absolute RGB difference; oracle only) or pose
-    /// (distance to the goal pose; oracle only).
+    /// the encoded final frame), pixels (mean absolute RGB difference; oracle only), pose
+    /// (distance to the goal pose; oracle only) or learned (a learned embedding's L1 between
+    /// the final frame's tokens and the goal's, from --cost-model; oracle only).
     #[arg(long, default_value = "tokens")]
     cost: plan8_sim_host::eval::oracle::CostKind,
+    /// The learned cost's file (`--cost learned`), written by `python -m
+    /// plan8_models.learned_cost` (session 17's: docs/experiments/learned-cost/cost_8tok.json);
+    /// default: cost_{N}tok.json beside the models.
+    #[arg(long, value_name = "FILE")]
+    cost_model: Option<PathBuf>,
     /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
     /// oracle/pixels and oracle/pose on the same episodes and seeds; prints a Markdown table
     /// (and with --json one JSON object per row).
@@ -754,6 +760,16 @@ fn model_paths(dir: &Option<PathBuf>, tokens: u16, precision: &str) -> Result<(P
     ))
 }
 
+/// The learned cost's file: `--cost-model`, else `cost_{N}tok.json` in the models' folder.
+fn cost_model_path(a: &EvalArgs) -> Result<PathBuf> {
+    if let Some(p) = &a.cost_model {
+        return Ok(p.clone());
+    }
+    let dir = plan8_onnx::shipped::models_dir(a.model.models.as_deref())
+        .map_err(SimError::InvalidConfig)?;
+    Ok(dir.join(format!("cost_{}tok.json", a.model.tokens)))
+}
+
 fn cmd_bench(a: &BenchArgs) -> Result<()> {
     use plan8_sim_host::eval::bench::{BenchConfig, run_bench};
     if a.world_seed >= plan8_sim_host::HELD_OUT_SEED_START {
@@ -942,6 +958,9 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         cem,
         dynamics: a.dynamics,
         cost: a.cost,
+        cost_model: (a.cost == CostKind::Learned)
+            .then(|| cost_model_path(a))
+            .transpose()?,
         realtime: a.realtime,
         paired_seeds: !a.chained_seeds,
         runtime: a.runtime,

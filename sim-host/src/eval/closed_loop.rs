@@ -67,6 +67,8 @@ pub struct EvalConfig {
     pub dynamics: Dynamics,
     /// How candidates are scored; model dynamics score tokens.
     pub cost: CostKind,
+    /// The learned cost's file ([`CostKind::Learned`]; `None` for the others).
+    pub cost_model: Option<PathBuf>,
     /// Run the planner on its own thread on the wall clock (otherwise in lockstep).
     pub realtime: bool,
     /// Start every episode's ticks and sequence numbers at a base set by its index
@@ -242,15 +244,18 @@ fn lockstep_node<const N: usize>(
     Ok(Box::new(host_node::<N, _>(wm, cem, reply_steps, clock)?))
 }
 
-/// An oracle-dynamics planner for `N`-token frames.
+/// An oracle-dynamics planner for `N`-token frames, with the search and cost of `cfg`.
 fn oracle_planner<const N: usize>(
-    cem: CemConfig,
-    cost: CostKind,
+    cfg: &EvalConfig,
     renderer: Renderer,
     encoder: Encoder,
 ) -> Result<Box<dyn LocalPlanner>> {
     Ok(Box::new(OraclePlanner::<N>::new(
-        cem, cost, renderer, encoder,
+        cfg.cem,
+        cfg.cost,
+        renderer,
+        encoder,
+        cfg.cost_model.as_deref(),
     )?))
 }
 
@@ -298,6 +303,13 @@ pub fn run_eval(
     mut progress: impl FnMut(&EpisodeOutcome, usize, usize),
 ) -> Result<EvalSummary> {
     let t0 = Instant::now();
+    if cfg.dynamics == Dynamics::Model && cfg.cost == CostKind::Learned {
+        return Err(SimError::InvalidConfig(
+            "the learned cost scores frames on oracle dynamics only (the planner node plans \
+             with the latent cost); use --dynamics oracle"
+                .into(),
+        ));
+    }
     if cfg.dynamics == Dynamics::Model && cfg.cost != CostKind::Tokens {
         return Err(SimError::InvalidConfig(format!(
             "the world model predicts tokens: model dynamics score tokens, not {}; use \
@@ -389,8 +401,8 @@ pub fn run_eval(
             let info = encoder.info().clone();
             let renderer = Renderer::new(CameraConfig::for_encoder_image(info.image)?)?;
             let planner = match info.tokens {
-                8 => oracle_planner::<8>(cfg.cem, cfg.cost, renderer, scorer_encoder)?,
-                16 => oracle_planner::<16>(cfg.cem, cfg.cost, renderer, scorer_encoder)?,
+                8 => oracle_planner::<8>(cfg, renderer, scorer_encoder)?,
+                16 => oracle_planner::<16>(cfg, renderer, scorer_encoder)?,
                 n => return Err(token_count_err(n)),
             };
             let link = camera_link(Box::<Unconnected>::default())?;

@@ -12,6 +12,7 @@
 
 pub mod bench;
 pub mod closed_loop;
+pub mod learned_cost;
 pub mod lockstep;
 pub mod nwm;
 pub mod oracle;

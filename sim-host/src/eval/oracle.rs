@@ -11,11 +11,14 @@
 //! - [`CostKind::Pixels`]: mean absolute difference of the rendered final frame and the goal
 //!   frame (raw RGB, 0–255);
 //! - [`CostKind::Pose`]: the true final pose's distance to the goal pose,
-//!   `‖Δposition‖ + 0.5 m/rad · |Δyaw|` (the best this search can do).
+//!   `‖Δposition‖ + 0.5 m/rad · |Δyaw|` (the best this search can do);
+//! - [`CostKind::Learned`]: the final frame's tokens, as for the token cost, scored by a
+//!   learned embedding's L1 distance to the goal's ([`crate::eval::learned_cost`]).
 //!
 //! With model dynamics and the token cost (the deployed planner) the rows of the
 //! decomposition tell whether a miss comes from the world model, the tokens or the search.
 
+use std::path::Path;
 use std::str::FromStr;
 
 use plan8_core::profile::{WIDE_POPULATION, WidePlanner};
@@ -26,6 +29,7 @@ use serde::Serialize;
 use crate::camera::LocalPlanner;
 use crate::episode::{position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
+use crate::eval::learned_cost::LearnedCost;
 use crate::frame::Frame;
 use crate::render::Renderer;
 use crate::robot::Robot;
@@ -55,6 +59,8 @@ pub enum CostKind {
     Pixels,
     /// Distance of the final pose to the goal pose.
     Pose,
+    /// A learned embedding's L1 distance between the final frame's tokens and the goal's.
+    Learned,
 }
 
 impl Dynamics {
@@ -74,6 +80,7 @@ impl CostKind {
             CostKind::Tokens => "tokens",
             CostKind::Pixels => "pixels",
             CostKind::Pose => "pose",
+            CostKind::Learned => "learned",
         }
     }
 }
@@ -96,7 +103,10 @@ impl FromStr for CostKind {
             "tokens" => Ok(CostKind::Tokens),
             "pixels" => Ok(CostKind::Pixels),
             "pose" => Ok(CostKind::Pose),
-            _ => Err(format!("cost `{s}`: expected tokens, pixels or pose")),
+            "learned" => Ok(CostKind::Learned),
+            _ => Err(format!(
+                "cost `{s}`: expected tokens, pixels, pose or learned"
+            )),
         }
     }
 }
@@ -106,6 +116,12 @@ enum GoalView<const N: usize> {
     None,
     Frame(Frame),
     Codes(GoalCodes<N>),
+    Embedding(Vec<f32>),
+}
+
+/// The error of a learned-cost scorer built without its cost file.
+fn no_learned_cost() -> SimError {
+    SimError::InvalidConfig("the learned cost needs its cost file (--cost-model)".into())
 }
 
 /// Scores final poses against the goal.
@@ -122,6 +138,9 @@ struct Scorer<const N: usize> {
     frames: Vec<u8>,
     /// Their tokens.
     tokens: Vec<u16>,
+    /// The learned cost (`CostKind::Learned` only) and one frame's embedding.
+    learned: Option<LearnedCost>,
+    embedding: Vec<f32>,
 }
 
 impl<const N: usize> Scorer<N> {
@@ -147,6 +166,14 @@ impl<const N: usize> Scorer<N> {
                         .map_err(SimError::from)?,
                 )
             }
+            CostKind::Learned => {
+                self.renderer.render_into(world, goal, &mut self.frame)?;
+                let tokens = self.encode_frame()?;
+                let learned = self.learned.as_mut().ok_or_else(no_learned_cost)?;
+                let mut e = vec![0.0; learned.dim()];
+                learned.embed(&tokens, &mut e).map_err(SimError::Model)?;
+                GoalView::Embedding(e)
+            }
         };
         Ok(())
     }
@@ -170,7 +197,7 @@ impl<const N: usize> Scorer<N> {
                     *c = self.renderer.render(world, end)?.mean_abs_diff(goal)? as f32;
                 }
             }
-            CostKind::Tokens => {
+            CostKind::Tokens | CostKind::Learned => {
                 let fb = self.frame.len();
                 self.frames.resize(ends.len() * fb, 0);
                 for (i, &end) in ends.iter().enumerate() {
@@ -184,13 +211,25 @@ impl<const N: usize> Scorer<N> {
                 self.encoder
                     .encode(&self.frames, ends.len(), &mut self.tokens)
                     .map_err(SimError::from)?;
-                let GoalView::Codes(codes) = &self.view else {
-                    return Err(no_goal());
-                };
-                for (c, t) in costs.iter_mut().zip(self.tokens.chunks_exact(N)) {
-                    let mut frame = [0u16; N];
-                    frame.copy_from_slice(t);
-                    *c = codes.frame_cost(&frame).map_err(SimError::from)?;
+                let frames = costs.iter_mut().zip(self.tokens.chunks_exact(N));
+                match (&self.view, self.learned.as_mut()) {
+                    (GoalView::Codes(codes), _) => {
+                        for (c, t) in frames {
+                            let mut frame = [0u16; N];
+                            frame.copy_from_slice(t);
+                            *c = codes.frame_cost(&frame).map_err(SimError::from)?;
+                        }
+                    }
+                    (GoalView::Embedding(goal), Some(learned)) => {
+                        self.embedding.resize(goal.len(), 0.0);
+                        for (c, t) in frames {
+                            learned
+                                .embed(t, &mut self.embedding)
+                                .map_err(SimError::Model)?;
+                            *c = LearnedCost::distance(&self.embedding, goal);
+                        }
+                    }
+                    _ => return Err(no_goal()),
                 }
             }
         }
@@ -205,13 +244,16 @@ pub struct OraclePlanner<const N: usize> {
 }
 
 impl<const N: usize> OraclePlanner<N> {
-    /// A planner with `cem` scoring by `kind`; `encoder` makes the tokens of the token cost
-    /// (of frames rendered by `renderer`) and must make `N` tokens per frame.
+    /// A planner with `cem` scoring by `kind`; `encoder` makes the tokens of the token and
+    /// learned costs (of frames rendered by `renderer`) and must make `N` tokens per frame;
+    /// `learned` is the learned cost's file (read only for `CostKind::Learned`, which needs
+    /// it).
     pub fn new(
         cem: CemConfig,
         kind: CostKind,
         renderer: Renderer,
         encoder: Encoder,
+        learned: Option<&Path>,
     ) -> Result<Self> {
         let info = encoder.info().clone();
         if info.tokens != N {
@@ -221,6 +263,13 @@ impl<const N: usize> OraclePlanner<N> {
             )));
         }
         let planner = WidePlanner::new(cem, info.fsq)?;
+        let learned = match (kind, learned) {
+            (CostKind::Learned, Some(path)) => {
+                Some(LearnedCost::load(path, info.tokenizer_id, N, info.fsq)?)
+            }
+            (CostKind::Learned, None) => return Err(no_learned_cost()),
+            _ => None,
+        };
         Ok(Self {
             cem: planner,
             scorer: Scorer {
@@ -234,6 +283,8 @@ impl<const N: usize> OraclePlanner<N> {
                 view: GoalView::None,
                 frames: Vec::new(),
                 tokens: Vec::new(),
+                learned,
+                embedding: Vec::new(),
             },
         })
     }
