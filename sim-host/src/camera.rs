@@ -699,4 +699,8 @@ pub trait LocalPlanner {
     fn set_goal(&mut self, world: &World, goal: Pose) -> Result<()>;
     /// The actions to take from `pose`, planned with `seed`.
     fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>>;
+    /// Called once after the last episode: writes what the planner recorded, if anything.
+    fn finish(&mut self) -> Result<()> {
+        Ok(())
+    }
 }

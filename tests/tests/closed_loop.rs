@@ -78,6 +78,7 @@ fn eval_config(
         dynamics: Dynamics::Model,
         cost: CostKind::Tokens,
         cost_model: None,
+        record_candidates: None,
         realtime: false,
         paired_seeds: true,
         runtime: plan8_onnx::Runtime::Auto,

@@ -19,7 +19,9 @@ held-out worlds beside pixels and the latent L1.
 
 Measured (session 17, docs/models.md "A learned cost on the shipped tokens"): the proxy rises
 from 0.535 to 0.642 (pixels 0.592), but on oracle dynamics the closed loop reached 41 / 60 with
-it, as with the latent L1 (pixels 53 / 60): it is an experiment, not part of the planner.
+it, as with the latent L1 (pixels 53 / 60); trained also on the planner's own comparisons
+(--candidates, recorded by `plan8-sim eval --dynamics oracle --cost tokens --record-candidates
+DIR` on training worlds), 41 / 60 again. It is an experiment, not part of the planner.
 """
 
 import argparse
@@ -69,18 +71,54 @@ class Embedding(torch.nn.Module):
         return self.out(torch.relu(self.fc(x)))
 
 
-def train(codes, a, b, y, hidden, dim, steps, batch, seed, log=print):
+def load_candidates(folder):
+    """A record of `plan8-sim eval --dynamics oracle --cost tokens --record-candidates DIR`:
+    (goal codes [P, N*6], candidate codes [P, C, N*6], pose distances [P, C])."""
+    folder = Path(folder)
+    try:
+        g = np.load(folder / "goal_tokens.npy").astype(np.int64)
+        c = np.load(folder / "candidate_tokens.npy").astype(np.int64)
+        d = np.load(folder / "candidate_pose_distance.npy").astype(np.float32)
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"--candidates {folder}: {e}") from e
+    if c.ndim != 3 or g.shape != (c.shape[0], c.shape[2]) or d.shape != c.shape[:2] or len(g) == 0:
+        raise SystemExit(f"--candidates {folder}: shapes {g.shape}, {c.shape}, {d.shape} do not fit "
+                         "[plans, N], [plans, C, N], [plans, C]")
+    P, C, N = c.shape
+    return frame_codes(g), frame_codes(c.reshape(P * C, N)).reshape(P, C, -1), d
+
+
+def train(codes, a, b, y, hidden, dim, steps, batch, seed, log=print, candidates=None, rank_weight=1.0):
+    """Regresses the pose distance of trajectory pairs (codes[a], codes[b], y) by the L1 of
+    their embeddings; with `candidates` (load_candidates' triple) also the pose distance of each
+    plan's goal and candidates, plus a ranking loss within each plan: for two candidates whose
+    distances to the goal differ by more than 0.1 m, softplus((c_near - c_far) / 0.1)."""
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     c = torch.from_numpy(codes)
     at, bt, yt = torch.from_numpy(a), torch.from_numpy(b), torch.from_numpy(y)
     phi = Embedding(codes.shape[1], hidden, dim)
     opt = torch.optim.AdamW(phi.parameters(), lr=2e-3, weight_decay=1e-4)
+    if candidates is not None:
+        gc, cc, cd = (torch.from_numpy(x) for x in candidates)
+        P, C = cd.shape
     t0 = time.time()
     for step in range(steps):
         i = torch.randint(0, len(at), (batch,), generator=gen)
         pred = (phi(c[at[i]]) - phi(c[bt[i]])).abs().sum(-1)
         loss = torch.nn.functional.smooth_l1_loss(pred, yt[i])
+        if candidates is not None:
+            p = torch.randint(0, P, (batch // 4,), generator=gen)
+            j, k = (torch.randint(0, C, (batch // 4,), generator=gen) for _ in range(2))
+            eg = phi(gc[p])
+            cj = (eg - phi(cc[p, j])).abs().sum(-1)
+            ck = (eg - phi(cc[p, k])).abs().sum(-1)
+            dj, dk = cd[p, j], cd[p, k]
+            loss = loss + torch.nn.functional.smooth_l1_loss(cj, dj)
+            far = (dj - dk).abs() > 0.1
+            if far.any():
+                sign = torch.sign(dj - dk)[far]
+                loss = loss + rank_weight * torch.nn.functional.softplus(-(cj - ck)[far] * sign / 0.1).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -118,6 +156,10 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=3000, help="training steps (default 3000)")
     ap.add_argument("--batch", type=int, default=1024, help="pairs per step (default 1024)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--candidates", help="comma-separated folders of `plan8-sim eval --dynamics oracle --cost tokens "
+                    "--record-candidates DIR` on training worlds: also fit the planner's own comparisons")
+    ap.add_argument("--rank-weight", type=float, default=1.0,
+                    help="with --candidates: weight of the ranking loss within each plan (default 1)")
     args = ap.parse_args(argv)
     for name in ("hidden", "dim", "steps", "batch"):
         if getattr(args, name) < 1:
@@ -135,7 +177,13 @@ def main(argv=None):
     codes_tr, codes_ho = frame_codes(ids_tr), frame_codes(ids_ho)
     a, b, y = pairs(tr)
     log(f"{len(a)} training pairs from worlds {preset.train.seed_start}..{preset.train.seed_end}")
-    phi, wall = train(codes_tr, a, b, y, args.hidden, args.dim, args.steps, args.batch, args.seed, log)
+    cands = None
+    if args.candidates:
+        parts = [load_candidates(f) for f in args.candidates.split(",")]
+        cands = tuple(np.concatenate([p[k] for p in parts]) for k in range(3))
+        log(f"{len(cands[2])} recorded plans of {cands[2].shape[1]} candidates from {args.candidates}")
+    phi, wall = train(codes_tr, a, b, y, args.hidden, args.dim, args.steps, args.batch, args.seed, log,
+                      candidates=cands, rank_weight=args.rank_weight)
     with torch.no_grad():
         emb_ho = phi(torch.from_numpy(codes_ho)).numpy()
         probe_ids = ids_ho[:3]
@@ -171,7 +219,9 @@ def main(argv=None):
         "training": {"command": "python -m plan8_models.learned_cost " + " ".join(sys.argv[1:] if argv is None else argv),
                      "preset": args.preset, "train_worlds": [preset.train.seed_start, preset.train.seed_end],
                      "pairs": int(len(a)), "window_steps": 16, "hidden": args.hidden, "dim": args.dim,
-                     "steps": args.steps, "batch": args.batch, "seed": args.seed, "wall_s": round(wall, 1)},
+                     "steps": args.steps, "batch": args.batch, "seed": args.seed, "wall_s": round(wall, 1),
+                     "candidates": args.candidates, "rank_weight": args.rank_weight,
+                     "candidate_plans": 0 if cands is None else int(len(cands[2]))},
         "proxy_heldout": {"worlds": [preset.heldout.seed_start, preset.heldout.seed_end], **proxy},
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

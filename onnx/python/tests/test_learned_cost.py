@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import onnx
+import pytest
 import torch
 
 from plan8_models import data as simdata
@@ -68,3 +69,38 @@ def test_the_experiments_cost_fits_the_shipped_encoder_and_its_probe():
     # The held-out ranking it was shipped for: above the latent L1 and the pixels.
     p = cost["proxy_heldout"]
     assert p["learned"]["spearman"] > p["pixels"]["spearman"] > p["latent_l1"]["spearman"]
+
+
+def test_candidates_are_read_and_checked(tmp_path):
+    np.save(tmp_path / "goal_tokens.npy", np.array([[0, 1]], np.uint16))
+    np.save(tmp_path / "candidate_tokens.npy", np.array([[[0, 1], [2, 3], [4, 5]]], np.uint16))
+    np.save(tmp_path / "candidate_pose_distance.npy", np.array([[0.0, 1.0, 2.0]], np.float32))
+    g, c, d = learned_cost.load_candidates(tmp_path)
+    assert g.shape == (1, 12) and c.shape == (1, 3, 12) and d.shape == (1, 3)
+    assert np.array_equal(c[0, 0], g[0])
+    np.save(tmp_path / "candidate_pose_distance.npy", np.array([[0.0, 1.0]], np.float32))
+    with pytest.raises(SystemExit, match="do not fit"):
+        learned_cost.load_candidates(tmp_path)
+    with pytest.raises(SystemExit, match="candidates"):
+        learned_cost.load_candidates(tmp_path / "missing")
+
+
+def test_the_ranking_loss_orders_a_plans_candidates():
+    # Goal and candidates whose first code number is their position; trajectory pairs hold
+    # nothing useful (all distances 1), so the order can only come from the candidates.
+    rng = np.random.default_rng(1)
+    P, C = 64, 8
+    x = rng.uniform(-1, 1, (P, C)).astype(np.float32)
+    cand = np.zeros((P, C, 48), np.float32)
+    cand[..., 0] = x
+    goal = np.zeros((P, 48), np.float32)
+    codes = rng.uniform(-1, 1, (16, 48)).astype(np.float32)
+    a, b = rng.integers(0, 16, 256), rng.integers(0, 16, 256)
+    phi, _ = learned_cost.train(codes, a, b, np.ones(256, np.float32), hidden=16, dim=4, steps=300,
+                                batch=256, seed=0, log=lambda s: None,
+                                candidates=(goal, cand, np.abs(x)))
+    with torch.no_grad():
+        c = (phi(torch.from_numpy(goal))[:, None] - phi(torch.from_numpy(cand))).abs().sum(-1).numpy()
+    order = [np.corrcoef(np.argsort(np.argsort(c[p])), np.argsort(np.argsort(np.abs(x[p]))))[0, 1]
+             for p in range(P)]
+    assert np.mean(order) > 0.8, np.mean(order)

@@ -227,6 +227,11 @@ struct EvalArgs {
     /// default: cost_{N}tok.json beside the models.
     #[arg(long, value_name = "FILE")]
     cost_model: Option<PathBuf>,
+    /// With --dynamics oracle --cost tokens: record every plan's comparisons (the goal's tokens,
+    /// the candidates' final-frame tokens and their pose distances to the goal) as .npy files
+    /// in DIR, for `python -m plan8_models.learned_cost --candidates DIR`.
+    #[arg(long, value_name = "DIR", conflicts_with = "decompose")]
+    record_candidates: Option<PathBuf>,
     /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
     /// oracle/pixels and oracle/pose on the same episodes and seeds; prints a Markdown table
     /// (and with --json one JSON object per row).
@@ -961,6 +966,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         cost_model: (a.cost == CostKind::Learned)
             .then(|| cost_model_path(a))
             .transpose()?,
+        record_candidates: a.record_candidates.clone(),
         realtime: a.realtime,
         paired_seeds: !a.chained_seeds,
         runtime: a.runtime,

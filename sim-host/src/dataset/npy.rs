@@ -12,7 +12,11 @@ use crate::error::{Result, SimError};
 use crate::world::Pose;
 
 /// Writes one `.npy` file: the header through `npyz`, the data as raw little-endian bytes.
-fn write_npy<T: npyz::AutoSerialize>(path: &Path, shape: &[u64], data: &[u8]) -> Result<()> {
+pub(crate) fn write_npy<T: npyz::AutoSerialize>(
+    path: &Path,
+    shape: &[u64],
+    data: &[u8],
+) -> Result<()> {
     let file = std::fs::File::create(path).map_err(|e| SimError::io(path, e))?;
     let mut writer = WriteOptions::<T>::new()
         .default_dtype()
@@ -24,7 +28,7 @@ fn write_npy<T: npyz::AutoSerialize>(path: &Path, shape: &[u64], data: &[u8]) ->
     writer.flush().map_err(|e| SimError::io(path, e))
 }
 
-fn f32_le_bytes(values: impl Iterator<Item = f32>) -> Vec<u8> {
+pub(crate) fn f32_le_bytes(values: impl Iterator<Item = f32>) -> Vec<u8> {
     values.flat_map(f32::to_le_bytes).collect()
 }
 

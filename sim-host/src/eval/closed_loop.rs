@@ -69,6 +69,9 @@ pub struct EvalConfig {
     pub cost: CostKind,
     /// The learned cost's file ([`CostKind::Learned`]; `None` for the others).
     pub cost_model: Option<PathBuf>,
+    /// Oracle dynamics with the token cost: the folder to record every plan's comparisons in
+    /// ([`crate::eval::candidates`]); `None`: no record.
+    pub record_candidates: Option<PathBuf>,
     /// Run the planner on its own thread on the wall clock (otherwise in lockstep).
     pub realtime: bool,
     /// Start every episode's ticks and sequence numbers at a base set by its index
@@ -250,13 +253,17 @@ fn oracle_planner<const N: usize>(
     renderer: Renderer,
     encoder: Encoder,
 ) -> Result<Box<dyn LocalPlanner>> {
-    Ok(Box::new(OraclePlanner::<N>::new(
+    let mut planner = OraclePlanner::<N>::new(
         cfg.cem,
         cfg.cost,
         renderer,
         encoder,
         cfg.cost_model.as_deref(),
-    )?))
+    )?;
+    if let Some(dir) = &cfg.record_candidates {
+        planner.record_candidates(dir)?;
+    }
+    Ok(Box::new(planner))
 }
 
 fn planner_thread<const N: usize>(
@@ -303,6 +310,11 @@ pub fn run_eval(
     mut progress: impl FnMut(&EpisodeOutcome, usize, usize),
 ) -> Result<EvalSummary> {
     let t0 = Instant::now();
+    if cfg.record_candidates.is_some() && cfg.dynamics != Dynamics::Oracle {
+        return Err(SimError::InvalidConfig(
+            "candidates are recorded on oracle dynamics (--dynamics oracle --cost tokens)".into(),
+        ));
+    }
     if cfg.dynamics == Dynamics::Model && cfg.cost == CostKind::Learned {
         return Err(SimError::InvalidConfig(
             "the learned cost scores frames on oracle dynamics only (the planner node plans \
@@ -444,6 +456,9 @@ pub fn run_eval(
             progress(&out, outcomes.len() + 1, total);
             outcomes.push(out);
         }
+    }
+    if let Some(p) = local.as_mut() {
+        p.finish()?;
     }
     let cam_stats = camera.stats();
     drop(camera); // closes the pipes: a realtime planner sees end of file and returns

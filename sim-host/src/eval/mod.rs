@@ -11,6 +11,7 @@
 //! - [`report`]: how each of them prints (text and JSON).
 
 pub mod bench;
+pub mod candidates;
 pub mod closed_loop;
 pub mod learned_cost;
 pub mod lockstep;

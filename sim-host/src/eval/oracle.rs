@@ -29,6 +29,7 @@ use serde::Serialize;
 use crate::camera::LocalPlanner;
 use crate::episode::{position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
+use crate::eval::candidates::CandidateLog;
 use crate::eval::learned_cost::LearnedCost;
 use crate::frame::Frame;
 use crate::render::Renderer;
@@ -119,6 +120,11 @@ enum GoalView<const N: usize> {
     Embedding(Vec<f32>),
 }
 
+/// The pose cost of ending at `end` for `goal`: `‖Δposition‖ + 0.5 m/rad · |Δyaw|`.
+fn pose_cost(end: Pose, goal: Pose) -> f32 {
+    position_error_m(end, goal) + POSE_COST_M_PER_RAD * yaw_error_rad(end, goal)
+}
+
 /// The error of a learned-cost scorer built without its cost file.
 fn no_learned_cost() -> SimError {
     SimError::InvalidConfig("the learned cost needs its cost file (--cost-model)".into())
@@ -141,6 +147,12 @@ struct Scorer<const N: usize> {
     /// The learned cost (`CostKind::Learned` only) and one frame's embedding.
     learned: Option<LearnedCost>,
     embedding: Vec<f32>,
+    /// The goal frame's tokens (token and learned costs).
+    goal_tokens: Vec<u16>,
+    /// Every plan's comparisons, when they are recorded (token cost).
+    record: Option<CandidateLog>,
+    /// Scratch: the candidates' pose distances, for the record.
+    distances: Vec<f32>,
 }
 
 impl<const N: usize> Scorer<N> {
@@ -161,6 +173,7 @@ impl<const N: usize> Scorer<N> {
             CostKind::Tokens => {
                 self.renderer.render_into(world, goal, &mut self.frame)?;
                 let tokens = TokenFrame::new(self.encode_frame()?);
+                self.goal_tokens = tokens.tokens.to_vec();
                 GoalView::Codes(
                     GoalCodes::new(&self.fsq, self.latent, &tokens.tokens)
                         .map_err(SimError::from)?,
@@ -185,8 +198,7 @@ impl<const N: usize> Scorer<N> {
         match self.kind {
             CostKind::Pose => {
                 for (c, &end) in costs.iter_mut().zip(ends) {
-                    *c = position_error_m(end, self.goal)
-                        + POSE_COST_M_PER_RAD * yaw_error_rad(end, self.goal);
+                    *c = pose_cost(end, self.goal);
                 }
             }
             CostKind::Pixels => {
@@ -218,6 +230,12 @@ impl<const N: usize> Scorer<N> {
                             let mut frame = [0u16; N];
                             frame.copy_from_slice(t);
                             *c = codes.frame_cost(&frame).map_err(SimError::from)?;
+                        }
+                        if let Some(log) = self.record.as_mut() {
+                            self.distances.clear();
+                            self.distances
+                                .extend(ends.iter().map(|&end| pose_cost(end, self.goal)));
+                            log.push(&self.goal_tokens, &self.tokens, &self.distances)?;
                         }
                     }
                     (GoalView::Embedding(goal), Some(learned)) => {
@@ -285,8 +303,24 @@ impl<const N: usize> OraclePlanner<N> {
                 tokens: Vec::new(),
                 learned,
                 embedding: Vec::new(),
+                goal_tokens: Vec::new(),
+                record: None,
+                distances: Vec::new(),
             },
         })
+    }
+
+    /// Records every plan's comparisons (goal tokens, candidates' end tokens and pose
+    /// distances) into `dir` when the evaluation finishes; token cost only.
+    pub fn record_candidates(&mut self, dir: &Path) -> Result<()> {
+        if self.scorer.kind != CostKind::Tokens {
+            return Err(SimError::InvalidConfig(format!(
+                "candidates are recorded with the token cost, not the {} cost",
+                self.scorer.kind.name()
+            )));
+        }
+        self.scorer.record = Some(CandidateLog::new(dir, N));
+        Ok(())
     }
 }
 
@@ -294,6 +328,13 @@ impl<const N: usize> LocalPlanner for OraclePlanner<N> {
     fn set_goal(&mut self, world: &World, goal: Pose) -> Result<()> {
         self.cem.reset();
         self.scorer.set_goal(world, goal)
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        match &self.scorer.record {
+            Some(log) => log.write(),
+            None => Ok(()),
+        }
     }
 
     fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>> {
