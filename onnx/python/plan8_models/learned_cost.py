@@ -21,7 +21,8 @@ Measured (session 17, docs/models.md "A learned cost on the shipped tokens"): th
 from 0.535 to 0.642 (pixels 0.592), but on oracle dynamics the closed loop reached 41 / 60 with
 it, as with the latent L1 (pixels 53 / 60); trained also on the planner's own comparisons
 (--candidates, recorded by `plan8-sim eval --dynamics oracle --cost tokens --record-candidates
-DIR` on training worlds), 41 / 60 again. It is an experiment, not part of the planner.
+DIR` on training worlds), 41 / 60, and 44 / 60 with --rank-weight 4 (p ≈ 0.58 against the
+latent L1). It is an experiment, not part of the planner.
 """
 
 import argparse
