@@ -985,8 +985,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         };
         eprintln!(
             "eval: worlds {}, {} episodes each, goals {} steps away, {} tokens {}, link faults {}; \
-             {} dynamics, {} cost, {} plans of {} x {} (elites {}, rollouts {}, scored frames \
-             {}; MaskGIT temperature {}, Gumbel {}, history mask {}), {}, {} seeds",
+             {} dynamics, {} cost, {} plans of {} x {} (elites {}, rollouts {}, {}), {}, {} seeds",
             a.world_seeds,
             a.episodes_per_world,
             a.goal_steps,
@@ -1000,10 +999,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
             cem.iterations,
             cem.elites,
             cem.rollouts,
-            cem.scored_frames.name(),
-            cem.maskgit.temperature,
-            cem.maskgit.gumbel_scale,
-            cem.maskgit.history_mask_ratio,
+            plan8_sim_host::eval::report::sampling_settings(&cem),
             if a.realtime && dynamics == Dynamics::Model {
                 "real time"
             } else {

@@ -460,17 +460,13 @@ fn bench<const N: usize>(
         lanes,
         plans: timed_plans,
         search: format!(
-            "{} ({} x {} x {} x {}, scored frames {}; MaskGIT temperature {}, Gumbel {}, \
-             history mask {})",
+            "{} ({} x {} x {} x {}, {})",
             cfg.search,
             cem.population,
             cem.iterations,
             cem.rollouts,
             cem.horizon,
-            cem.scored_frames.name(),
-            cem.maskgit.temperature,
-            cem.maskgit.gumbel_scale,
-            cem.maskgit.history_mask_ratio
+            super::report::sampling_settings(&cem)
         ),
         model_calls_per_plan: calls,
         rows_per_call: rows,

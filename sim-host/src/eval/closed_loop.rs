@@ -508,8 +508,7 @@ pub fn run_eval(
         world_seeds: format!("{}-{}", cfg.world_seeds.start(), cfg.world_seeds.end()),
         parametrisation: c.parametrisation.name(),
         search: format!(
-            "{} x {} (elites {}, rollouts {}, warm start {}, scored frames {}; MaskGIT \
-             temperature {}, Gumbel {}, history mask {})",
+            "{} x {} (elites {}, rollouts {}, warm start {}, {})",
             c.population,
             c.iterations,
             c.elites,
@@ -519,10 +518,7 @@ pub fn run_eval(
             } else {
                 "off".into()
             },
-            c.scored_frames.name(),
-            c.maskgit.temperature,
-            c.maskgit.gumbel_scale,
-            c.maskgit.history_mask_ratio
+            super::report::sampling_settings(c)
         ),
         dynamics: cfg.dynamics.name(),
         cost: cfg.cost.name(),

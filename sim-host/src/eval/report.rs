@@ -20,6 +20,18 @@ pub const DECOMPOSITION: [(Dynamics, CostKind); 4] = [
     (Dynamics::Oracle, CostKind::Pose),
 ];
 
+/// The settings of `c` that say which frames are scored and how MaskGIT samples them, as every
+/// report names them: `scored frames final; MaskGIT temperature 1, Gumbel 1, history mask 0.2`.
+pub fn sampling_settings(c: &plan8_core::CemConfig) -> String {
+    format!(
+        "scored frames {}; MaskGIT temperature {}, Gumbel {}, history mask {}",
+        c.scored_frames.name(),
+        c.maskgit.temperature,
+        c.maskgit.gumbel_scale,
+        c.maskgit.history_mask_ratio
+    )
+}
+
 /// `value` as one line of JSON.
 pub fn json_line<T: Serialize>(value: &T) -> Result<String> {
     serde_json::to_string(value).map_err(|source| SimError::Json {
