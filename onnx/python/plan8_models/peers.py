@@ -137,6 +137,7 @@ def main(argv=None):
             "--plans", str(args.plans), "--warmup", str(args.warmup), "--lanes", str(args.threads),
             "--tokens", str(args.tokens), "--models", args.models]
     rep, mb, wall = run_peer_rusage(make)
+    machine = rep.get("machine") or f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical cores"
     inputs_file.write_text(json.dumps(rep["inputs"]))
     print(f"inputs: {len(rep['inputs'])} plans' tokens from world {args.world_seed} "
           f"(that process, with encoder, renderer and peak probe: peak RSS {mb:.0f} MB)", file=sys.stderr)
@@ -162,7 +163,8 @@ def main(argv=None):
                   file=sys.stderr)
     base = statistics.median(times["rust-native"])
     base_rss = max(rss["rust-native"])
-    summary = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical cores",
+    # The CPU model as plan8-sim reads it (Python's platform names only the architecture here).
+    summary = {"machine": machine,
                "tokens": args.tokens, "rounds": args.rounds, "plans_per_round": args.plans,
                "threads": args.threads, "world_seed": args.world_seed, "peers": {}}
     print(f"\n{'peer':<20} {'plan median':>12} {'p95':>9} {'x rust':>7} {'peak RSS':>10} {'x rust':>7} {'calls':>6}")

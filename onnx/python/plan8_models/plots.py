@@ -89,10 +89,13 @@ def latency_vs_tokens(results: Path, out: Path, plt) -> Path | None:
     ax.axhline(250, color="r", ls="--", lw=1, label="target 250 ms (4 Hz)")
     ax.axhline(100, color="g", ls=":", lw=1, label="aim 100 ms")
     ax.set_xticks(range(len(tokens)), [f"{n} tokens\n({4 if n <= 8 else 8} MaskGIT steps)" for n in tokens])
-    ax.set_ylabel("one plan, ms (median; whisker: p95)")
+    # int8 on tract runs 20-80x the f32 native plan: a log axis keeps both readable.
+    ax.set_yscale("log")
+    ax.set_ylim(10, 4 * max(r["plan_latency_ms"]["p95"] for r in runs.values()))
+    ax.set_ylabel("one plan, ms, log scale (median; whisker: p95)")
     any_run = next(iter(runs.values()))
     ax.set_title(f"NWM plan (80 x 3 x 8), {any_run['machine']}", fontsize=8)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", ncol=2)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     path = out / "latency_vs_tokens.png"
