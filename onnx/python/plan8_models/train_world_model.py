@@ -19,6 +19,7 @@ class WorldModelTrainConfig:
     batch: int = 256
     lr: float = 2e-3
     history_mask_max: float = 0.5   # each history frame masks a ratio ~ U(0, this)
+    change_weight: float = 1.0      # weight of a target digit that differs from the newest history frame's
     seed: int = 0
     log_every: int = 200
 
@@ -43,8 +44,10 @@ def train(cfg: WorldModelConfig, tc: WorldModelTrainConfig, ids, data, log=print
         j = torch.from_numpy(rng.integers(0, len(tgt), tc.batch))
         B = len(j)
         h = hist[j]
+        last = h[:, -1]
         h = torch.where(history_mask(B, cfg.history, cfg.tokens, tc.history_mask_max), cfg.mask_id, h)
-        loss = wm.loss(h, act[j], tgt[j], cosine_target_mask(B, cfg.tokens))
+        loss = wm.loss(h, act[j], tgt[j], cosine_target_mask(B, cfg.tokens), last=last,
+                       change_weight=tc.change_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(wm.parameters(), 1.0)
@@ -78,6 +81,10 @@ def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=102
     d_copy = fsq.indices_to_digits(hist[:, -1])
     out = {f"acc_dim{i}": float((d_pred[..., i] == d_true[..., i]).mean()) for i in range(d_true.shape[-1])}
     out.update({f"copy_acc_dim{i}": float((d_copy[..., i] == d_true[..., i]).mean()) for i in range(d_true.shape[-1])})
+    # On the digits that differ from the newest history frame's (where copying is always wrong).
+    changed = d_copy != d_true
+    out["acc_changed_digits"] = float((d_pred == d_true)[changed].mean()) if changed.any() else float("nan")
+    out["changed_digit_fraction"] = float(changed.mean())
     out["acc_token"] = float((pred == tgt).mean())
     out["copy_acc_token"] = float((hist[:, -1] == tgt).mean())
     out["windows"] = int(len(tgt))
@@ -86,9 +93,12 @@ def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=102
 
 def main(argv=None):
     """python -m plan8_models.train_world_model: trains a world model on the tokens of an
-    exported encoder and exports it next to the checkpoint (no int8, cards or fixtures: the
-    pipeline's `--world-model-only` does those)."""
+    exported encoder (or of a tokenizer checkpoint, whose encoder it exports) and exports it next
+    to the checkpoint, with a copy of the encoder, so that `plan8-sim eval --models OUT` runs the
+    pair (no int8, cards or fixtures: the pipeline's `--world-model-only` does those)."""
     import argparse
+    import json
+    import shutil
     from dataclasses import asdict
     from pathlib import Path
 
@@ -102,32 +112,68 @@ def main(argv=None):
         description="Train plan8's world model on the tokens of an exported encoder (the data, size and "
                     "steps are the preset's) and write world_model_<N>tok.onnx and .pt into --out, with the "
                     "encoder's tokenizer id and the next-frame accuracy on the held-out worlds.")
-    ap.add_argument("--encoder", required=True, help="the exported f32 encoder (.onnx) whose tokens to model")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--encoder", help="the exported f32 encoder (.onnx) whose tokens to model")
+    src.add_argument("--tokenizer", help="a checkpoint of python -m plan8_models.train_tokenizer: its encoder is "
+                                         "exported into --out (encoder_<N>tok.onnx) and its tokens modelled")
     ap.add_argument("--preset", choices=sorted(PRESETS), default="full", help="data, size and steps (default full)")
     ap.add_argument("--steps", type=int, help="training steps (default: the preset's)")
+    ap.add_argument("--change-weight", type=float, default=1.0,
+                    help="weight of a target FSQ digit that differs from the newest history frame's, "
+                         "the others 1 (default 1: the plain MaskGIT loss); for tokens that seldom change")
+    ap.add_argument("--size", metavar="D,HEADS,DEPTH",
+                    help="model width, attention heads and blocks (default: the preset's, 32,2,2 for full); "
+                         "a larger one plans slower (onnx/models/world_model_8tok.md)")
     ap.add_argument("--out", required=True, help="folder to write into")
     args = ap.parse_args(argv)
+    size = {}
+    if args.size:
+        try:
+            d, heads, depth = (int(v) for v in args.size.split(","))
+        except ValueError:
+            raise SystemExit(f"--size wants D,HEADS,DEPTH (three integers), got {args.size!r}") from None
+        if min(d, heads, depth) < 1 or d % heads:
+            raise SystemExit(f"--size {args.size}: every value must be at least 1 and HEADS must divide D")
+        size = dict(d=d, heads=heads, depth=depth)
+    if not args.change_weight > 0:
+        raise SystemExit(f"--change-weight must be above 0, got {args.change_weight}")
     torch.set_num_threads(2)
     preset = PRESETS[args.preset]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.tokenizer:
+        from .train_tokenizer import load_tokenizer
+        tok = load_tokenizer(args.tokenizer)[0]
+        args.encoder = str(out / f"encoder_{tok.cfg.tokens}tok.onnx")
+        export.export_encoder(tok.encoder, args.encoder, tok.cfg.tokens, tok.cfg.levels)
+        print(f"exported the encoder of {args.tokenizer} to {args.encoder}", flush=True)
     meta = export.metadata(onnx.load(args.encoder))
     if meta.get("plan8.kind") != "encoder":
         raise SystemExit(f"{args.encoder}: not a plan8 encoder (plan8.kind {meta.get('plan8.kind')!r})")
     N, tok_id = int(meta["plan8.tokens"]), meta["plan8.tokenizer_id"]
     levels = tuple(int(v) for v in meta["plan8.levels"].split(","))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    beside = out / f"encoder_{N}tok.onnx"
+    if Path(args.encoder).resolve() != beside.resolve():
+        # So that `plan8-sim eval --models OUT` finds the pair (an older copy is replaced).
+        shutil.copyfile(args.encoder, beside)
     tr = simdata.load(simdata.make_dataset(preset.train))
     ho = simdata.load(simdata.make_dataset(preset.heldout))
     ids_tr, ids_ho = (latents_to_ids(run_encoder(args.encoder, d.frames), levels) for d in (tr, ho))
-    cfg = WorldModelConfig(tokens=N, levels=levels, **preset.wm_cfg)
-    tc = WorldModelTrainConfig(**{**asdict(preset.wm), **({"steps": args.steps} if args.steps else {})})
+    cfg = WorldModelConfig(tokens=N, levels=levels, **{**preset.wm_cfg, **size})
+    tc = WorldModelTrainConfig(**{**asdict(preset.wm), **({"steps": args.steps} if args.steps else {}),
+                                  "change_weight": args.change_weight})
     wm, stats = train(cfg, tc, ids_tr, tr, log=lambda s: print(s, flush=True))
     export.export_world_model(wm, out / f"world_model_{N}tok.onnx", tok_id)
     torch.save({"config": asdict(cfg), "state_dict": wm.state_dict(), "tokenizer_id": tok_id},
                out / f"world_model_{N}tok.pt")
     acc = next_frame_accuracy(wm, ids_ho, ho)
+    (out / f"world_model_{N}tok_train.json").write_text(json.dumps(
+        {"encoder_tokenizer_id": tok_id, "preset": args.preset, "config": asdict(cfg), "train": asdict(tc),
+         **stats, "heldout_next_frame_accuracy": acc}, indent=1) + "\n")
     print(f"wrote world_model_{N}tok.onnx and .pt to {out}: whole-token next-frame accuracy "
           f"{100 * acc['acc_token']:.1f} % (copy-last-frame {100 * acc['copy_acc_token']:.1f} %), "
+          f"{100 * acc['acc_changed_digits']:.1f} % on the {100 * acc['changed_digit_fraction']:.1f} % of digits "
+          f"that change, "
           f"{stats['wm_wall_s']:.0f} s", flush=True)
 
 

@@ -190,20 +190,36 @@ class WorldModel(nn.Module):
         shift, scale = self.ada_out(c).split(self.cfg.d, dim=-1)
         return self.head(modulate(self.ln_out(x), shift, scale))
 
-    def loss(self, history, action, targets, masked):
+    def loss(self, history, action, targets, masked, last=None, change_weight=1.0):
         """MaskGIT cross-entropy on the masked target positions. `targets` holds the true ids;
-        `masked` [B,N] bool says which are replaced by the mask id in the input."""
+        `masked` [B,N] bool says which are replaced by the mask id in the input. With `last`
+        (the newest history frame's true ids [B,N]) and `change_weight` w != 1, a target that
+        differs from `last` weighs w (per FSQ digit for the factorized head: a digit that
+        changed), the others 1; the loss is the weighted mean."""
         inp = torch.where(masked, self.cfg.mask_id, targets)
         logits = self(history, action, inp)
         m = masked.float()
+        weigh = last is not None and change_weight != 1.0
         if self.cfg.head == "joint":
             ce = F.cross_entropy(logits.flatten(0, 1), targets.flatten(), reduction="none").view_as(m)
-        else:
-            digits = fsq.indices_to_digits(targets, self.cfg.levels)
-            ce = 0
-            for i, part in enumerate(logits.split(list(self.cfg.levels), dim=-1)):
-                ce = ce + F.cross_entropy(part.flatten(0, 1), digits[..., i].flatten(), reduction="none").view_as(m)
-        return (ce * m).sum() / m.sum().clamp(min=1)
+            if weigh:
+                wt = 1.0 + (change_weight - 1.0) * (targets != last).float()
+                return (ce * wt * m).sum() / (wt * m).sum().clamp(min=1e-6)
+            return (ce * m).sum() / m.sum().clamp(min=1)
+        digits = fsq.indices_to_digits(targets, self.cfg.levels)
+        if weigh:
+            changed = digits != fsq.indices_to_digits(last, self.cfg.levels)
+        ce, total = 0, 0
+        for i, part in enumerate(logits.split(list(self.cfg.levels), dim=-1)):
+            ce_i = F.cross_entropy(part.flatten(0, 1), digits[..., i].flatten(), reduction="none").view_as(m)
+            wt = 1.0 + (change_weight - 1.0) * changed[..., i].float() if weigh else 1.0
+            ce = ce + ce_i * wt
+            total = total + wt
+        if not weigh:
+            return (ce * m).sum() / m.sum().clamp(min=1)
+        # Weighted per digit, scaled so that w = 1 gives the unweighted sum over digits.
+        dims = len(self.cfg.levels)
+        return dims * (ce * m).sum() / (total * m).sum().clamp(min=1e-6)
 
 
 def cosine_target_mask(B, N, generator=None, device=None):
