@@ -24,16 +24,25 @@ OUT=$(mktemp -d -t plan8-smoke.XXXXXX)
 trap 'rm -rf "$OUT"' EXIT
 step "smoke pipeline -> $OUT"
 (cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.pipeline --smoke --out "$OUT")
-step "smoke: a resampler with the ranking loss on the smoke backbone, then the pipeline from it"
+step "smoke: a resampler with the ranking, spread and dynamics terms on the smoke backbone, then the pipeline from it"
 (cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.train_tokenizer --preset smoke \
-   --backbone-from "$OUT/encoder_8tok.onnx" --steps 10 --rank-weight 1 --out "$OUT/tokenizer_8tok.pt" \
+   --backbone-from "$OUT/encoder_8tok.onnx" --steps 10 --rank-weight 1 --spread-weight 1 --dynamics-weight 1 \
+   --out "$OUT/tokenizer_8tok.pt" \
  && "$VENV/bin/python" -W ignore -m plan8_models.pipeline --smoke --out "$OUT/from-checkpoint" \
    --tokenizer 8="$OUT/tokenizer_8tok.pt" \
- && grep -q "planning-cost ranking loss" "$OUT/from-checkpoint/encoder_8tok.md")
+ && grep -q "planning-cost ranking loss" "$OUT/from-checkpoint/encoder_8tok.md" \
+ && grep -q "spread term" "$OUT/from-checkpoint/encoder_8tok.md" \
+ && grep -q "forward-dynamics term" "$OUT/from-checkpoint/encoder_8tok.md")
 step "smoke: a world model alone on the smoke encoder's tokens"
 (cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.train_world_model --preset smoke \
    --encoder "$OUT/encoder_8tok.onnx" --steps 10 --out "$OUT/world-model-only" \
- && test -s "$OUT/world-model-only/world_model_8tok.onnx")
+ && test -s "$OUT/world-model-only/world_model_8tok.onnx" \
+ && test -s "$OUT/world-model-only/encoder_8tok.onnx")
+step "smoke: a change-weighted world model on the ranking-loss checkpoint's tokens"
+(cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.train_world_model --preset smoke \
+   --tokenizer "$OUT/tokenizer_8tok.pt" --change-weight 4 --steps 10 --out "$OUT/change-weighted" \
+ && grep -q '"change_weight": 4.0' "$OUT/change-weighted/world_model_8tok_train.json" \
+ && test -s "$OUT/change-weighted/encoder_8tok.onnx")
 step "pytest"
 (cd onnx/python && "$VENV/bin/python" -m pytest -q -p no:warnings)
 step "pytest: the camera client (plan8_camera)"

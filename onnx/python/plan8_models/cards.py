@@ -96,6 +96,13 @@ def _tokenizer_provenance(pre, m):
         rank = "\n" + render("ranking_loss.md", "ranking-loss paragraph", {}, rank_weight=tc["rank_weight"],
                              rank_k=tc.get("rank_k", 8), rank_window=tc.get("rank_window", 16),
                              rank_temperature=tc.get("rank_temperature", 0.1))
+    if tc.get("spread_weight", 0) > 0:
+        rank += (f" A **spread term** (weight {tc['spread_weight']}, `plan8_models.metric.spread_loss`) keeps "
+                 "the bounded latents of those groups spread (VICReg's variance hinge).")
+    if tc.get("dynamics_weight", 0) > 0:
+        rank += (f"\n\nA **forward-dynamics term** (weight {tc['dynamics_weight']}, "
+                 "`plan8_models.tokenizer.ForwardDynamicsHead`, training only): the MSE of an MLP's prediction "
+                 "of frame t+1's codes from frame t's and the action, so that the codes move as the action says.")
     return by, steps, wall, rank
 
 

@@ -183,6 +183,20 @@ class IDMHead(nn.Module):
         return self.net(torch.cat([codes_a.flatten(1), codes_b.flatten(1)], 1))
 
 
+class ForwardDynamicsHead(nn.Module):
+    """Codes of frame t and the standardised action -> codes of frame t+1, as a residual on
+    frame t's: the training-only predictor of the tokenizer's forward-dynamics term
+    (`TokenizerTrainConfig.dynamics_weight`), which asks the codes to move as the action says."""
+
+    def __init__(self, tokens, dims, hidden):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(tokens * dims + 3, hidden), nn.GELU(),
+                                 nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, tokens * dims))
+
+    def forward(self, codes_a, action_std):
+        return codes_a + self.net(torch.cat([codes_a.flatten(1), action_std], 1)).view_as(codes_a)
+
+
 class Tokenizer(nn.Module):
     """Encoder (frozen backbone + trainable resampler) with its training-only heads."""
 
@@ -193,13 +207,17 @@ class Tokenizer(nn.Module):
         self.decoder = PixelDecoder(cfg)
         self.idm = IDMHead(cfg.tokens, len(cfg.levels), cfg.idm_hidden)
 
-    def loss(self, feats_a, feats_b, img_a, img_b, action_std, idm_weight, margin_weight=0.0, rounding=True):
+    def loss(self, feats_a, feats_b, img_a, img_b, action_std, idm_weight, margin_weight=0.0, rounding=True,
+             dynamics=None, dynamics_weight=0.0, aux=None):
         """Reconstruction MSE of both frames + idm_weight * IDM MSE on standardised actions
         (+ margin_weight * the mean squared distance of the bounded latents from their FSQ
         levels, which keeps them away from the rounding boundaries). feats_* are the frozen
         backbone's patch tokens (precomputed once, the backbone never changes), img_* the
         uint8 frames they came from. `rounding` False trains on the unrounded bounded latents
-        (a diagnostic: what the resampler carries without the quantiser)."""
+        (a diagnostic: what the resampler carries without the quantiser). With a
+        `ForwardDynamicsHead` as `dynamics` and `dynamics_weight` > 0, + dynamics_weight * the MSE
+        of its prediction of frame b's codes from frame a's and the action (gradients reach both
+        frames' codes); its value goes to `aux["dynamics"]` when `aux` is a dict."""
         B = img_a.shape[0]
         feats = torch.cat([feats_a.float(), feats_b.float()])
         z = self.encoder.resampler(feats)
@@ -212,6 +230,11 @@ class Tokenizer(nn.Module):
         rec = F.mse_loss(recon, target)
         idm = F.mse_loss(self.idm(codes[:B], codes[B:]), action_std)
         total = rec + idm_weight * idm
+        if dynamics is not None and dynamics_weight > 0:
+            dyn = F.mse_loss(dynamics(codes[:B], action_std), codes[B:])
+            total = total + dynamics_weight * dyn
+            if aux is not None:
+                aux["dynamics"] = dyn
         if margin_weight > 0:
             b = fsq.bound(z, self.cfg.levels)
             total = total + margin_weight * ((b - torch.round(b).detach()) ** 2).mean()

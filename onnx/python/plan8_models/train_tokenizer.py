@@ -13,7 +13,7 @@ import torch
 
 from . import fsq, metric
 from .schedule import cosine_lr
-from .tokenizer import MAE, Tokenizer, TokenizerConfig
+from .tokenizer import MAE, ForwardDynamicsHead, Tokenizer, TokenizerConfig
 
 
 @dataclass
@@ -35,6 +35,10 @@ class TokenizerTrainConfig:
     rank_window: int = 16
     rank_temperature: float = 0.1
     spread_weight: float = 0.0   # metric.spread_loss on the rank groups' latents; 0 = off
+    # Forward dynamics (tokenizer.ForwardDynamicsHead): frame t+1's codes predicted from frame
+    # t's and the action, so that the codes change as the action says; 0 = off.
+    dynamics_weight: float = 0.0
+    dynamics_hidden: int = 256
     bf16: bool = False           # bf16 autocast for the resampler stage (AMX on this CPU)
     seed: int = 0
     log_every: int = 100
@@ -82,6 +86,12 @@ def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, da
     pairs = data.windows(2)
     a_mean, a_std = data.actions[pairs].mean(0), data.actions[pairs].std(0) + 1e-6
     params = [p for p in tok.parameters() if p.requires_grad]
+    dynamics = None
+    if tc.dynamics_weight > 0:
+        # Made after the tokenizer, so that every run without the term initialises as before.
+        dynamics = ForwardDynamicsHead(cfg.tokens, len(cfg.levels), tc.dynamics_hidden)
+        params += list(dynamics.parameters())
+    aux = {}
     opt = torch.optim.AdamW(params, lr=tc.lr, betas=(0.9, 0.95), weight_decay=0.01)
     for step in range(tc.steps):
         cosine_lr(opt, tc.lr, step, tc.steps, max(1, tc.steps // 20))
@@ -90,7 +100,8 @@ def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, da
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=tc.bf16):
             loss, rec, idm = tok.loss(torch.from_numpy(feats[i]), torch.from_numpy(feats[i + 1]),
                                       torch.from_numpy(data.frames[i]), torch.from_numpy(data.frames[i + 1]),
-                                      act, tc.idm_weight, tc.margin_weight, tc.rounding)
+                                      act, tc.idm_weight, tc.margin_weight, tc.rounding,
+                                      dynamics=dynamics, dynamics_weight=tc.dynamics_weight, aux=aux)
             rank = torch.zeros(())
             if tc.rank_weight > 0:
                 g = metric.group_indices(data, tc.rank_groups, tc.rank_k, tc.rank_window, rng)
@@ -106,11 +117,15 @@ def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, da
         loss.backward()
         opt.step()
         if step % tc.log_every == 0 or step == tc.steps - 1:
+            dyn = f" dynamics {aux['dynamics'].item():.5f}" if "dynamics" in aux else ""
             log(f"  tokenizer step {step:5d}/{tc.steps} recon {rec.item():.4f} idm {idm.item():.3f} "
-                f"rank {rank.item():.3f} ({time.time() - t0:.0f} s)")
+                f"rank {rank.item():.3f}{dyn} ({time.time() - t0:.0f} s)")
     tok.eval()
-    return tok, {"recon_mse_train": float(rec.item()), "idm_aux_train": float(idm.item()),
-                 "rank_aux_train": float(rank.item()), "tokenizer_wall_s": time.time() - t0}
+    stats = {"recon_mse_train": float(rec.item()), "idm_aux_train": float(idm.item()),
+             "rank_aux_train": float(rank.item()), "tokenizer_wall_s": time.time() - t0}
+    if "dynamics" in aux:
+        stats["dynamics_aux_train"] = float(aux["dynamics"].item())
+    return tok, stats
 
 
 @torch.no_grad()
@@ -189,6 +204,9 @@ def main(argv=None):
     ap.add_argument("--spread-weight", type=float, default=0.0,
                     help="weight of the term that keeps the codes spread (plan8_models.metric.spread_loss; with "
                     "--rank-weight); 0 = off")
+    ap.add_argument("--dynamics-weight", type=float, default=0.0,
+                    help="weight of the forward-dynamics term: frame t+1's codes predicted from frame t's and "
+                         "the action by a training-only MLP (tokenizer.ForwardDynamicsHead); 0 = off")
     ap.add_argument("--bf16", action="store_true",
                     help="bf16 autocast (measured slower here: 1.3 s against 0.55 s per step at these sizes)")
     ap.add_argument("--out", required=True, help="checkpoint to write (.pt)")
@@ -196,7 +214,10 @@ def main(argv=None):
     torch.set_num_threads(2)
     preset = PRESETS[args.preset]
     cfg = TokenizerConfig(**{**preset.tok_cfg, "tokens": args.tokens})
+    if args.dynamics_weight < 0:
+        raise SystemExit(f"--dynamics-weight must be 0 or above, got {args.dynamics_weight}")
     tc = replace(preset.tok, rank_weight=args.rank_weight, bf16=args.bf16, spread_weight=args.spread_weight,
+                 dynamics_weight=args.dynamics_weight,
                  **({"steps": args.steps} if args.steps else {}),
                  **({"idm_weight": args.idm_weight} if args.idm_weight is not None else {}))
     print(tc, flush=True)

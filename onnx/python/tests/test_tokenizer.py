@@ -63,3 +63,30 @@ def test_unrounded_training_feeds_the_heads_off_grid_codes():
     assert torch.equal(rounded, torch.round(rounded))
     assert (unrounded - torch.round(unrounded)).abs().max() > 0.1
     assert unrounded.abs().max() <= half.max()
+
+
+def test_the_dynamics_term_is_the_mse_of_the_predicted_next_codes_and_reaches_both_frames():
+    from plan8_models.tokenizer import ForwardDynamicsHead
+    torch.manual_seed(0)
+    tok = Tokenizer(CFG)
+    dyn = ForwardDynamicsHead(CFG.tokens, len(CFG.levels), 32)
+    fa, fb, ia, ib, act = _batch()
+    base, rec, idm = tok.loss(fa, fb, ia, ib, act, 1.0)
+    aux = {}
+    total, rec2, idm2 = tok.loss(fa, fb, ia, ib, act, 1.0, dynamics=dyn, dynamics_weight=7.0, aux=aux)
+    codes = fsq.quantize(tok.encoder.resampler(torch.cat([fa, fb])), CFG.levels)
+    expected = ((dyn(codes[:4], act) - codes[4:]) ** 2).mean()
+    assert torch.equal(rec, rec2) and torch.equal(idm, idm2)
+    assert expected.item() > 0
+    assert torch.allclose(aux["dynamics"], expected, rtol=1e-6)
+    assert torch.allclose(total - base, 7.0 * expected, rtol=1e-5, atol=1e-7)
+    # The term's gradient reaches the resampler through frame a's codes and frame b's.
+    fa.requires_grad_(True)
+    fb.requires_grad_(True)
+    tok.loss(fa, fb, ia, ib, act, 0.0, dynamics=dyn, dynamics_weight=1.0, aux=aux)
+    aux["dynamics"].backward()
+    assert fa.grad.abs().sum() > 0 and fb.grad.abs().sum() > 0
+    # Weight 0 (the default) leaves the loss as it was and fills nothing.
+    aux = {}
+    same, _, _ = tok.loss(fa, fb, ia, ib, act, 1.0, dynamics=dyn, dynamics_weight=0.0, aux=aux)
+    assert torch.equal(same, base) and not aux
