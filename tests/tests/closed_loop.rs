@@ -97,6 +97,8 @@ fn the_realtime_planner_thread_answers_every_observation_over_a_clean_link() {
     cfg.realtime = true;
     let s = run_eval(&cfg, |_, _, _| {}).unwrap();
     assert_eq!(s.timing, "realtime");
+    // The report names the models it ran by their tokenizer id.
+    assert_eq!(s.tokenizer_id, plan8_onnx::synthetic::TOKENIZER_ID);
     assert_eq!(
         (s.episodes, s.reply_timeouts, s.corrupt_frames_accepted),
         (1, 0, 0)

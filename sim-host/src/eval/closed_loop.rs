@@ -168,6 +168,9 @@ pub struct EvalSummary {
     pub tokens: usize,
     /// Model precision.
     pub precision: String,
+    /// The encoder's `plan8.tokenizer_id` (16 hex digits), so that a report says which models
+    /// it ran (the world model carries the same id: the pair is checked at load).
+    pub tokenizer_id: String,
     /// World seeds, `A-B`.
     pub world_seeds: String,
     /// The planner's candidate parametrisation.
@@ -429,6 +432,7 @@ pub fn run_eval(
         }
     };
     let renderer = Renderer::new(CameraConfig::for_encoder_image(encoder.info().image)?)?;
+    let tokenizer_id = format!("{:016x}", encoder.info().tokenizer_id);
     let worlds: Vec<u64> = cfg.world_seeds.clone().collect();
     let total = worlds.len() * cfg.episodes_per_world as usize;
     let mut outcomes = Vec::with_capacity(total);
@@ -505,6 +509,7 @@ pub fn run_eval(
         goal_steps: cfg.goal_steps,
         tokens,
         precision,
+        tokenizer_id,
         world_seeds: format!("{}-{}", cfg.world_seeds.start(), cfg.world_seeds.end()),
         parametrisation: c.parametrisation.name(),
         search: format!(
