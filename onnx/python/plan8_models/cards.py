@@ -96,7 +96,8 @@ def _tokenizer_provenance(pre, m):
         rank = "\n" + render("ranking_loss.md", "ranking-loss paragraph", {}, rank_weight=tc["rank_weight"],
                              rank_k=tc.get("rank_k", 8), rank_window=tc.get("rank_window", 16),
                              rank_temperature=tc.get("rank_temperature", 0.1))
-    if tc.get("spread_weight", 0) > 0:
+    if tc.get("spread_weight", 0) > 0 and tc.get("rank_weight", 0) > 0:
+        # Training applies the spread term to the ranking groups only.
         rank += (f" A **spread term** (weight {tc['spread_weight']}, `plan8_models.metric.spread_loss`) keeps "
                  "the bounded latents of those groups spread (VICReg's variance hinge).")
     if tc.get("dynamics_weight", 0) > 0:
