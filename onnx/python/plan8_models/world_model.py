@@ -209,17 +209,18 @@ class WorldModel(nn.Module):
         digits = fsq.indices_to_digits(targets, self.cfg.levels)
         if weigh:
             changed = digits != fsq.indices_to_digits(last, self.cfg.levels)
-        ce, total = 0, 0
+        ce, weights = 0, 0
         for i, part in enumerate(logits.split(list(self.cfg.levels), dim=-1)):
             ce_i = F.cross_entropy(part.flatten(0, 1), digits[..., i].flatten(), reduction="none").view_as(m)
-            wt = 1.0 + (change_weight - 1.0) * changed[..., i].float() if weigh else 1.0
-            ce = ce + ce_i * wt
-            total = total + wt
+            if weigh:
+                wt = 1.0 + (change_weight - 1.0) * changed[..., i].float()
+                ce_i, weights = ce_i * wt, weights + wt
+            ce = ce + ce_i
         if not weigh:
             return (ce * m).sum() / m.sum().clamp(min=1)
         # Weighted per digit, scaled so that w = 1 gives the unweighted sum over digits.
         dims = len(self.cfg.levels)
-        return dims * (ce * m).sum() / (total * m).sum().clamp(min=1e-6)
+        return dims * (ce * m).sum() / (weights * m).sum().clamp(min=1e-6)
 
 
 def cosine_target_mask(B, N, generator=None, device=None):

@@ -42,7 +42,6 @@ use plan8_onnx::{Encoder, LoadOptions, OnnxWorldModel};
 use serde::Serialize;
 
 use crate::dataset::record_motion;
-use crate::episode::{position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
 use crate::eval::Percentiles;
 use crate::eval::bench::machine_description;
@@ -314,9 +313,7 @@ pub fn run_nwm_eval(
         random.add(s, r.actions())?;
         let p = planner.plan_with_cost(seed, |a| {
             let end = simulate(world, start, a)?;
-            let d = position_error_m(end, goal)
-                + crate::eval::oracle::POSE_COST_M_PER_RAD * yaw_error_rad(end, goal);
-            Ok::<f32, SimError>(d)
+            Ok::<f32, SimError>(crate::eval::oracle::pose_cost(end, goal))
         })?;
         pose.add(s, p.actions())?;
         let goal_frame = camera.render(world, goal)?;

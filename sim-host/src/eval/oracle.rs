@@ -121,7 +121,7 @@ enum GoalView<const N: usize> {
 }
 
 /// The pose cost of ending at `end` for `goal`: `‖Δposition‖ + 0.5 m/rad · |Δyaw|`.
-fn pose_cost(end: Pose, goal: Pose) -> f32 {
+pub(crate) fn pose_cost(end: Pose, goal: Pose) -> f32 {
     position_error_m(end, goal) + POSE_COST_M_PER_RAD * yaw_error_rad(end, goal)
 }
 
