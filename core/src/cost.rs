@@ -6,6 +6,7 @@
 //! paper's choice and plan8's default; L2 (Euclidean over the code dimensions, then the mean over
 //! tokens) is what the reference code uses.
 
+use crate::exp::exp;
 use crate::fsq::{Fsq, FsqError, MAX_DIMS};
 
 /// Which norm the latent cost uses on normalised codes.
@@ -116,6 +117,65 @@ impl<const N: usize> GoalCodes<N> {
         Ok(sum / N as f32)
     }
 
+    /// The expected latent L1 cost of a frame the world model has not sampled yet: `logits`
+    /// are its `N` tokens' logits from one call with every target masked (`W` per token: a
+    /// factorized head's `Σ L_i`, or a joint head's one per codebook entry), each token's
+    /// distribution is their softmax at temperature 1, and the result is the mean over tokens
+    /// of `E[Σ_d |code_d − goal_d|]`. L1 is a sum over dimensions, so its expectation needs only
+    /// each dimension's marginal: it is the average of [`GoalCodes::frame_cost`] over infinitely
+    /// many frames drawn from those distributions, not one draw's cost. It is L1 whatever cost
+    /// the goal was decoded for (the expectation of L2 is not a function of the marginals).
+    /// A non-finite logit has probability 0, and a distribution with no finite logit is digit
+    /// (or entry) 0, as the sampler's `categorical` treats them. A `W` that is neither head's
+    /// width is refused with [`FsqError::LengthMismatch`] (`expected` the factorized width).
+    pub fn expected_l1_cost<const W: usize>(
+        &self,
+        logits: &[[f32; W]; N],
+    ) -> Result<f32, FsqError> {
+        let factorized = self.fsq.factorized_width();
+        let mut sum = 0.0f32;
+        if W == factorized {
+            for (g, token) in self.codes.iter().zip(logits) {
+                let mut start = 0;
+                for (dim, &level) in self.fsq.levels().iter().enumerate() {
+                    let l = &token[start..start + usize::from(level)];
+                    sum += expected_distance(l, |k| {
+                        libm::fabsf(self.fsq.digit_code(dim, k as u8) - g[dim])
+                    });
+                    start += usize::from(level);
+                }
+            }
+        } else if W == usize::from(self.fsq.codebook_size()) {
+            let d = self.fsq.dims();
+            for (g, token) in self.codes.iter().zip(logits) {
+                let mut digits = [0u8; MAX_DIMS];
+                let levels = self.fsq.levels();
+                sum += expected_distance(token, |_| {
+                    // Called once per entry in index order: `digits` are entry k's, and are
+                    // advanced to k + 1's (the radix basis is dimension 0 fastest).
+                    let mut dist = 0.0f32;
+                    for dim in 0..d {
+                        dist += libm::fabsf(self.fsq.digit_code(dim, digits[dim]) - g[dim]);
+                    }
+                    for dim in 0..d {
+                        digits[dim] += 1;
+                        if digits[dim] < levels[dim] {
+                            break;
+                        }
+                        digits[dim] = 0;
+                    }
+                    dist
+                });
+            }
+        } else {
+            return Err(FsqError::LengthMismatch {
+                expected: factorized,
+                found: W,
+            });
+        }
+        Ok(sum / N as f32)
+    }
+
     /// Scores a batch of frames into `out` (same length as `frames`).
     pub fn frame_costs(&self, frames: &[[u16; N]], out: &mut [f32]) -> Result<(), FsqError> {
         if frames.len() != out.len() {
@@ -129,6 +189,34 @@ impl<const N: usize> GoalCodes<N> {
         }
         Ok(())
     }
+}
+
+/// `Σ_k p_k · dist(k)` for `p` the softmax of `logits` at temperature 1 (non-finite logits
+/// weigh 0; with no finite logit, `dist(0)`). `dist` is called once for every `k` in order,
+/// finite logit or not.
+fn expected_distance(logits: &[f32], mut dist: impl FnMut(usize) -> f32) -> f32 {
+    let max = logits
+        .iter()
+        .copied()
+        .filter(|l| l.is_finite())
+        .fold(f32::NEG_INFINITY, f32::max);
+    if !max.is_finite() {
+        let d0 = dist(0);
+        for k in 1..logits.len() {
+            let _ = dist(k);
+        }
+        return d0;
+    }
+    let (mut total, mut weighted) = (0.0f32, 0.0f32);
+    for (k, &l) in logits.iter().enumerate() {
+        let d = dist(k);
+        if l.is_finite() {
+            let e = exp(l - max);
+            total += e;
+            weighted += e * d;
+        }
+    }
+    weighted / total
 }
 
 #[cfg(test)]
@@ -273,6 +361,55 @@ mod tests {
         );
     }
 
+    /// Softmax of `l` at temperature 1, in f64 (the reference for the expected cost).
+    fn softmax64(l: &[f32]) -> std::vec::Vec<f64> {
+        let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let e: std::vec::Vec<f64> = l.iter().map(|&x| f64::from(x - max).exp()).collect();
+        let total: f64 = e.iter().sum();
+        e.iter().map(|x| x / total).collect()
+    }
+
+    /// Levels 3 and 4: a codebook of 12, small enough to enumerate.
+    fn small() -> Fsq {
+        Fsq::new(&[3, 4]).unwrap()
+    }
+
+    #[test]
+    fn expected_cost_refuses_a_width_of_neither_head() {
+        let f = Fsq::default_levels();
+        let g = GoalCodes::<1>::new(&f, LatentCost::L1, &[5]).unwrap();
+        assert_eq!(
+            g.expected_l1_cost(&[[0.0f32; 5]]),
+            Err(FsqError::LengthMismatch {
+                expected: 39,
+                found: 5
+            })
+        );
+    }
+
+    #[test]
+    fn expected_cost_of_a_certain_frame_is_its_cost_and_non_finite_logits_weigh_nothing() {
+        let f = small();
+        let g = GoalCodes::<2>::new(&f, LatentCost::L1, &[7, 2]).unwrap();
+        // Token 0 certain of digits (1, 3) = index 10, token 1 of digits (0, 0) = index 0; the
+        // other logits are NaN or −∞ (no weight) or far below.
+        let n = f32::NAN;
+        let logits = [
+            [n, 0.0, f32::NEG_INFINITY, n, -200.0, n, 0.0],
+            [0.0, f32::NEG_INFINITY, n, 0.0, n, n, -300.0],
+        ];
+        // (Equal up to the order of the additions.)
+        let close = |a: f32, b: f32| (a - b).abs() < 1e-6;
+        let want = g.frame_cost(&[10, 0]).unwrap();
+        assert!(close(g.expected_l1_cost(&logits).unwrap(), want));
+        // No finite logit in a dimension: digit 0, as the sampler picks.
+        let zero = g.frame_cost(&[0, 0]).unwrap();
+        assert!(close(g.expected_l1_cost(&[[n; 7], [n; 7]]).unwrap(), zero));
+        let none_joint = [[f32::NEG_INFINITY; 12], [n; 12]];
+        assert!(close(g.expected_l1_cost(&none_joint).unwrap(), zero));
+        assert!(zero > 0.0 && want > 0.0 && want != zero);
+    }
+
     proptest! {
         #[test]
         fn code_distance_agrees_with_token_distance(a in token(), b in token()) {
@@ -313,6 +450,41 @@ mod tests {
                 goal.frame_costs(&[p, g], &mut out).unwrap();
                 prop_assert_eq!(out[0], fast);
                 prop_assert_eq!(out[1], 0.0);
+            }
+        }
+
+        #[test]
+        fn expected_cost_is_the_mean_cost_over_every_frame(
+            l in proptest::array::uniform2(proptest::array::uniform7(-4.0f32..4.0)),
+            j in proptest::array::uniform2(proptest::array::uniform12(-4.0f32..4.0)),
+            goal in proptest::array::uniform2(0u16..12),
+        ) {
+            let f = small();
+            // Whatever cost the goal was decoded for, the expectation is of L1.
+            for cost in [LatentCost::L1, LatentCost::L2] {
+                let g = GoalCodes::<2>::new(&f, cost, &goal).unwrap();
+                // Factorized head: a frame's probability is the product of its tokens' digits'.
+                let mut want = 0.0f64;
+                for (t, tl) in l.iter().enumerate() {
+                    let (p0, p1) = (softmax64(&tl[..3]), softmax64(&tl[3..]));
+                    for k in 0..12u16 {
+                        let d = LatentCost::L1.token_distance(&f, k, goal[t]).unwrap();
+                        want += p0[usize::from(k % 3)] * p1[usize::from(k / 3)] * f64::from(d);
+                    }
+                }
+                let got = f64::from(g.expected_l1_cost(&l).unwrap());
+                prop_assert!((got - want / 2.0).abs() < 1e-5, "{} vs {}", got, want / 2.0);
+                // Joint head: one softmax over the codebook.
+                let mut want = 0.0f64;
+                for (t, tl) in j.iter().enumerate() {
+                    let p = softmax64(tl);
+                    for k in 0..12u16 {
+                        let d = LatentCost::L1.token_distance(&f, k, goal[t]).unwrap();
+                        want += p[usize::from(k)] * f64::from(d);
+                    }
+                }
+                let got = f64::from(g.expected_l1_cost(&j).unwrap());
+                prop_assert!((got - want / 2.0).abs() < 1e-5, "{} vs {}", got, want / 2.0);
             }
         }
 

@@ -246,29 +246,13 @@ impl MaskGitSampler {
         s: &mut RolloutScratch<N, TAU, B, W>,
         b: usize,
     ) -> Result<u32, SampleError<M::Error>> {
-        if b > B {
-            return Err(SampleError::ShapeMismatch {
-                expected: B,
-                found: b,
-            });
-        }
-        self.check_model::<M, N, TAU, W>(model)?;
-        let mask = self.mask_id();
-        for t in &mut s.targets[..b] {
-            *t = [mask; N];
-        }
+        self.begin(model, s, b)?;
         let steps = self.config.steps.max(1);
         let mut masked_now = N;
         for step in 0..steps {
             let redraw = step == 0 || self.config.history_mask_redraw == HistoryMaskRedraw::PerCall;
             if redraw {
-                self.mask_history(s, b);
-                model
-                    .set_context(
-                        s.masked_history[..b].as_flattened().as_flattened(),
-                        &s.actions[..b],
-                    )
-                    .map_err(SampleError::Model)?;
+                self.set_masked_context(model, s, b)?;
             }
             model
                 .predict_masked(
@@ -303,6 +287,77 @@ impl MaskGitSampler {
             masked_now = keep_masked;
         }
         Ok(u32::from(steps))
+    }
+
+    /// Writes into `s.logits` the logits of every token of the next frame of the first `b`
+    /// rollouts of `s` (history, actions, rngs), every target masked: the first call that
+    /// [`MaskGitSampler::sample`] makes (the same history masking and random draws), and
+    /// nothing sampled. `s.targets` are left all masked. Returns the world-model calls made (1).
+    pub fn marginals<
+        M: WorldModel,
+        const N: usize,
+        const TAU: usize,
+        const B: usize,
+        const W: usize,
+    >(
+        &self,
+        model: &mut M,
+        s: &mut RolloutScratch<N, TAU, B, W>,
+        b: usize,
+    ) -> Result<u32, SampleError<M::Error>> {
+        self.begin(model, s, b)?;
+        self.set_masked_context(model, s, b)?;
+        model
+            .predict(
+                s.targets[..b].as_flattened(),
+                s.logits[..b].as_flattened_mut().as_flattened_mut(),
+            )
+            .map_err(SampleError::Model)?;
+        Ok(1)
+    }
+
+    /// Checks `b` and the model's shapes, and masks every target of the first `b` rollouts.
+    fn begin<M: WorldModel, const N: usize, const TAU: usize, const B: usize, const W: usize>(
+        &self,
+        model: &M,
+        s: &mut RolloutScratch<N, TAU, B, W>,
+        b: usize,
+    ) -> Result<(), SampleError<M::Error>> {
+        if b > B {
+            return Err(SampleError::ShapeMismatch {
+                expected: B,
+                found: b,
+            });
+        }
+        self.check_model::<M, N, TAU, W>(model)?;
+        let mask = self.mask_id();
+        for t in &mut s.targets[..b] {
+            *t = [mask; N];
+        }
+        Ok(())
+    }
+
+    /// Draws the history masks of the first `b` rollouts and sets the model's context to the
+    /// masked histories and the actions.
+    fn set_masked_context<
+        M: WorldModel,
+        const N: usize,
+        const TAU: usize,
+        const B: usize,
+        const W: usize,
+    >(
+        &self,
+        model: &mut M,
+        s: &mut RolloutScratch<N, TAU, B, W>,
+        b: usize,
+    ) -> Result<(), SampleError<M::Error>> {
+        self.mask_history(s, b);
+        model
+            .set_context(
+                s.masked_history[..b].as_flattened().as_flattened(),
+                &s.actions[..b],
+            )
+            .map_err(SampleError::Model)
     }
 
     /// Copies each rollout's history into `masked_history` with `⌊ρ·N⌋` random tokens per

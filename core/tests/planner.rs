@@ -6,7 +6,7 @@ use plan8_core::cem::{CemConfig, CemPlanner, Parametrisation, PlanError, ScoredF
 use plan8_core::maskgit::{MaskGitConfig, RolloutScratch};
 use plan8_core::profile::{HostScratch, NwmPlanner};
 use plan8_core::selftest;
-use plan8_core::{Action, Fsq, HeadKind, HistoryWindow, TokenFrame};
+use plan8_core::{Action, Fsq, HeadKind, HistoryWindow, TokenFrame, WorldModel};
 
 type Model<const B: usize> = AnalyticWorldModel<8, 4, B>;
 
@@ -226,6 +226,73 @@ fn closest_scored_frames_score_each_rollouts_frame_nearest_the_goal() {
     let nearest = by_step.iter().copied().fold(f32::INFINITY, f32::min);
     assert_eq!(closest.cost, nearest, "frame costs {by_step:?}");
     assert!(nearest < by_step[7], "frame costs {by_step:?}");
+}
+
+#[test]
+fn expected_scored_frames_score_the_last_steps_distribution_in_one_call() {
+    let fsq = Fsq::default_levels();
+    // A soft well, so that the last frame's distribution is spread over several digits.
+    let mut model: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 0.5);
+    // The arc's step, computed as the planner does (the whole arc over 3 steps); no digit's
+    // target falls half-way between two digits (where the greedy pick and the rounding of
+    // `step_greedy` would part).
+    let step = Action::new(0.63 / 3.0, 0.27 / 3.0, 0.21 / 3.0);
+    let goal = TokenFrame::new(model.step_greedy(&start(), Action::new(0.3, 0.2, 0.1)));
+    let history = HistoryWindow::filled_with(start());
+    let mut scratch = HostScratch::<8>::boxed();
+    // Every candidate is the same arc of 3 steps, one rollout each, decoded greedily.
+    let arc = |scored_frames| CemConfig {
+        rollouts: 1,
+        horizon: 3,
+        parametrisation: Parametrisation::Arc,
+        init_mean: Action::new(0.63, 0.27, 0.21),
+        init_std: Action::new(0.0, 0.0, 0.0),
+        scored_frames,
+        maskgit: greedy_unmasked(),
+        ..CemConfig::nwm(8)
+    };
+    let expected = NwmPlanner::new(arc(ScoredFrames::Expected), fsq)
+        .unwrap()
+        .plan(&mut model, &history, &goal, &mut scratch, 7)
+        .unwrap();
+    // Two MaskGIT steps of 4 calls, then one all-masked call for the last frame.
+    assert_eq!(expected.model_calls, 2 * 4 + 1);
+    assert_eq!(arc(ScoredFrames::Expected).sample_calls(), 80 * 9);
+
+    // The same by hand: two greedy steps, then the third frame's logits.
+    let f1 = model.step_greedy(&start(), step);
+    let f2 = model.step_greedy(&f1, step);
+    let window = [start(), start(), f1, f2];
+    let mut logits = [[0.0f32; 39]; 8];
+    model.set_context(window.as_flattened(), &[step]).unwrap();
+    model
+        .predict(&[fsq.codebook_size(); 8], logits.as_flattened_mut())
+        .unwrap();
+    let codes = plan8_core::GoalCodes::new(&fsq, plan8_core::LatentCost::L1, &goal.tokens).unwrap();
+    assert_eq!(expected.cost, codes.expected_l1_cost(&logits).unwrap());
+
+    // Not the sampled (here: greedy) frame's cost.
+    let sampled = NwmPlanner::new(arc(ScoredFrames::Final), fsq)
+        .unwrap()
+        .plan(&mut model, &history, &goal, &mut scratch, 7)
+        .unwrap();
+    assert_eq!(sampled.model_calls, 3 * 4);
+    let f3 = model.step_greedy(&f2, step);
+    assert_eq!(sampled.cost, codes.frame_cost(&f3).unwrap());
+    assert_ne!(expected.cost, sampled.cost);
+}
+
+#[test]
+fn expected_scored_frames_refuse_the_l2_cost() {
+    let cfg = CemConfig {
+        scored_frames: ScoredFrames::Expected,
+        cost: plan8_core::LatentCost::L2,
+        ..CemConfig::closed_loop(8)
+    };
+    assert_eq!(
+        NwmPlanner::new(cfg, Fsq::default_levels()).err(),
+        Some(plan8_core::cem::CemConfigError::ExpectedNeedsL1)
+    );
 }
 
 #[test]

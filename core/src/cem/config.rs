@@ -50,6 +50,12 @@ pub enum ScoredFrames {
     /// The frame of the horizon closest to the goal: the lowest cost over every predicted
     /// frame, so that a candidate passing the goal before the horizon's end scores there.
     Closest,
+    /// The last frame of the horizon, scored by its expected latent L1 cost under the world
+    /// model's distribution instead of by one sampled frame: the last step makes one call with
+    /// every target masked in place of MaskGIT's `S`, and each token's per-dimension softmax is
+    /// scored against the goal ([`GoalCodes::expected_l1_cost`](crate::cost::GoalCodes::expected_l1_cost)).
+    /// L1 only: a configuration with [`LatentCost::L2`] is refused.
+    Expected,
 }
 
 impl ScoredFrames {
@@ -58,17 +64,18 @@ impl ScoredFrames {
         match self {
             ScoredFrames::Final => "final",
             ScoredFrames::Closest => "closest",
+            ScoredFrames::Expected => "expected",
         }
     }
 }
 
-/// A name that is neither `final` nor `closest`.
+/// A name that is not `final`, `closest` or `expected`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UnknownScoredFrames;
 
 impl core::fmt::Display for UnknownScoredFrames {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str("unknown scored frames; expected final or closest")
+        f.write_str("unknown scored frames; expected final, closest or expected")
     }
 }
 
@@ -78,10 +85,14 @@ impl std::error::Error for UnknownScoredFrames {}
 impl core::str::FromStr for ScoredFrames {
     type Err = UnknownScoredFrames;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        [ScoredFrames::Final, ScoredFrames::Closest]
-            .into_iter()
-            .find(|f| f.name() == s)
-            .ok_or(UnknownScoredFrames)
+        [
+            ScoredFrames::Final,
+            ScoredFrames::Closest,
+            ScoredFrames::Expected,
+        ]
+        .into_iter()
+        .find(|f| f.name() == s)
+        .ok_or(UnknownScoredFrames)
     }
 }
 
@@ -135,7 +146,8 @@ pub struct CemConfig {
     pub bounds: ActionBounds,
     /// Latent cost between a predicted frame and the goal.
     pub cost: LatentCost,
-    /// Which predicted frames the cost scores: the final one (the paper's) or the closest.
+    /// Which predicted frames the cost scores: the final one (the paper's), the closest, or the
+    /// final one's expected cost.
     pub scored_frames: ScoredFrames,
     /// MaskGIT sampler of every world-model step.
     pub maskgit: MaskGitConfig,
@@ -177,13 +189,15 @@ impl CemConfig {
     }
 
     /// World-model calls one plan makes: `iterations × population × rollouts × horizon × S`
-    /// sample-calls, issued in batches.
+    /// sample-calls, issued in batches (with [`ScoredFrames::Expected`], the last step's `S`
+    /// is 1).
     pub fn sample_calls(&self) -> usize {
-        self.iterations
-            * self.population
-            * self.rollouts
-            * self.horizon
-            * usize::from(self.maskgit.steps)
+        let steps = usize::from(self.maskgit.steps);
+        let per_rollout = match self.scored_frames {
+            ScoredFrames::Expected => self.horizon.saturating_sub(1) * steps + 1,
+            ScoredFrames::Final | ScoredFrames::Closest => self.horizon * steps,
+        };
+        self.iterations * self.population * self.rollouts * per_rollout
     }
 
     /// plan8's closed-loop MPC configuration: [`CemConfig::nwm`] with the [`Parametrisation::Arc`]
@@ -238,6 +252,8 @@ pub enum CemConfigError {
     BadDistribution,
     /// More than 65,535 rollouts per iteration.
     TooManyRollouts,
+    /// [`ScoredFrames::Expected`] with a cost other than [`LatentCost::L1`].
+    ExpectedNeedsL1,
 }
 
 impl core::fmt::Display for CemConfigError {
@@ -264,6 +280,9 @@ impl core::fmt::Display for CemConfigError {
             ),
             CemConfigError::TooManyRollouts => {
                 f.write_str("more than 65,535 rollouts per iteration")
+            }
+            CemConfigError::ExpectedNeedsL1 => {
+                f.write_str("the expected-cost scoring is defined for the latent L1 cost only")
             }
         }
     }
@@ -297,6 +316,9 @@ pub(crate) fn validate(c: &CemConfig, pop_cap: usize, h_cap: usize) -> Result<()
     }
     if c.population * c.rollouts > usize::from(u16::MAX) {
         return Err(CemConfigError::TooManyRollouts);
+    }
+    if c.scored_frames == ScoredFrames::Expected && c.cost != LatentCost::L1 {
+        return Err(CemConfigError::ExpectedNeedsL1);
     }
     let finite = |a: Action| a.is_finite();
     let nonneg = |a: Action| a.dx_m >= 0.0 && a.dy_m >= 0.0 && a.dyaw_rad >= 0.0;

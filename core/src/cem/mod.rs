@@ -4,7 +4,9 @@
 //! a diagonal Gaussian, rolls each out `rollouts` times through the world model with MaskGIT
 //! (sliding the history window by the predicted frame after every step), scores the final frame
 //! of each rollout against the goal with the latent cost (or, with [`ScoredFrames::Closest`],
-//! the lowest cost over the rollout's frames), averages the costs per candidate, keeps
+//! the lowest cost over the rollout's frames; with [`ScoredFrames::Expected`], the final
+//! frame's expected cost under the model's distribution, from one all-masked call in place of
+//! the last step's sampling), averages the costs per candidate, keeps
 //! the `elites` cheapest, refits the Gaussian to them and repeats for `iterations`. It returns
 //! the cheapest candidate of the last iteration (Algorithm 1 of the paper's supplement), the
 //! elites' statistics and the number of world-model calls.
@@ -263,6 +265,7 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         let mut calls: u32 = 0;
         let pop = cfg.population;
         let rollouts_total = pop * cfg.rollouts;
+        let expected = cfg.scored_frames == ScoredFrames::Expected;
 
         for it in 0..cfg.iterations {
             self.sample_candidates(&mut rng, &mean, &std, plen, bounds);
@@ -282,6 +285,11 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                     for i in 0..b {
                         let j = (start + i) / cfg.rollouts;
                         scratch.actions[i] = self.action_at(&self.params[j], t);
+                    }
+                    if expected && t + 1 == cfg.horizon {
+                        // The last frame is scored by its distribution: no sample, no slide.
+                        calls += self.sampler.marginals(model, scratch, b)?;
+                        break;
                     }
                     calls += self.sampler.sample(model, scratch, b)?;
                     for i in 0..b {
@@ -303,6 +311,9 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                             .frame_cost(&scratch.targets[i])
                             .map_err(PlanError::Token)?,
                         ScoredFrames::Closest => closest[i],
+                        ScoredFrames::Expected => goal_codes
+                            .expected_l1_cost(&scratch.logits[i])
+                            .map_err(PlanError::Token)?,
                     };
                     self.costs[j] += c / cfg.rollouts as f32;
                 }

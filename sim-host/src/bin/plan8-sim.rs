@@ -296,7 +296,9 @@ struct SearchArgs {
     #[arg(long)]
     history_mask_ratio: Option<f32>,
     /// Which predicted frames the latent cost scores (model dynamics): final (the last of the
-    /// horizon, the paper's) or closest (the lowest cost over every frame of the rollout).
+    /// horizon, the paper's), closest (the lowest cost over every frame of the rollout) or
+    /// expected (the last frame's expected L1 cost under the world model's distribution: one
+    /// call instead of MaskGIT's steps at the last step).
     #[arg(long)]
     scored_frames: Option<plan8_core::ScoredFrames>,
 }
