@@ -35,7 +35,8 @@ step "smoke: a resampler with the ranking, spread and dynamics terms on the smok
  && grep -q "forward-dynamics term" "$OUT/from-checkpoint/encoder_8tok.md")
 step "smoke: a world model alone on the smoke encoder's tokens"
 (cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.train_world_model --preset smoke \
-   --encoder "$OUT/encoder_8tok.onnx" --steps 10 --out "$OUT/world-model-only" \
+   --encoder "$OUT/encoder_8tok.onnx" --steps 10 --train-worlds 0-3 --out "$OUT/world-model-only" \
+ && grep -q '"seed_end": 4' "$OUT/world-model-only/world_model_8tok_train.json" \
  && test -s "$OUT/world-model-only/world_model_8tok.onnx" \
  && test -s "$OUT/world-model-only/encoder_8tok.onnx")
 step "smoke: a change-weighted world model on the ranking-loss checkpoint's tokens"

@@ -91,6 +91,27 @@ def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=102
     return out
 
 
+def data_range_text():
+    """The training world seeds, as `--train-worlds` reads them."""
+    from . import data as simdata
+    return f"{simdata.TRAIN_SEEDS[0]}-{simdata.TRAIN_SEEDS[1] - 1}"
+
+
+def parse_train_worlds(text):
+    """`FIRST-LAST` (both included) -> (first, last + 1), inside the training seed range;
+    SystemExit with the reason otherwise."""
+    from . import data as simdata
+    try:
+        first, last = (int(v) for v in text.split("-"))
+    except ValueError:
+        raise SystemExit(f"--train-worlds wants FIRST-LAST (two integers), got {text!r}") from None
+    lo, hi = simdata.TRAIN_SEEDS
+    if not lo <= first <= last < hi:
+        raise SystemExit(f"--train-worlds {text}: must be FIRST <= LAST within the training seeds "
+                         f"{data_range_text()} (development and held-out seeds are never trained on)")
+    return first, last + 1
+
+
 def main(argv=None):
     """python -m plan8_models.train_world_model: trains a world model on the tokens of an
     exported encoder (or of a tokenizer checkpoint, whose encoder it exports) and exports it next
@@ -99,7 +120,7 @@ def main(argv=None):
     import argparse
     import json
     import shutil
-    from dataclasses import asdict
+    from dataclasses import asdict, replace
     from pathlib import Path
 
     import onnx
@@ -124,8 +145,13 @@ def main(argv=None):
     ap.add_argument("--size", metavar="D,HEADS,DEPTH",
                     help="model width, attention heads and blocks (default: the preset's, 32,2,2 for full); "
                          "a larger one plans slower (onnx/models/world_model_8tok.md)")
+    ap.add_argument("--train-worlds", metavar="FIRST-LAST",
+                    help="training world seeds, both ends included (default: the preset's, 0-499 for full; "
+                         f"within the training range {data_range_text()}); the trajectories per world and "
+                         "frames per trajectory stay the preset's")
     ap.add_argument("--out", required=True, help="folder to write into")
     args = ap.parse_args(argv)
+    train_worlds = parse_train_worlds(args.train_worlds) if args.train_worlds else None
     size = {}
     if args.size:
         try:
@@ -140,23 +166,30 @@ def main(argv=None):
     torch.set_num_threads(2)
     preset = PRESETS[args.preset]
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     if args.tokenizer:
         from .train_tokenizer import load_tokenizer
         tok = load_tokenizer(args.tokenizer)[0]
+        # --out is made only once the checkpoint has loaded: a bad one leaves nothing behind.
+        out.mkdir(parents=True, exist_ok=True)
         args.encoder = str(out / f"encoder_{tok.cfg.tokens}tok.onnx")
         export.export_encoder(tok.encoder, args.encoder, tok.cfg.tokens, tok.cfg.levels)
         print(f"exported the encoder of {args.tokenizer} to {args.encoder}", flush=True)
-    meta = export.metadata(onnx.load(args.encoder))
+    try:
+        meta = export.metadata(onnx.load(args.encoder))
+    except Exception as e:  # a missing file, a truncated or foreign one
+        raise SystemExit(f"{args.encoder}: cannot read it as an ONNX model ({e})") from e
     if meta.get("plan8.kind") != "encoder":
         raise SystemExit(f"{args.encoder}: not a plan8 encoder (plan8.kind {meta.get('plan8.kind')!r})")
+    out.mkdir(parents=True, exist_ok=True)
     N, tok_id = int(meta["plan8.tokens"]), meta["plan8.tokenizer_id"]
     levels = tuple(int(v) for v in meta["plan8.levels"].split(","))
     beside = out / f"encoder_{N}tok.onnx"
     if Path(args.encoder).resolve() != beside.resolve():
         # So that `plan8-sim eval --models OUT` finds the pair (an older copy is replaced).
         shutil.copyfile(args.encoder, beside)
-    tr = simdata.load(simdata.make_dataset(preset.train))
+    train_spec = preset.train if train_worlds is None else replace(
+        preset.train, seed_start=train_worlds[0], seed_end=train_worlds[1])
+    tr = simdata.load(simdata.make_dataset(train_spec))
     ho = simdata.load(simdata.make_dataset(preset.heldout))
     ids_tr, ids_ho = (latents_to_ids(run_encoder(args.encoder, d.frames), levels) for d in (tr, ho))
     cfg = WorldModelConfig(tokens=N, levels=levels, **{**preset.wm_cfg, **size})
@@ -168,7 +201,8 @@ def main(argv=None):
                out / f"world_model_{N}tok.pt")
     acc = next_frame_accuracy(wm, ids_ho, ho)
     (out / f"world_model_{N}tok_train.json").write_text(json.dumps(
-        {"encoder_tokenizer_id": tok_id, "preset": args.preset, "config": asdict(cfg), "train": asdict(tc),
+        {"encoder_tokenizer_id": tok_id, "preset": args.preset, "train_data": asdict(train_spec),
+         "config": asdict(cfg), "train": asdict(tc),
          **stats, "heldout_next_frame_accuracy": acc}, indent=1) + "\n")
     print(f"wrote world_model_{N}tok.onnx and .pt to {out}: whole-token next-frame accuracy "
           f"{100 * acc['acc_token']:.1f} % (copy-last-frame {100 * acc['copy_acc_token']:.1f} %), "
