@@ -125,9 +125,11 @@ impl<const N: usize> GoalCodes<N> {
     /// each dimension's marginal: it is the average of [`GoalCodes::frame_cost`] over infinitely
     /// many frames drawn from those distributions, not one draw's cost. It is L1 whatever cost
     /// the goal was decoded for (the expectation of L2 is not a function of the marginals).
-    /// A non-finite logit has probability 0, and a distribution with no finite logit is digit
-    /// (or entry) 0, as the sampler's `categorical` treats them. A `W` that is neither head's
-    /// width is refused with [`FsqError::LengthMismatch`] (`expected` the factorized width).
+    /// A non-finite logit (NaN or ±∞) has probability 0, and a distribution with no finite
+    /// logit counts as digit (or entry) 0, the sampler's pick when every logit is NaN or −∞
+    /// (it would pick a +∞ logit, which a trained model does not output). A `W` that is
+    /// neither head's width is refused with [`FsqError::LengthMismatch`] (`expected` the
+    /// factorized width).
     pub fn expected_l1_cost<const W: usize>(
         &self,
         logits: &[[f32; W]; N],
