@@ -150,23 +150,13 @@ impl<const N: usize> GoalCodes<N> {
         } else if W == usize::from(self.fsq.codebook_size()) {
             let d = self.fsq.dims();
             for (g, token) in self.codes.iter().zip(logits) {
-                let mut digits = [0u8; MAX_DIMS];
-                let levels = self.fsq.levels();
-                sum += expected_distance(token, |_| {
-                    // Called once per entry in index order: `digits` are entry k's, and are
-                    // advanced to k + 1's (the radix basis is dimension 0 fastest).
-                    let mut dist = 0.0f32;
-                    for dim in 0..d {
-                        dist += libm::fabsf(self.fsq.digit_code(dim, digits[dim]) - g[dim]);
+                sum += expected_distance(token, |k| {
+                    let mut c = [0.0f32; MAX_DIMS];
+                    // k < W, the codebook size: every entry decodes.
+                    match self.fsq.code(k as u16, &mut c[..d]) {
+                        Ok(()) => LatentCost::L1.code_distance_same_len(&g[..d], &c[..d]),
+                        Err(_) => 0.0,
                     }
-                    for dim in 0..d {
-                        digits[dim] += 1;
-                        if digits[dim] < levels[dim] {
-                            break;
-                        }
-                        digits[dim] = 0;
-                    }
-                    dist
                 });
             }
         } else {
@@ -194,28 +184,22 @@ impl<const N: usize> GoalCodes<N> {
 }
 
 /// `Σ_k p_k · dist(k)` for `p` the softmax of `logits` at temperature 1 (non-finite logits
-/// weigh 0; with no finite logit, `dist(0)`). `dist` is called once for every `k` in order,
-/// finite logit or not.
-fn expected_distance(logits: &[f32], mut dist: impl FnMut(usize) -> f32) -> f32 {
+/// weigh 0; with no finite logit, `dist(0)`).
+fn expected_distance(logits: &[f32], dist: impl Fn(usize) -> f32) -> f32 {
     let max = logits
         .iter()
         .copied()
         .filter(|l| l.is_finite())
         .fold(f32::NEG_INFINITY, f32::max);
     if !max.is_finite() {
-        let d0 = dist(0);
-        for k in 1..logits.len() {
-            let _ = dist(k);
-        }
-        return d0;
+        return dist(0);
     }
     let (mut total, mut weighted) = (0.0f32, 0.0f32);
     for (k, &l) in logits.iter().enumerate() {
-        let d = dist(k);
         if l.is_finite() {
             let e = exp(l - max);
             total += e;
-            weighted += e * d;
+            weighted += e * dist(k);
         }
     }
     weighted / total
