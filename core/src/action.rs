@@ -63,6 +63,20 @@ impl Action {
     pub fn is_finite(self) -> bool {
         self.dx_m.is_finite() && self.dy_m.is_finite() && self.dyaw_rad.is_finite()
     }
+
+    /// The displacement of `self` followed by `next`, as one action in the frame where `self`
+    /// starts: `next`'s translation is taken in the heading `self` ends at, then both turns are
+    /// added (the simulated robot's motion model without obstacles; the heading is not
+    /// wrapped, so eight turns of 0.5 rad compose to 4 rad). This is the action a jump world
+    /// model ([`Rollout::Jump`](crate::cem::Rollout::Jump)) is conditioned on.
+    pub fn then(self, next: Action) -> Action {
+        let (s, c) = (libm::sinf(self.dyaw_rad), libm::cosf(self.dyaw_rad));
+        Action {
+            dx_m: self.dx_m + c * next.dx_m - s * next.dy_m,
+            dy_m: self.dy_m + s * next.dx_m + c * next.dy_m,
+            dyaw_rad: self.dyaw_rad + next.dyaw_rad,
+        }
+    }
 }
 
 /// Per-step limits of an action, inclusive on both ends.
@@ -118,6 +132,21 @@ mod tests {
             let b = ActionBounds::ROBOT;
             prop_assert!(b.contains(b.clamp(Action::new(dx, dy, dr))));
         }
+    }
+
+    #[test]
+    fn then_composes_as_the_robot_moves() {
+        // A quarter turn, then a step forward: the step goes along the new heading (left).
+        let quarter = Action::new(0.0, 0.0, core::f32::consts::FRAC_PI_2);
+        let c = quarter.then(Action::new(0.5, 0.0, 0.0));
+        assert!(c.dx_m.abs() < 1e-6 && (c.dy_m - 0.5).abs() < 1e-6, "{c:?}");
+        assert_eq!(c.dyaw_rad, core::f32::consts::FRAC_PI_2);
+        // STOP is neutral on both sides, and turns add up without wrapping.
+        let a = Action::new(0.3, -0.1, 0.4);
+        assert_eq!(Action::STOP.then(a), a);
+        assert_eq!(a.then(Action::STOP), a);
+        let eight = (0..8).fold(Action::STOP, |acc, _| acc.then(Action::new(0.0, 0.0, 0.5)));
+        assert!((eight.dyaw_rad - 4.0).abs() < 1e-6);
     }
 
     #[test]

@@ -41,7 +41,7 @@ pub mod selftest;
 pub mod wire;
 pub mod world_model;
 
-pub use cem::{CemConfig, CemPlanner, Parametrisation, Plan, PlanError, ScoredFrames};
+pub use cem::{CemConfig, CemPlanner, Parametrisation, Plan, PlanError, Rollout, ScoredFrames};
 pub use cost::{GoalCodes, LatentCost};
 pub use frame::{HistoryWindow, TokenFrame, TokenFrame8, TokenFrame16};
 pub use fsq::{Fsq, FsqError};

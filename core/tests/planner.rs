@@ -2,7 +2,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use plan8_core::analytic::AnalyticWorldModel;
-use plan8_core::cem::{CemConfig, CemPlanner, Parametrisation, PlanError, ScoredFrames};
+use plan8_core::cem::{CemConfig, CemPlanner, Parametrisation, PlanError, Rollout, ScoredFrames};
 use plan8_core::maskgit::{MaskGitConfig, RolloutScratch};
 use plan8_core::profile::{HostScratch, NwmPlanner};
 use plan8_core::selftest;
@@ -280,6 +280,50 @@ fn expected_scored_frames_score_the_last_steps_distribution_in_one_call() {
     let f3 = model.step_greedy(&f2, step);
     assert_eq!(sampled.cost, codes.frame_cost(&f3).unwrap());
     assert_ne!(expected.cost, sampled.cost);
+}
+
+#[test]
+fn a_jump_rollout_predicts_the_composed_displacement_in_one_step() {
+    let fsq = Fsq::default_levels();
+    let mut model: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
+    let history = HistoryWindow::filled_with(start());
+    let mut scratch = HostScratch::<8>::boxed();
+    // Every candidate is the same arc of 3 steps that turns, one greedy rollout each.
+    let arc = |rollout| CemConfig {
+        rollouts: 1,
+        horizon: 3,
+        parametrisation: Parametrisation::Arc,
+        init_mean: Action::new(0.63, 0.27, 0.9),
+        init_std: Action::new(0.0, 0.0, 0.0),
+        rollout,
+        maskgit: greedy_unmasked(),
+        ..CemConfig::nwm(8)
+    };
+    let step = Action::new(0.63 / 3.0, 0.27 / 3.0, 0.9 / 3.0);
+    let jump = step.then(step).then(step);
+    // The turn bends the path: the composed displacement is not three times the step.
+    assert!((jump.dy_m - 3.0 * step.dy_m).abs() > 0.05, "{jump:?}");
+    let goal = TokenFrame::new(model.step_greedy(&start(), jump));
+    let plan = NwmPlanner::new(arc(Rollout::Jump), fsq)
+        .unwrap()
+        .plan(&mut model, &history, &goal, &mut scratch, 7)
+        .unwrap();
+    // One MaskGIT step of 4 calls, from the observed history, with the whole displacement.
+    assert_eq!(plan.model_calls, 4);
+    assert_eq!(arc(Rollout::Jump).sample_calls(), 80 * 4);
+    let codes = plan8_core::GoalCodes::new(&fsq, plan8_core::LatentCost::L1, &goal.tokens).unwrap();
+    assert_eq!(plan.cost, codes.frame_cost(&goal.tokens).unwrap());
+    // The executed actions are still the arc's steps, not the jump.
+    assert_eq!(plan.actions()[0], step);
+
+    // Step by step, the same candidate makes 3 × 4 calls and ends elsewhere: the analytic
+    // model adds each step's action to its digits, blind to the turn in between.
+    let steps = NwmPlanner::new(arc(Rollout::Steps), fsq)
+        .unwrap()
+        .plan(&mut model, &history, &goal, &mut scratch, 7)
+        .unwrap();
+    assert_eq!(steps.model_calls, 3 * 4);
+    assert_ne!(steps.cost, plan.cost);
 }
 
 #[test]

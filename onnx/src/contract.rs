@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use plan8_core::{Fsq, HeadKind};
+use plan8_core::{Fsq, HeadKind, Rollout};
 use tract_onnx::pb;
 
 use crate::error::{ModelError, Result};
@@ -49,6 +49,10 @@ pub struct ModelInfo {
     pub history: Option<usize>,
     /// Classifier head (world models).
     pub head: Option<HeadKind>,
+    /// Longest jump a world model was trained for (`plan8.jump_steps`, optional): such a model
+    /// predicts the frame up to that many steps ahead from their composed displacement (the
+    /// planner's `Rollout::Jump`). `None`: a one-step model (and every encoder).
+    pub jump_steps: Option<usize>,
     /// Tokenizer id.
     pub tokenizer_id: u64,
     /// `f32` or `int8`.
@@ -102,6 +106,31 @@ fn parse_num<T: std::str::FromStr>(
 }
 
 impl ModelInfo {
+    /// The rollout a search of `horizon` steps runs on this world model: `requested`, if the
+    /// model can do it, else an error that says what the file was trained for; `None` (auto)
+    /// picks [`Rollout::Jump`] where the model was trained for jumps of at least `horizon`
+    /// steps (`plan8.jump_steps`), [`Rollout::Steps`] otherwise. A jump model also runs step
+    /// by step (it was trained on jumps of one step too).
+    pub fn rollout_for(&self, requested: Option<Rollout>, horizon: usize) -> Result<Rollout> {
+        let can_jump = self.jump_steps.is_some_and(|k| k >= horizon);
+        match requested {
+            Some(Rollout::Jump) if !can_jump => Err(meta_err(
+                &self.path,
+                "plan8.jump_steps",
+                format!("at least {horizon} for a jump rollout over {horizon} steps"),
+                match self.jump_steps {
+                    Some(k) => format!("{k}"),
+                    None => "none (a one-step world model; train_world_model --jump-steps K \
+                             makes a jump model)"
+                        .into(),
+                },
+            )),
+            Some(r) => Ok(r),
+            None if can_jump => Ok(Rollout::Jump),
+            None => Ok(Rollout::Steps),
+        }
+    }
+
     /// Parses and checks the `plan8.*` metadata of `proto` for a model of `kind`.
     pub fn from_proto(path: &Path, proto: &pb::ModelProto, kind: ModelKind) -> Result<Self> {
         let m: HashMap<String, String> = proto
@@ -187,6 +216,7 @@ impl ModelInfo {
             image: None,
             history: None,
             head: None,
+            jump_steps: None,
             tokenizer_id,
             precision,
         };
@@ -219,6 +249,18 @@ impl ModelInfo {
                     return Err(meta_err(path, "plan8.history", "at least 1", "0"));
                 }
                 info.history = Some(h);
+                if m.contains_key("plan8.jump_steps") {
+                    let k: usize = parse_num(
+                        &m,
+                        path,
+                        "plan8.jump_steps",
+                        "the longest jump in steps, e.g. 8",
+                    )?;
+                    if k == 0 {
+                        return Err(meta_err(path, "plan8.jump_steps", "at least 1", "0"));
+                    }
+                    info.jump_steps = Some(k);
+                }
                 info.head = Some(
                     match get(&m, path, "plan8.head", "`factorized` or `joint`")? {
                         "factorized" => HeadKind::Factorized,

@@ -138,6 +138,41 @@ fn broken_models_are_refused_with_errors_that_name_file_key_or_tensor() {
 }
 
 #[test]
+fn the_rollout_follows_the_jumps_a_world_model_was_trained_for() {
+    use plan8_core::Rollout;
+    let one_step = write("wm-one-step.onnx", &to_bytes(&world_model_proto()));
+    let mut m = world_model_proto();
+    set_meta(&mut m, "plan8.jump_steps", "8");
+    let jump = write("wm-jump8.onnx", &to_bytes(&m));
+    let (one, eight) = (
+        OnnxWorldModel::load(&one_step).unwrap().info().clone(),
+        OnnxWorldModel::load(&jump).unwrap().info().clone(),
+    );
+    assert_eq!((one.jump_steps, eight.jump_steps), (None, Some(8)));
+    // Auto: jump where the model can, steps otherwise; a jump model also steps.
+    assert_eq!(one.rollout_for(None, 8).unwrap(), Rollout::Steps);
+    assert_eq!(eight.rollout_for(None, 8).unwrap(), Rollout::Jump);
+    assert_eq!(eight.rollout_for(None, 9).unwrap(), Rollout::Steps);
+    assert_eq!(
+        eight.rollout_for(Some(Rollout::Steps), 8).unwrap(),
+        Rollout::Steps
+    );
+    // Asked to jump further than it learnt: an error naming the file and the key.
+    for (info, horizon) in [(&one, 8), (&eight, 16)] {
+        let e = info
+            .rollout_for(Some(Rollout::Jump), horizon)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("plan8.jump_steps") && e.contains(".onnx"), "{e}");
+    }
+    // A malformed value is refused at load.
+    for bad in ["0", "eight"] {
+        set_meta(&mut m, "plan8.jump_steps", bad);
+        assert!(load_err(&format!("wm-jump-{bad}.onnx"), &m).contains("plan8.jump_steps"));
+    }
+}
+
+#[test]
 fn mismatched_tokenizer_ids_are_refused() {
     let enc = write("enc3.onnx", &to_bytes(&encoder_proto()));
     let mut m = world_model_proto();

@@ -81,8 +81,44 @@ fn eval_config(
         record_candidates: None,
         realtime: false,
         paired_seeds: true,
+        rollout: None,
         runtime: plan8_onnx::Runtime::Auto,
     }
+}
+
+#[test]
+fn the_rollout_is_the_world_models_choice_and_a_one_step_model_refuses_to_jump() {
+    // Asked to jump, the one-step synthetic model is refused before any episode runs.
+    let mut cfg = eval_config(
+        "none",
+        "jump-refused",
+        Duration::from_secs(10),
+        Duration::from_secs(10),
+    );
+    cfg.rollout = Some(plan8_core::Rollout::Jump);
+    let e = run_eval(&cfg, |_, _, _| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("plan8.jump_steps") && e.contains("one-step"),
+        "{e}"
+    );
+    // By default it rolls out step by step; the same model marked as trained for jumps of 8
+    // steps jumps.
+    cfg.rollout = None;
+    assert!(
+        run_eval(&cfg, |_, _, _| {})
+            .unwrap()
+            .search
+            .contains("rollout steps")
+    );
+    let mut m = world_model_proto();
+    plan8_onnx::synthetic::set_meta(&mut m, "plan8.jump_steps", "8");
+    std::fs::write(&cfg.world_model, to_bytes(&m)).unwrap();
+    assert!(
+        run_eval(&cfg, |_, _, _| {})
+            .unwrap()
+            .search
+            .contains("rollout jump")
+    );
 }
 
 #[test]

@@ -119,6 +119,53 @@ impl core::str::FromStr for Parametrisation {
     }
 }
 
+/// How a candidate's rollout predicts the frame it is scored on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Rollout {
+    /// One world-model step per action, each predicted frame sliding into the history (the
+    /// paper's autoregressive rollout: `horizon × S` sample-calls per rollout).
+    Steps,
+    /// One prediction per rollout: the candidate's `horizon` actions composed into one
+    /// displacement ([`Action::then`]) and the frame that far ahead predicted from the
+    /// observed history (`S` sample-calls). For world models trained on such jumps (their
+    /// file's `plan8.jump_steps`, at least the horizon); a one-step model gives nonsense here.
+    Jump,
+}
+
+impl Rollout {
+    /// The command-line name: `steps` or `jump`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Rollout::Steps => "steps",
+            Rollout::Jump => "jump",
+        }
+    }
+}
+
+/// A name that is not `steps` or `jump`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnknownRollout;
+
+impl core::fmt::Display for UnknownRollout {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("unknown rollout; expected steps or jump")
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for UnknownRollout {}
+
+impl core::str::FromStr for Rollout {
+    type Err = UnknownRollout;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Rollout::Steps, Rollout::Jump]
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or(UnknownRollout)
+    }
+}
+
 /// Parameters of a plan.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -149,6 +196,8 @@ pub struct CemConfig {
     /// Which predicted frames the cost scores: the final one (the paper's), the closest, or the
     /// final one's expected cost.
     pub scored_frames: ScoredFrames,
+    /// How a rollout predicts its scored frame: step by step (the paper's) or in one jump.
+    pub rollout: Rollout,
     /// MaskGIT sampler of every world-model step.
     pub maskgit: MaskGitConfig,
     /// Closed-loop MPC warm start: each plan starts from the previous plan's refitted
@@ -182,6 +231,7 @@ impl CemConfig {
             bounds: ActionBounds::ROBOT,
             cost: LatentCost::L1,
             scored_frames: ScoredFrames::Final,
+            rollout: Rollout::Steps,
             maskgit: MaskGitConfig::paper(tokens),
             warm_start: false,
             warm_std_floor: 1.0,
@@ -190,24 +240,36 @@ impl CemConfig {
 
     /// World-model calls one plan makes: `iterations × population × rollouts × horizon × S`
     /// sample-calls, issued in batches (with [`ScoredFrames::Expected`], the last step's `S`
-    /// is 1).
+    /// is 1; with [`Rollout::Jump`], the horizon counts as one step).
     pub fn sample_calls(&self) -> usize {
         let steps = usize::from(self.maskgit.steps);
+        let horizon = match self.rollout {
+            Rollout::Steps => self.horizon,
+            Rollout::Jump => self.horizon.min(1),
+        };
         let per_rollout = match self.scored_frames {
-            ScoredFrames::Expected => self.horizon.saturating_sub(1) * steps + 1,
-            ScoredFrames::Final | ScoredFrames::Closest => self.horizon * steps,
+            ScoredFrames::Expected => horizon.saturating_sub(1) * steps + 1,
+            ScoredFrames::Final | ScoredFrames::Closest => horizon * steps,
         };
         self.iterations * self.population * self.rollouts * per_rollout
     }
 
     /// plan8's closed-loop MPC configuration: [`CemConfig::nwm`] with the [`Parametrisation::Arc`]
-    /// parametrisation, so that the executed first step of every plan turns, and a rotation
-    /// spread of 1.5 rad over the plan (mean (1 m, 0, 0), std (1.5 m, 1 m, 1.5 rad)). Same
-    /// number of world-model calls as the paper's protocol.
+    /// parametrisation, so that the executed first step of every plan turns, a rotation
+    /// spread of 1.5 rad over the plan (mean (1 m, 0, 0), std (1.5 m, 1 m, 1.5 rad)), a
+    /// horizon of 2 steps (0.5 s) instead of 8, and [`Rollout::Jump`]: each rollout predicts
+    /// its final frame in one step from the arc's whole displacement, `S` sample-calls instead
+    /// of `horizon × S`. The jump needs a world model trained for jumps; hosts that load a
+    /// model choose with its metadata (`plan8_onnx::ModelInfo::rollout_for`) and fall back to
+    /// [`Rollout::Steps`] for a one-step model. The short horizon is what measured best in
+    /// closed loop (docs/results.md: horizons 1 to 8 on the same episodes); the plan's whole
+    /// spread now falls on 2 steps, so most candidates move at the robot's bounds.
     pub const fn closed_loop(tokens: usize) -> Self {
         let mut c = Self::nwm(tokens);
         c.parametrisation = Parametrisation::Arc;
         c.init_std = Action::new(1.5, 1.0, 1.5);
+        c.horizon = 2;
+        c.rollout = Rollout::Jump;
         c
     }
 

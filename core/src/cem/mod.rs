@@ -22,6 +22,12 @@
 //! - [`Parametrisation::PerStep`]: an `H × 3` Gaussian, one action per step, optionally warm
 //!   started from the previous plan's elite mean shifted by one step (closed-loop MPC).
 //!
+//! Two rollouts ([`Rollout`]): [`Rollout::Steps`], the paper's, feeds the world model one action
+//! per step and slides each predicted frame into the history (`horizon × S` sample-calls per
+//! rollout); [`Rollout::Jump`] (plan8's closed-loop default, for world models trained on jumps)
+//! composes the candidate's `horizon` actions into one displacement ([`Action::then`]) and
+//! predicts the final frame from the observed history in one MaskGIT pass (`S` sample-calls).
+//!
 //! Capacities are const generics (`POP` candidates, `H` steps); rollout buffers are a
 //! [`RolloutScratch`] the caller owns, processed `B` rollouts at a time. Each rollout draws from
 //! its own PRNG stream derived from the plan seed and its index, so the plan does not depend on
@@ -33,8 +39,8 @@
 pub mod config;
 
 pub use config::{
-    CemConfig, CemConfigError, Parametrisation, ScoredFrames, UnknownParametrisation,
-    UnknownScoredFrames,
+    CemConfig, CemConfigError, Parametrisation, Rollout, ScoredFrames, UnknownParametrisation,
+    UnknownRollout, UnknownScoredFrames,
 };
 
 use crate::action::{Action, ActionBounds};
@@ -281,12 +287,22 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                 }
                 // Lowest cost so far of each row's frames (`ScoredFrames::Closest`).
                 let mut closest = [f32::INFINITY; B];
-                for t in 0..cfg.horizon {
+                // A jump makes one prediction, conditioned on the whole sequence's displacement.
+                let steps = match cfg.rollout {
+                    Rollout::Steps => cfg.horizon,
+                    Rollout::Jump => 1,
+                };
+                for t in 0..steps {
                     for i in 0..b {
                         let j = (start + i) / cfg.rollouts;
-                        scratch.actions[i] = self.action_at(&self.params[j], t);
+                        scratch.actions[i] = match cfg.rollout {
+                            Rollout::Steps => self.action_at(&self.params[j], t),
+                            Rollout::Jump => (0..cfg.horizon).fold(Action::STOP, |acc, u| {
+                                acc.then(self.action_at(&self.params[j], u))
+                            }),
+                        };
                     }
-                    if expected && t + 1 == cfg.horizon {
+                    if expected && t + 1 == steps {
                         // The last frame is scored by its distribution: no sample, no slide.
                         calls += self.sampler.marginals(model, scratch, b)?;
                         break;
@@ -590,7 +606,11 @@ mod tests {
     #[test]
     fn arc_spreads_translation_and_rotation_over_every_step() {
         let f = Fsq::default_levels();
-        let p = CemPlanner::<80, 8>::new(CemConfig::closed_loop(8), f).unwrap();
+        let eight = CemConfig {
+            horizon: 8,
+            ..CemConfig::closed_loop(8)
+        };
+        let p = CemPlanner::<80, 8>::new(eight, f).unwrap();
         let mut params = [Action::STOP; 8];
         params[0] = Action::new(2.0, -0.8, 1.6);
         for t in 0..8 {
@@ -611,6 +631,20 @@ mod tests {
             "curve".parse::<Parametrisation>(),
             Err(UnknownParametrisation)
         );
+    }
+
+    #[test]
+    fn rollout_names_round_trip_and_the_closed_loop_jumps_two_steps() {
+        for r in [Rollout::Steps, Rollout::Jump] {
+            assert_eq!(r.name().parse::<Rollout>(), Ok(r));
+        }
+        assert_eq!("leap".parse::<Rollout>(), Err(UnknownRollout));
+        assert_eq!(CemConfig::nwm(8).rollout, Rollout::Steps);
+        let c = CemConfig::closed_loop(8);
+        assert_eq!((c.rollout, c.horizon), (Rollout::Jump, 2));
+        // One MaskGIT pass per rollout: 80 × 3 × 4 sample-calls, against the paper's 80 × 3 × 8 × 4.
+        assert_eq!(c.sample_calls(), 80 * 3 * 4);
+        assert_eq!(CemConfig::nwm(8).sample_calls(), 80 * 3 * 8 * 4);
     }
 
     #[test]

@@ -16,7 +16,7 @@ use plan8_core::profile::{
     FACTORIZED_WIDTH, HISTORY, HORIZON, HOST_BATCH, JOINT_BATCH_8, JOINT_BATCH_16, JOINT_WIDTH,
     NWM_POPULATION,
 };
-use plan8_core::{CemConfig, HeadKind, Parametrisation, WorldModel};
+use plan8_core::{CemConfig, HeadKind, Parametrisation, Rollout, WorldModel};
 use plan8_firmware_host::link::{Link, LinkSpec};
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
@@ -71,6 +71,12 @@ struct Args {
     /// step), per-step or per-step-warm.
     #[arg(long, default_value = "arc")]
     parametrisation: Parametrisation,
+    /// How a rollout predicts the frame it scores: jump (the plan's actions composed into one
+    /// displacement, one prediction: 8x fewer world-model calls) or steps (one prediction per
+    /// step, the paper's). Default: jump where the world model's file says it was trained for
+    /// jumps (`plan8.jump_steps`), else steps; asking a one-step model to jump is an error.
+    #[arg(long)]
+    rollout: Option<Rollout>,
     /// Actions of each plan sent in the reply (0 = the whole plan). The camera executes one
     /// per plan; each more costs 12 bytes on the wire, and a longer frame is lost more often
     /// on a lossy link.
@@ -173,6 +179,11 @@ fn run<const N: usize, const B: usize, const W: usize>(
     }
     let mut cem = CemConfig::closed_loop(N);
     cem.parametrisation = args.parametrisation;
+    cem.rollout = wm
+        .info()
+        .rollout_for(args.rollout, cem.horizon)
+        .unwrap_or_else(|e| fail(e));
+    log::info!("rollout {}", cem.rollout.name());
     let scratch = RolloutScratch::<N, HISTORY, B, W>::boxed();
     let clock = StdClock::new();
     let mut node: PlannerNode<_, _, _, N, HISTORY, B, W, NWM_POPULATION, HORIZON> =

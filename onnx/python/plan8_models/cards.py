@@ -144,7 +144,32 @@ def short_card_wm(N, pre, m, files, cfg):
                   int8_masked_pct=100 * m["wm_int8_argmax_agreement_masked"],
                   int8_all_pct=100 * m["wm_int8_argmax_agreement_all"],
                   int8_digit_pcts=_pcts(m.get("wm_int8_digit_agreement_masked", [])),
-                  maskgit_steps=4 if N <= 8 else 8, plan_calls=32 if N <= 8 else 64)
+                  maskgit_steps=4 if N <= 8 else 8, plan_calls=32 if N <= 8 else 64,
+                  **_jump_texts(cfg, m))
+
+
+def _jump_texts(cfg, m):
+    """What the card says of the training windows and the accuracy: one step, or jumps."""
+    k = getattr(cfg, "jump_steps", 0)
+    if not k:
+        return dict(window_text="4 history frames, action, next frame", jump_text="",
+                    acc_text="Next-frame accuracy: the whole next frame predicted in one greedy pass from "
+                             "all-masked targets.")
+    one = m.get("wm_acc_1step")
+    one = (f" One step ahead (how the NWM protocol's step-by-step rollouts use it): "
+           f"{100 * one['acc_token']:.1f} % of whole tokens (copying {100 * one['copy_acc_token']:.1f} %), "
+           f"{100 * one['acc_changed_digits']:.1f} % of the digits that change." if one else "")
+    return dict(
+        window_text=f"4 history frames, the actions of the next k = 1..{k} steps composed into one "
+                    "displacement, the frame k steps ahead; every k alike",
+        jump_text=f"\n**A jump model** (`plan8.jump_steps` = {k}): the action is the robot's displacement over "
+                  f"1 to {k} steps in the frame of the newest history frame (`plan8_core::Action::then`), the "
+                  "target the frame that many steps ahead, so that the closed-loop planner "
+                  f"(`Rollout::Jump`) predicts a {k}-step candidate's final frame in one MaskGIT pass of "
+                  f"{4 if cfg.tokens <= 8 else 8} calls instead of {k} passes; with one step's action it is "
+                  "also an ordinary one-step model.\n",
+        acc_text=f"Accuracy {k} steps ahead: the whole frame {k} steps past the newest history frame predicted "
+                 "in one greedy pass from all-masked targets, given the composed displacement." + one)
 
 
 def card_wm(N, pre, m, files, cfg):

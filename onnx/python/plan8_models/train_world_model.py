@@ -31,10 +31,43 @@ def windows(ids, data, tau):
     return hist, data.actions[f + tau - 1], ids[f + tau]
 
 
+def compose(steps):
+    """The displacement of consecutive actions `steps` [K, k, 3] as one action [K, 3] in the
+    robot frame where they start: each step's translation is taken in the heading reached so
+    far, then its turn added (the robot's motion model, sim-host/src/robot.rs, without
+    obstacles; the heading is not wrapped). `plan8_core`'s jump rollouts compose alike."""
+    x = np.zeros(len(steps), np.float32)
+    y = np.zeros(len(steps), np.float32)
+    yaw = np.zeros(len(steps), np.float32)
+    for j in range(steps.shape[1]):
+        dx, dy, dr = steps[:, j, 0], steps[:, j, 1], steps[:, j, 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        x, y, yaw = x + c * dx - s * dy, y + s * dx + c * dy, yaw + dr
+    return np.stack([x, y, yaw], 1).astype(np.float32)
+
+
+def jump_windows(ids, data, tau, k):
+    """Like `windows`, for the frame `k` steps past the newest history frame: the action is the
+    commanded actions of those `k` steps composed (`compose`)."""
+    f = data.windows(tau + k)
+    hist = np.stack([ids[f + j] for j in range(tau)], 1)
+    act = compose(np.stack([data.actions[f + tau - 1 + j] for j in range(k)], 1))
+    return hist, act, ids[f + tau - 1 + k]
+
+
+def training_windows(ids, data, tau, jump_steps):
+    """The windows a model trains on: one step (`jump_steps` 0), or every jump of 1..K steps."""
+    if not jump_steps:
+        return windows(ids, data, tau)
+    parts = [jump_windows(ids, data, tau, k) for k in range(1, jump_steps + 1)]
+    return tuple(np.concatenate(p) for p in zip(*parts))
+
+
 def train(cfg: WorldModelConfig, tc: WorldModelTrainConfig, ids, data, log=print):
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
-    hist, act, tgt = (torch.from_numpy(x) for x in windows(ids, data, cfg.history))
+    hist, act, tgt = (torch.from_numpy(x) for x in training_windows(ids, data, cfg.history,
+                                                                    cfg.jump_steps))
     wm = WorldModel(cfg)
     opt = torch.optim.AdamW(wm.parameters(), lr=tc.lr, betas=(0.9, 0.95), weight_decay=0.01)
     t0 = time.time()
@@ -61,11 +94,14 @@ def train(cfg: WorldModelConfig, tc: WorldModelTrainConfig, ids, data, log=print
 
 
 @torch.no_grad()
-def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=1024):
-    """Greedy one-shot prediction of the whole next frame (all targets masked) vs the truth:
-    accuracy per FSQ dimension and per whole token, plus the copy-last-frame baseline."""
+def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=1024, ahead=None):
+    """Greedy one-shot prediction of the whole frame `ahead` steps past the newest history frame
+    (all targets masked) vs the truth: accuracy per FSQ dimension and per whole token, plus the
+    copy-last-frame baseline. `ahead` defaults to 1, and to K for a jump model (`jump_steps` K)."""
     cfg = wm.cfg
-    hist, act, tgt = windows(ids, data, cfg.history)
+    ahead = ahead or getattr(cfg, "jump_steps", 0) or 1
+    hist, act, tgt = (jump_windows(ids, data, cfg.history, ahead) if ahead > 1
+                      else windows(ids, data, cfg.history))
     g = torch.Generator().manual_seed(seed)
     k = int(np.floor(history_mask_ratio * cfg.tokens))
     pred = []
@@ -149,6 +185,11 @@ def main(argv=None):
                     help="training world seeds, both ends included (default: the preset's, 0-499 for full; "
                          f"within the training range {data_range_text()}); the trajectories per world and "
                          "frames per trajectory stay the preset's")
+    ap.add_argument("--jump-steps", type=int, metavar="K",
+                    help="train a jump model: the action is the displacement of 1..K steps composed into "
+                         "one, the target the frame that many steps ahead, so that the planner's jump "
+                         "rollout scores a K-step candidate in one prediction; 0: a one-step model "
+                         "(default: the preset's, 8 for full)")
     ap.add_argument("--out", required=True, help="folder to write into")
     args = ap.parse_args(argv)
     train_worlds = parse_train_worlds(args.train_worlds) if args.train_worlds else None
@@ -161,6 +202,8 @@ def main(argv=None):
         if min(d, heads, depth) < 1 or d % heads:
             raise SystemExit(f"--size {args.size}: every value must be at least 1 and HEADS must divide D")
         size = dict(d=d, heads=heads, depth=depth)
+    if args.jump_steps is not None and args.jump_steps < 0:
+        raise SystemExit(f"--jump-steps must be 0 or more, got {args.jump_steps}")
     if not args.change_weight > 0:
         raise SystemExit(f"--change-weight must be above 0, got {args.change_weight}")
     torch.set_num_threads(2)
@@ -192,7 +235,8 @@ def main(argv=None):
     tr = simdata.load(simdata.make_dataset(train_spec))
     ho = simdata.load(simdata.make_dataset(preset.heldout))
     ids_tr, ids_ho = (latents_to_ids(run_encoder(args.encoder, d.frames), levels) for d in (tr, ho))
-    cfg = WorldModelConfig(tokens=N, levels=levels, **{**preset.wm_cfg, **size})
+    jump = {} if args.jump_steps is None else {"jump_steps": args.jump_steps}
+    cfg = WorldModelConfig(tokens=N, levels=levels, **{**preset.wm_cfg, **size, **jump})
     tc = WorldModelTrainConfig(**{**asdict(preset.wm), **({"steps": args.steps} if args.steps else {}),
                                   "change_weight": args.change_weight})
     wm, stats = train(cfg, tc, ids_tr, tr, log=lambda s: print(s, flush=True))
@@ -203,8 +247,10 @@ def main(argv=None):
     (out / f"world_model_{N}tok_train.json").write_text(json.dumps(
         {"encoder_tokenizer_id": tok_id, "preset": args.preset, "train_data": asdict(train_spec),
          "config": asdict(cfg), "train": asdict(tc),
-         **stats, "heldout_next_frame_accuracy": acc}, indent=1) + "\n")
-    print(f"wrote world_model_{N}tok.onnx and .pt to {out}: whole-token next-frame accuracy "
+         **stats, "heldout_next_frame_accuracy": acc,
+         "heldout_accuracy_steps_ahead": cfg.jump_steps or 1}, indent=1) + "\n")
+    ahead = cfg.jump_steps or 1
+    print(f"wrote world_model_{N}tok.onnx and .pt to {out}: whole-token accuracy {ahead} step(s) ahead "
           f"{100 * acc['acc_token']:.1f} % (copy-last-frame {100 * acc['copy_acc_token']:.1f} %), "
           f"{100 * acc['acc_changed_digits']:.1f} % on the {100 * acc['changed_digit_fraction']:.1f} % of digits "
           f"that change, "

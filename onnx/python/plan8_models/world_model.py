@@ -39,6 +39,11 @@ class WorldModelConfig:
     mlp_ratio: int = 2
     head: str = "factorized"   # or "joint"
     dt_s: float = 0.25
+    # 0: the action is one step of dt_s and the target the next frame (the paper's rollouts);
+    # K > 0: a jump model, trained on the displacement of 1..K steps composed into one action
+    # and the frame that many steps ahead, so that a planner can score a K-step candidate in
+    # one prediction (exported as plan8.jump_steps).
+    jump_steps: int = 0
 
     @property
     def mask_id(self):

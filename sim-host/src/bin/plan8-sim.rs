@@ -273,6 +273,10 @@ struct SearchArgs {
     /// Candidates kept to refit the Gaussian.
     #[arg(long)]
     elites: Option<usize>,
+    /// Steps per plan, 0.25 s each (8; at most 8). A jump rollout needs a world model trained
+    /// for jumps at least this long.
+    #[arg(long)]
+    horizon: Option<usize>,
     /// World-model rollouts per candidate (model dynamics; the oracle is exact).
     #[arg(long)]
     rollouts: Option<usize>,
@@ -301,6 +305,13 @@ struct SearchArgs {
     /// call instead of MaskGIT's steps at the last step).
     #[arg(long)]
     scored_frames: Option<plan8_core::ScoredFrames>,
+    /// How a rollout predicts the scored frame (model dynamics): steps (one world-model step
+    /// per action, the paper's) or jump (the horizon's actions composed into one
+    /// displacement and one prediction; needs a world model trained for jumps, whose file says
+    /// `plan8.jump_steps`). Default: jump where the world model was trained for it, else
+    /// steps.
+    #[arg(long)]
+    rollout: Option<plan8_core::Rollout>,
 }
 
 impl SearchArgs {
@@ -318,6 +329,7 @@ impl SearchArgs {
         c.iterations = self.iterations.unwrap_or(c.iterations);
         c.elites = self.elites.unwrap_or(c.elites);
         c.rollouts = self.rollouts.unwrap_or(c.rollouts);
+        c.horizon = self.horizon.unwrap_or(c.horizon);
         c.warm_start = self.warm_start.unwrap_or(c.warm_start);
         c.warm_std_floor = self.warm_std_floor.unwrap_or(c.warm_std_floor);
         c.scored_frames = self.scored_frames.unwrap_or(c.scored_frames);
@@ -803,6 +815,11 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         peak_probe: std::time::Duration::from_secs(2),
         with_inputs: a.with_inputs,
         inputs: a.inputs.as_deref().map(read_plan_inputs).transpose()?,
+        // The paper's protocol rolls out step by step unless asked otherwise.
+        rollout: match a.search {
+            BenchSearch::Nwm => a.overrides.rollout.or(Some(plan8_core::Rollout::Steps)),
+            BenchSearch::ClosedLoop => a.overrides.rollout,
+        },
         cem: a.overrides.apply(match a.search {
             BenchSearch::Nwm => plan8_core::CemConfig::nwm(usize::from(a.model.tokens)),
             BenchSearch::ClosedLoop => {
@@ -972,6 +989,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         realtime: a.realtime,
         paired_seeds: !a.chained_seeds,
         runtime: a.runtime,
+        rollout: a.search.rollout,
     };
     let runs: Vec<(Dynamics, CostKind)> = if a.decompose {
         DECOMPOSITION.to_vec()
@@ -1001,7 +1019,10 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
             cem.iterations,
             cem.elites,
             cem.rollouts,
-            plan8_sim_host::eval::report::sampling_settings(&cem),
+            plan8_sim_host::eval::report::sampling_settings(
+                &cem,
+                Some(a.search.rollout.map_or("auto", plan8_core::Rollout::name))
+            ),
             if a.realtime && dynamics == Dynamics::Model {
                 "real time"
             } else {

@@ -66,6 +66,9 @@ pub struct BenchConfig {
     pub inputs: Option<Vec<PlanInput>>,
     /// The search (its token count must be the model's).
     pub cem: CemConfig,
+    /// The rollout asked for; `None`: the world model's own choice
+    /// ([`plan8_onnx::ModelInfo::rollout_for`]).
+    pub rollout: Option<plan8_core::Rollout>,
     /// A name for the search in the report (e.g. `nwm`, `closed-loop`).
     pub search: String,
 }
@@ -343,7 +346,8 @@ fn bench<const N: usize>(
     let arithmetic = wm.arithmetic();
     let runtime = wm.runtime();
     let mut model = Observed::new(wm, StageTimes::default());
-    let cem = cfg.cem;
+    let mut cem = cfg.cem;
+    cem.rollout = info.rollout_for(cfg.rollout, cem.horizon)?;
     if cem.maskgit.steps != CemConfig::nwm(N).maskgit.steps {
         return Err(SimError::InvalidConfig(format!(
             "the search was made for another token count than the model's {N}"
@@ -466,7 +470,7 @@ fn bench<const N: usize>(
             cem.iterations,
             cem.rollouts,
             cem.horizon,
-            super::report::sampling_settings(&cem)
+            super::report::sampling_settings(&cem, None)
         ),
         model_calls_per_plan: calls,
         rows_per_call: rows,

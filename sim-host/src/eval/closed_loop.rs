@@ -61,8 +61,12 @@ pub struct EvalConfig {
     pub link_seed: u64,
     /// Timeouts and MPC execution of the camera loop.
     pub loop_options: LoopOptions,
-    /// The planner's search (e.g. [`CemConfig::closed_loop`] for the model's token count).
+    /// The planner's search (e.g. [`CemConfig::closed_loop`] for the model's token count);
+    /// its `rollout` is replaced by the one [`EvalConfig::rollout`] resolves to.
     pub cem: CemConfig,
+    /// The rollout asked for (model dynamics); `None`: the world model's own choice
+    /// ([`plan8_onnx::ModelInfo::rollout_for`]: a jump where it was trained for one).
+    pub rollout: Option<plan8_core::Rollout>,
     /// What predicts the candidates' outcomes.
     pub dynamics: Dynamics,
     /// How candidates are scored; model dynamics score tokens.
@@ -334,6 +338,8 @@ pub fn run_eval(
         )));
     }
     let reply_steps = cfg.loop_options.execute;
+    // The search as run: the rollout is resolved once the world model is loaded.
+    let mut cem = cfg.cem;
     let oracle: FrameOracle = Arc::new(Mutex::new(HashSet::new()));
     let faulty = !cfg.link.faults.is_clean();
     let sim = |salt: u64| -> Result<Option<LinkSim>> {
@@ -368,6 +374,7 @@ pub fn run_eval(
                 )));
             }
             let info = wm.info().clone();
+            cem.rollout = info.rollout_for(cfg.rollout, cem.horizon)?;
             let (link, clock) = if cfg.realtime {
                 let pipe = |what: &str| {
                     std::io::pipe()
@@ -384,8 +391,8 @@ pub fn run_eval(
                     }),
                 );
                 let handle = match info.tokens {
-                    8 => planner_thread::<8>(wm, planner_link, cfg.cem, reply_steps)?,
-                    16 => planner_thread::<16>(wm, planner_link, cfg.cem, reply_steps)?,
+                    8 => planner_thread::<8>(wm, planner_link, cem, reply_steps)?,
+                    16 => planner_thread::<16>(wm, planner_link, cem, reply_steps)?,
                     n => return Err(token_count_err(n)),
                 };
                 let link = camera_link(Box::new(OsTransport::new(Link::from_parts(
@@ -396,8 +403,8 @@ pub fn run_eval(
             } else {
                 let clock = SimClock::new();
                 let node = match info.tokens {
-                    8 => lockstep_node::<8>(wm, cfg.cem, reply_steps, clock.clone())?,
-                    16 => lockstep_node::<16>(wm, cfg.cem, reply_steps, clock.clone())?,
+                    8 => lockstep_node::<8>(wm, cem, reply_steps, clock.clone())?,
+                    16 => lockstep_node::<16>(wm, cem, reply_steps, clock.clone())?,
                     n => return Err(token_count_err(n)),
                 };
                 let times = PlanTimes::default();
@@ -479,7 +486,7 @@ pub fn run_eval(
     };
     let n = outcomes.len().max(1) as f64;
     let successes = outcomes.iter().filter(|o| o.success).count();
-    let c = &cfg.cem;
+    let c = &cem;
     Ok(EvalSummary {
         episodes: outcomes.len(),
         successes,
@@ -523,7 +530,7 @@ pub fn run_eval(
             } else {
                 "off".into()
             },
-            super::report::sampling_settings(c)
+            super::report::sampling_settings(c, None)
         ),
         dynamics: cfg.dynamics.name(),
         cost: cfg.cost.name(),

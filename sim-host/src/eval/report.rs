@@ -20,11 +20,14 @@ pub const DECOMPOSITION: [(Dynamics, CostKind); 4] = [
     (Dynamics::Oracle, CostKind::Pose),
 ];
 
-/// The settings of `c` that say which frames are scored and how MaskGIT samples them, as every
-/// report names them: `scored frames final; MaskGIT temperature 1, Gumbel 1, history mask 0.2`.
-pub fn sampling_settings(c: &plan8_core::CemConfig) -> String {
+/// The settings of `c` that say how frames are predicted and scored and how MaskGIT samples
+/// them, as every report names them: `rollout jump, scored frames final; MaskGIT temperature 1,
+/// Gumbel 1, history mask 0.2`. `rollout` names the rollout where it differs from `c`'s (e.g.
+/// `auto` before the world model has chosen); `None`: `c`'s.
+pub fn sampling_settings(c: &plan8_core::CemConfig, rollout: Option<&str>) -> String {
     format!(
-        "scored frames {}; MaskGIT temperature {}, Gumbel {}, history mask {}",
+        "rollout {}, scored frames {}; MaskGIT temperature {}, Gumbel {}, history mask {}",
+        rollout.unwrap_or(c.rollout.name()),
         c.scored_frames.name(),
         c.maskgit.temperature,
         c.maskgit.gumbel_scale,
