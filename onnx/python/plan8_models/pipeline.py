@@ -70,7 +70,7 @@ PRESETS = {
     "full": Preset("full", simdata.DataSpec(0, 500, 2, 64), simdata.DataSpec(DEV, DEV + 60, 2, 64),
                    TokenizerTrainConfig(mae_steps=2500, mae_batch=64, steps=2000, batch=64),
                    WorldModelTrainConfig(steps=4000, batch=256), variants=(8, 16), joint_steps=200,
-                   probe_steps=3000, wm_cfg=WM_SIZE),
+                   probe_steps=3000, wm_cfg={**WM_SIZE, "jump_steps": 8}),
 }
 
 
@@ -343,6 +343,9 @@ def world_model_stage(preset, N, m, out, tr, ho, ids_tr, ids_ho, levels, log=pri
                out / f"world_model_{N}tok.pt")
     m["wm_acc"] = next_frame_accuracy(wm, ids_ho, ho)
     m["wm_acc_hm20"] = next_frame_accuracy(wm, ids_ho, ho, history_mask_ratio=0.2)
+    if wcfg.jump_steps:
+        # A jump model also runs step by step (the NWM protocol): its one-step accuracy.
+        m["wm_acc_1step"] = next_frame_accuracy(wm, ids_ho, ho, ahead=1)
     log("  accuracy per dim " + " ".join(f"{m['wm_acc'][f'acc_dim{i}']:.3f}" for i in range(6))
         + " (copy baseline " + " ".join(f"{m['wm_acc'][f'copy_acc_dim{i}']:.3f}" for i in range(6)) + ")")
     ev = quantize_and_check(N, m, out, tr, ho, ids_tr, ids_ho, wcfg, log)
