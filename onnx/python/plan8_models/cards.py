@@ -165,9 +165,9 @@ def _jump_texts(cfg, m):
         jump_text=f"\n**A jump model** (`plan8.jump_steps` = {k}): the action is the robot's displacement over "
                   f"1 to {k} steps in the frame of the newest history frame (`plan8_core::Action::then`), the "
                   "target the frame that many steps ahead, so that the closed-loop planner "
-                  f"(`Rollout::Jump`) predicts a {k}-step candidate's final frame in one MaskGIT pass of "
-                  f"{4 if cfg.tokens <= 8 else 8} calls instead of {k} passes; with one step's action it is "
-                  "also an ordinary one-step model.\n",
+                  f"(`Rollout::Jump`) predicts the final frame of a candidate of up to {k} steps in one "
+                  f"MaskGIT pass of {4 if cfg.tokens <= 8 else 8} calls instead of one pass per step; with "
+                  "one step's action it is also an ordinary one-step model.\n",
         acc_text=f"Accuracy {k} steps ahead: the whole frame {k} steps past the newest history frame predicted "
                  "in one greedy pass from all-masked targets, given the composed displacement." + one)
 
