@@ -72,7 +72,7 @@ struct Args {
     #[arg(long, default_value = "arc")]
     parametrisation: Parametrisation,
     /// How a rollout predicts the frame it scores: jump (the plan's actions composed into one
-    /// displacement, one prediction: 8x fewer world-model calls) or steps (one prediction per
+    /// displacement, one prediction instead of one per step) or steps (one prediction per
     /// step, the paper's). Default: jump where the world model's file says it was trained for
     /// jumps (`plan8.jump_steps`), else steps; asking a one-step model to jump is an error.
     #[arg(long)]

@@ -273,8 +273,8 @@ struct SearchArgs {
     /// Candidates kept to refit the Gaussian.
     #[arg(long)]
     elites: Option<usize>,
-    /// Steps per plan, 0.25 s each (8; at most 8). A jump rollout needs a world model trained
-    /// for jumps at least this long.
+    /// Steps per plan, 0.25 s each (the closed-loop default 2, the NWM protocol's 8; at most
+    /// 8). A jump rollout needs a world model trained for jumps at least this long.
     #[arg(long)]
     horizon: Option<usize>,
     /// World-model rollouts per candidate (model dynamics; the oracle is exact).
