@@ -295,11 +295,16 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                 for t in 0..steps {
                     for i in 0..b {
                         let j = (start + i) / cfg.rollouts;
-                        scratch.actions[i] = match cfg.rollout {
-                            Rollout::Steps => self.action_at(&self.params[j], t),
-                            Rollout::Jump => (0..cfg.horizon).fold(Action::STOP, |acc, u| {
-                                acc.then(self.action_at(&self.params[j], u))
-                            }),
+                        // A candidate's rollouts are consecutive rows: its action is made once.
+                        scratch.actions[i] = if i > 0 && (start + i - 1) / cfg.rollouts == j {
+                            scratch.actions[i - 1]
+                        } else {
+                            match cfg.rollout {
+                                Rollout::Steps => self.action_at(&self.params[j], t),
+                                Rollout::Jump => (0..cfg.horizon).fold(Action::STOP, |acc, u| {
+                                    acc.then(self.action_at(&self.params[j], u))
+                                }),
+                            }
                         };
                     }
                     if expected && t + 1 == steps {

@@ -150,7 +150,7 @@ def short_card_wm(N, pre, m, files, cfg):
 
 def _jump_texts(cfg, m):
     """What the card says of the training windows and the accuracy: one step, or jumps."""
-    k = getattr(cfg, "jump_steps", 0)
+    k = cfg.jump_steps
     if not k:
         return dict(window_text="4 history frames, action, next frame", jump_text="",
                     acc_text="Next-frame accuracy: the whole next frame predicted in one greedy pass from "

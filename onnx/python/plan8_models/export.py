@@ -104,7 +104,7 @@ def export_world_model(wm, path, tok_id):
     meta = {"plan8.contract": CONTRACT, "plan8.kind": "world_model", "plan8.levels": _levels_str(cfg.levels),
             "plan8.tokens": str(cfg.tokens), "plan8.history": str(cfg.history), "plan8.head": cfg.head,
             "plan8.tokenizer_id": tok_id, "plan8.precision": "f32", "plan8.dt_s": str(cfg.dt_s)}
-    if getattr(cfg, "jump_steps", 0):
+    if cfg.jump_steps:
         meta["plan8.jump_steps"] = str(cfg.jump_steps)
     m = _finish(path, meta, {"logits": ["B", cfg.tokens, cfg.width]})
     if cfg.head != "factorized":

@@ -99,9 +99,7 @@ def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=102
     (all targets masked) vs the truth: accuracy per FSQ dimension and per whole token, plus the
     copy-last-frame baseline. `ahead` defaults to 1, and to K for a jump model (`jump_steps` K)."""
     cfg = wm.cfg
-    ahead = ahead or getattr(cfg, "jump_steps", 0) or 1
-    hist, act, tgt = (jump_windows(ids, data, cfg.history, ahead) if ahead > 1
-                      else windows(ids, data, cfg.history))
+    hist, act, tgt = jump_windows(ids, data, cfg.history, ahead or cfg.jump_steps or 1)
     g = torch.Generator().manual_seed(seed)
     k = int(np.floor(history_mask_ratio * cfg.tokens))
     pred = []
@@ -244,12 +242,12 @@ def main(argv=None):
     torch.save({"config": asdict(cfg), "state_dict": wm.state_dict(), "tokenizer_id": tok_id},
                out / f"world_model_{N}tok.pt")
     acc = next_frame_accuracy(wm, ids_ho, ho)
+    ahead = cfg.jump_steps or 1
     (out / f"world_model_{N}tok_train.json").write_text(json.dumps(
         {"encoder_tokenizer_id": tok_id, "preset": args.preset, "train_data": asdict(train_spec),
          "config": asdict(cfg), "train": asdict(tc),
          **stats, "heldout_next_frame_accuracy": acc,
-         "heldout_accuracy_steps_ahead": cfg.jump_steps or 1}, indent=1) + "\n")
-    ahead = cfg.jump_steps or 1
+         "heldout_accuracy_steps_ahead": ahead}, indent=1) + "\n")
     print(f"wrote world_model_{N}tok.onnx and .pt to {out}: whole-token accuracy {ahead} step(s) ahead "
           f"{100 * acc['acc_token']:.1f} % (copy-last-frame {100 * acc['copy_acc_token']:.1f} %), "
           f"{100 * acc['acc_changed_digits']:.1f} % on the {100 * acc['changed_digit_fraction']:.1f} % of digits "
