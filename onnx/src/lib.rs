@@ -17,6 +17,7 @@
 #![deny(missing_docs)]
 
 pub mod contract;
+pub mod ensemble;
 pub mod error;
 pub mod float;
 mod lanes;
@@ -30,6 +31,7 @@ pub mod tokenizer;
 pub mod world_model;
 
 pub use contract::{ModelInfo, ModelKind};
+pub use ensemble::Ensemble;
 pub use error::{ModelError, Result};
 pub use float::Arithmetic;
 pub use native::{NativeWorldModel, ParityReference, REFERENCE_LOGITS_KEY};

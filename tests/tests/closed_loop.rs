@@ -62,6 +62,7 @@ fn eval_config(
         goal_steps: 8,
         encoder,
         world_model,
+        ensemble: Vec::new(),
         link: LinkConfig {
             faults: faults.parse::<LinkFaults>().unwrap(),
             ..LinkConfig::DEFAULT
@@ -119,6 +120,48 @@ fn the_rollout_is_the_world_models_choice_and_a_one_step_model_refuses_to_jump()
             .search
             .contains("rollout jump")
     );
+}
+
+#[test]
+fn an_ensemble_of_copies_plans_as_the_model_and_bad_ensembles_are_refused() {
+    let cfg = eval_config(
+        "none",
+        "ensemble",
+        Duration::from_secs(10),
+        Duration::from_secs(10),
+    );
+    let one = run_eval(&cfg, |_, _, _| {}).unwrap();
+    // Three copies of the model: every rollout is predicted by a copy, so the episodes are the
+    // same as with the one model, step for step.
+    let mut three = cfg.clone();
+    three.ensemble = vec![cfg.world_model.clone(), cfg.world_model.clone()];
+    let same = run_eval(&three, |_, _, _| {}).unwrap();
+    assert_eq!(same.outcomes, one.outcomes);
+    // Two members cannot share 3 rollouts per candidate evenly.
+    let mut two = cfg.clone();
+    two.ensemble = vec![cfg.world_model.clone()];
+    let e = run_eval(&two, |_, _, _| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("ensemble of 2") && e.contains("--rollouts 3"),
+        "{e}"
+    );
+    // A member of another tokenizer is refused by name.
+    let mut other = world_model_proto();
+    plan8_onnx::synthetic::set_meta(&mut other, "plan8.tokenizer_id", "00000000deadbeef");
+    let path = cfg.world_model.with_file_name("other_world_model.onnx");
+    std::fs::write(&path, to_bytes(&other)).unwrap();
+    let mut bad = three.clone();
+    bad.ensemble[1] = path;
+    let e = run_eval(&bad, |_, _, _| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("other_world_model.onnx") && e.contains("plan8.tokenizer_id"),
+        "{e}"
+    );
+    // Oracle dynamics run no world model.
+    three.dynamics = Dynamics::Oracle;
+    three.cost = CostKind::Pose;
+    let e = run_eval(&three, |_, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("oracle dynamics run no world model"), "{e}");
 }
 
 #[test]

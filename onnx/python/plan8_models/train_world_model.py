@@ -188,6 +188,9 @@ def main(argv=None):
                          "one, the target the frame that many steps ahead, so that the planner's jump "
                          "rollout scores a K-step candidate in one prediction; 0: a one-step model "
                          "(default: the preset's, 8 for full)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="seed of the initialisation, the batch order and the history masks (default 0, "
+                         "the shipped models'); another seed trains another member of an ensemble")
     ap.add_argument("--out", required=True, help="folder to write into")
     args = ap.parse_args(argv)
     train_worlds = parse_train_worlds(args.train_worlds) if args.train_worlds else None
@@ -236,7 +239,7 @@ def main(argv=None):
     jump = {} if args.jump_steps is None else {"jump_steps": args.jump_steps}
     cfg = WorldModelConfig(tokens=N, levels=levels, **{**preset.wm_cfg, **size, **jump})
     tc = WorldModelTrainConfig(**{**asdict(preset.wm), **({"steps": args.steps} if args.steps else {}),
-                                  "change_weight": args.change_weight})
+                                  "change_weight": args.change_weight, "seed": args.seed})
     wm, stats = train(cfg, tc, ids_tr, tr, log=lambda s: print(s, flush=True))
     export.export_world_model(wm, out / f"world_model_{N}tok.onnx", tok_id)
     torch.save({"config": asdict(cfg), "state_dict": wm.state_dict(), "tokenizer_id": tok_id},

@@ -232,6 +232,12 @@ struct EvalArgs {
     /// in DIR, for `python -m plan8_models.learned_cost --candidates DIR`.
     #[arg(long, value_name = "DIR", conflicts_with = "decompose")]
     record_candidates: Option<PathBuf>,
+    /// More world-model files (comma-separated) planned with as one ensemble beside the
+    /// models' own: a candidate's rollout r is predicted by member r mod M, so its averaged
+    /// cost is the members' mean (M must divide --rollouts). Model dynamics only (with
+    /// --decompose, its model row). Session 21's measurement: no gain (docs/results.md).
+    #[arg(long, value_name = "FILES", value_delimiter = ',')]
+    ensemble: Vec<PathBuf>,
     /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
     /// oracle/pixels and oracle/pose on the same episodes and seeds; prints a Markdown table
     /// (and with --json one JSON object per row).
@@ -312,6 +318,29 @@ struct SearchArgs {
     /// steps.
     #[arg(long)]
     rollout: Option<plan8_core::Rollout>,
+    /// Mean of the candidates' Gaussian, `DX,DY,DYAW` (m, m, rad): for an arc or a straight
+    /// line the whole plan's displacement, per step otherwise (default 1,0,0).
+    #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_action)]
+    init_mean: Option<plan8_core::Action>,
+    /// Standard deviation of the candidates' Gaussian, `DX,DY,DYAW`, in the units of
+    /// --init-mean (default 1.5,1,1.5; the robot's bounds clip every candidate).
+    #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_action)]
+    init_std: Option<plan8_core::Action>,
+}
+
+/// `DX,DY,DYAW`: three finite numbers.
+fn parse_action(s: &str) -> Result<plan8_core::Action, String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("`{s}`: expected DX,DY,DYAW, three numbers ({e})"))?;
+    match v[..] {
+        [dx, dy, dyaw] if v.iter().all(|x| x.is_finite()) => {
+            Ok(plan8_core::Action::new(dx, dy, dyaw))
+        }
+        _ => Err(format!("`{s}`: expected DX,DY,DYAW, three finite numbers")),
+    }
 }
 
 impl SearchArgs {
@@ -338,6 +367,8 @@ impl SearchArgs {
         c.maskgit.history_mask_ratio = self
             .history_mask_ratio
             .unwrap_or(c.maskgit.history_mask_ratio);
+        c.init_mean = self.init_mean.unwrap_or(c.init_mean);
+        c.init_std = self.init_std.unwrap_or(c.init_std);
         c
     }
 }
@@ -971,6 +1002,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         goal_steps: a.goal_steps,
         encoder,
         world_model,
+        ensemble: a.ensemble.clone(),
         link: LinkConfig {
             baud: a.baud,
             faults,
@@ -1001,6 +1033,12 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         let cfg = EvalConfig {
             dynamics,
             cost,
+            // --decompose: the ensemble predicts the model row; the oracle rows run none.
+            ensemble: if dynamics == Dynamics::Model {
+                base.ensemble.clone()
+            } else {
+                Vec::new()
+            },
             ..base.clone()
         };
         eprintln!(

@@ -25,7 +25,7 @@ use plan8_core::{CemConfig, HeadKind, WorldModel};
 use plan8_firmware_host::link::Link;
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{HostNode, NodeConfig};
-use plan8_onnx::{Encoder, OnnxWorldModel};
+use plan8_onnx::{Encoder, Ensemble, OnnxWorldModel};
 use serde::Serialize;
 
 use crate::camera::{
@@ -53,6 +53,10 @@ pub struct EvalConfig {
     pub encoder: PathBuf,
     /// World-model ONNX file.
     pub world_model: PathBuf,
+    /// More world-model files planned with as one ensemble beside `world_model`
+    /// ([`plan8_onnx::Ensemble`]: rollout `r` of a candidate by member `r mod M`); empty: the
+    /// one model.
+    pub ensemble: Vec<PathBuf>,
     /// Link speed and faults.
     pub link: LinkConfig,
     /// Sleep for the link's transit time (real time); off for fast evaluations.
@@ -226,11 +230,11 @@ impl<W: Write> Write for RecordingWriter<W> {
 /// The planner node of the evaluation on `clock`, for a camera that executes `reply_steps`
 /// actions of each plan.
 fn host_node<const N: usize, C: plan8_firmware_host::Clock>(
-    wm: OnnxWorldModel,
+    wm: Ensemble,
     cem: CemConfig,
     reply_steps: usize,
     clock: C,
-) -> Result<HostNode<OnnxWorldModel, C, N, WIDE_POPULATION>> {
+) -> Result<HostNode<Ensemble, C, N, WIDE_POPULATION>> {
     let info = wm.info();
     let mut cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
     // The camera executes this many actions of each plan: send no more.
@@ -246,7 +250,7 @@ fn host_node<const N: usize, C: plan8_firmware_host::Clock>(
 
 /// A planner node for the lockstep transport, on `clock`.
 fn lockstep_node<const N: usize>(
-    wm: OnnxWorldModel,
+    wm: Ensemble,
     cem: CemConfig,
     reply_steps: usize,
     clock: SimClock,
@@ -274,7 +278,7 @@ fn oracle_planner<const N: usize>(
 }
 
 fn planner_thread<const N: usize>(
-    wm: OnnxWorldModel,
+    wm: Ensemble,
     link: Link,
     cem: CemConfig,
     reply_steps: usize,
@@ -329,6 +333,13 @@ pub fn run_eval(
                 .into(),
         ));
     }
+    if cfg.dynamics == Dynamics::Oracle && !cfg.ensemble.is_empty() {
+        return Err(SimError::InvalidConfig(
+            "an ensemble of world models predicts for model dynamics; oracle dynamics run no \
+             world model (drop --ensemble or --dynamics oracle)"
+                .into(),
+        ));
+    }
     if cfg.dynamics == Dynamics::Model && cfg.cost != CostKind::Tokens {
         return Err(SimError::InvalidConfig(format!(
             "the world model predicts tokens: model dynamics score tokens, not {}; use \
@@ -373,6 +384,21 @@ pub fn run_eval(
                     cfg.world_model.display()
                 )));
             }
+            let mut members = vec![wm];
+            for path in &cfg.ensemble {
+                let m = OnnxWorldModel::load_with(path, options).map_err(SimError::from)?;
+                members.push(m);
+            }
+            if !cem.rollouts.is_multiple_of(members.len()) {
+                return Err(SimError::InvalidConfig(format!(
+                    "an ensemble of {} world models needs rollouts per candidate that it \
+                     divides (--rollouts {}), so that every candidate is rolled out by each \
+                     member equally often",
+                    members.len(),
+                    cem.rollouts
+                )));
+            }
+            let wm = Ensemble::new(members).map_err(SimError::from)?;
             let info = wm.info().clone();
             cem.rollout = info.rollout_for(cfg.rollout, cem.horizon)?;
             let (link, clock) = if cfg.realtime {
