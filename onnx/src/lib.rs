@@ -11,7 +11,8 @@
 //! names, types and shapes, and the tokenizer id shared by encoder and world model — and the
 //! errors name the file, the tensor or key, what was expected and what was found. Loading
 //! follows tract's stages once, at start-up (decode → check → set input facts → optimise →
-//! plan); the hot path only runs.
+//! plan); the hot path only runs. [`ensemble`] plans with several world models trained alike
+//! as one (an experiment: it measured no gain, docs/results.md).
 //!
 //! Not here: training and export (Python, `onnx/python/`), the planner node and links.
 #![deny(missing_docs)]
