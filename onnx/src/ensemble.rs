@@ -7,9 +7,11 @@
 //! cost is the ensemble's mean: a candidate that only one member's mistake makes look good is
 //! outvoted by the others. With one member the ensemble is that model, call for call.
 //!
-//! Each member keeps its own lanes; the members run one after the other. The per-member copies
-//! of the batch (history, actions, targets and logits) are kept between calls and only grow,
-//! so after the first plan no call allocates.
+//! Each member keeps its own lanes; the members run one after the other. The ensemble's own
+//! per-member copies of the batch (history, actions, targets and logits) are kept between
+//! calls and only grow, so after the first plan they allocate nothing (what a member's engine
+//! allocates per call is its own, as without an ensemble). The caller must make `M` divide the
+//! rollouts per candidate and the planner's batch size; `plan8-sim eval --ensemble` checks both.
 
 use plan8_core::{Action, HeadKind, WorldModel};
 
@@ -35,7 +37,7 @@ struct MemberScratch {
 
 impl Ensemble {
     /// The ensemble of `members` (at least one), which must read the same tokens: the same
-    /// tokens per frame, history, head, FSQ levels, tokenizer id and jump steps.
+    /// tokens per frame, history, head, FSQ levels, tokenizer id, jump steps and precision.
     pub fn new(members: Vec<OnnxWorldModel>) -> Result<Self> {
         let Some(first) = members.first() else {
             return Err(ModelError::Run {
@@ -44,15 +46,28 @@ impl Ensemble {
             });
         };
         let a = first.info();
+        let opt = |v: Option<usize>| v.map_or("missing".into(), |v| v.to_string());
         // What the planner reads of a model, as each member's file states it.
         let reads = |i: &ModelInfo| {
             [
                 ("plan8.tokens", i.tokens.to_string()),
-                ("plan8.history", format!("{:?}", i.history)),
-                ("plan8.head", format!("{:?}", i.head)),
-                ("plan8.levels", format!("{:?}", i.levels)),
+                ("plan8.history", opt(i.history)),
+                (
+                    "plan8.head",
+                    i.head
+                        .map_or("missing".into(), |h| format!("{h:?}").to_lowercase()),
+                ),
+                (
+                    "plan8.levels",
+                    i.levels
+                        .iter()
+                        .map(u8::to_string)
+                        .collect::<Vec<_>>()
+                        .join(","),
+                ),
                 ("plan8.tokenizer_id", format!("{:016x}", i.tokenizer_id)),
-                ("plan8.jump_steps", format!("{:?}", i.jump_steps)),
+                ("plan8.jump_steps", opt(i.jump_steps)),
+                ("plan8.precision", i.precision.clone()),
             ]
         };
         let want = reads(a);
@@ -104,11 +119,11 @@ impl Ensemble {
                 model.predict(targets, logits)
             };
         }
-        if targets.len() != self.rows * n || logits.len() != self.rows * n * w {
+        if self.rows == 0 || targets.len() != self.rows * n || logits.len() != self.rows * n * w {
             return Err(ModelError::Run {
                 model: "(ensemble)".into(),
                 reason: format!(
-                    "{} targets and {} logits for {} rows of {n} tokens",
+                    "{} targets and {} logits for {} rows of {n} tokens (0 rows: no context set)",
                     targets.len(),
                     logits.len(),
                     self.rows
@@ -157,13 +172,16 @@ impl WorldModel for Ensemble {
 
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<()> {
         let m = self.members.len();
+        // Until every member has its context, no batch is set: a failed call leaves none.
+        self.rows = 0;
         if m == 1 {
+            self.members[0].set_context(history, actions)?;
             self.rows = actions.len();
-            return self.members[0].set_context(history, actions);
+            return Ok(());
         }
         let per = self.history_len() * self.tokens();
         let b = actions.len();
-        if history.len() != b * per {
+        if b == 0 || history.len() != b * per {
             return Err(ModelError::Run {
                 model: "(ensemble)".into(),
                 reason: format!(
@@ -173,7 +191,6 @@ impl WorldModel for Ensemble {
                 ),
             });
         }
-        self.rows = b;
         for (k, (model, s)) in self.members.iter_mut().zip(&mut self.scratch).enumerate() {
             s.history.clear();
             s.actions.clear();
@@ -186,6 +203,7 @@ impl WorldModel for Ensemble {
                 model.set_context(&s.history, &s.actions)?;
             }
         }
+        self.rows = b;
         Ok(())
     }
 

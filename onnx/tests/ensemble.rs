@@ -85,11 +85,9 @@ fn each_row_is_predicted_by_its_member() {
                 "batch {b}, row {row}"
             );
         }
-        // The members differ, so dealing the rows differently would have shown.
-        if b >= 2 {
-            assert_ne!(got[..W], got[W..2 * W], "rows 0 and 1 of batch {b}");
-        }
     }
+    // The members differ on the same row, so a row dealt to another member would have shown.
+    assert_ne!(alone(&mut singles[0], 7, 1), alone(&mut singles[1], 7, 1));
     // predict_masked writes the masked positions as predict does.
     let (history, actions, targets) = batch(5);
     let mut full = vec![0.0; 5 * W];
@@ -102,6 +100,39 @@ fn each_row_is_predicted_by_its_member() {
             assert_eq!(full[i * 39..(i + 1) * 39], masked[i * 39..(i + 1) * 39]);
         }
     }
+}
+
+/// The synthetic model ignores the history; the shipped one reads it: two copies of it, each
+/// row given its own history, predict every row as the model alone does, so each member got
+/// its rows' history frames.
+#[test]
+fn each_member_gets_its_rows_history() {
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/models/world_model_8tok.onnx");
+    let load = || OnnxWorldModel::load(shipped.as_ref()).unwrap();
+    let mut single = load();
+    let mut ensemble = Ensemble::new(vec![load(), load()]).unwrap();
+    let b = 5;
+    // Every row's history differs; the actions and targets are the same in every row.
+    let history: Vec<u16> = (0..b * 32).map(|i| (i * 7919 % 64_000) as u16).collect();
+    let actions = vec![Action::new(0.2, 0.0, 0.1); b];
+    let targets = vec![64_000u16; b * 8];
+    let mut got = vec![f32::NAN; b * W];
+    ensemble.set_context(&history, &actions).unwrap();
+    ensemble.predict(&targets, &mut got).unwrap();
+    let mut want = vec![f32::NAN; b * W];
+    single.set_context(&history, &actions).unwrap();
+    single.predict(&targets, &mut want).unwrap();
+    for row in 0..b {
+        let (g, w) = (&got[row * W..(row + 1) * W], &want[row * W..(row + 1) * W]);
+        let worst = g
+            .iter()
+            .zip(w)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(worst < 1e-4, "row {row}: {worst}");
+    }
+    // The histories matter: rows 0 and 1 differ.
+    assert_ne!(want[..W], want[W..2 * W]);
 }
 
 #[test]
@@ -150,8 +181,15 @@ fn bad_batches_and_disagreeing_members_are_errors() {
 
     let mut ensemble = Ensemble::new(vec![a(), a()]).unwrap();
     let (history, actions, targets) = batch(4);
-    assert!(ensemble.set_context(&history[..40], &actions).is_err());
-    ensemble.set_context(&history, &actions).unwrap();
-    let mut logits = vec![0.0; 3 * W];
+    let mut logits = vec![0.0; 4 * W];
+    // No context yet, an empty batch, a short history: errors, and no batch is left set.
     assert!(ensemble.predict(&targets, &mut logits).is_err());
+    assert!(ensemble.set_context(&[], &[]).is_err());
+    ensemble.set_context(&history, &actions).unwrap();
+    assert!(ensemble.set_context(&history[..40], &actions).is_err());
+    assert!(ensemble.predict(&targets, &mut logits).is_err());
+    ensemble.set_context(&history, &actions).unwrap();
+    ensemble.predict(&targets, &mut logits).unwrap();
+    let mut short = vec![0.0; 3 * W];
+    assert!(ensemble.predict(&targets, &mut short).is_err());
 }

@@ -137,6 +137,17 @@ fn an_ensemble_of_copies_plans_as_the_model_and_bad_ensembles_are_refused() {
     three.ensemble = vec![cfg.world_model.clone(), cfg.world_model.clone()];
     let same = run_eval(&three, |_, _, _| {}).unwrap();
     assert_eq!(same.outcomes, one.outcomes);
+    assert!(
+        same.search.contains("ensemble of 3 world models") && !one.search.contains("ensemble"),
+        "{}",
+        same.search
+    );
+    // Seven members divide 7 rollouts but not the planner's batch of 240 rows.
+    let mut seven = cfg.clone();
+    seven.ensemble = vec![cfg.world_model.clone(); 6];
+    seven.cem.rollouts = 7;
+    let e = run_eval(&seven, |_, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("ensemble of 7") && e.contains("240"), "{e}");
     // Two members cannot share 3 rollouts per candidate evenly.
     let mut two = cfg.clone();
     two.ensemble = vec![cfg.world_model.clone()];

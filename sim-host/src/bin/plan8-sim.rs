@@ -234,8 +234,9 @@ struct EvalArgs {
     record_candidates: Option<PathBuf>,
     /// More world-model files (comma-separated) planned with as one ensemble beside the
     /// models' own: a candidate's rollout r is predicted by member r mod M, so its averaged
-    /// cost is the members' mean (M must divide --rollouts). Model dynamics only (with
-    /// --decompose, its model row). Session 21's measurement: no gain (docs/results.md).
+    /// cost is the members' mean (M must divide --rollouts and the planner's batch of 240
+    /// rows). Model dynamics only (with --decompose, its model row). Session 21's
+    /// measurement: no gain (docs/results.md).
     #[arg(long, value_name = "FILES", value_delimiter = ',')]
     ensemble: Vec<PathBuf>,
     /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
@@ -319,13 +320,23 @@ struct SearchArgs {
     #[arg(long)]
     rollout: Option<plan8_core::Rollout>,
     /// Mean of the candidates' Gaussian, `DX,DY,DYAW` (m, m, rad): for an arc or a straight
-    /// line the whole plan's displacement, per step otherwise (default 1,0,0).
-    #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_action)]
+    /// line the whole plan's displacement, per step otherwise (default: the search's, 1,0,0).
+    #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_action, allow_hyphen_values = true)]
     init_mean: Option<plan8_core::Action>,
-    /// Standard deviation of the candidates' Gaussian, `DX,DY,DYAW`, in the units of
-    /// --init-mean (default 1.5,1,1.5; the robot's bounds clip every candidate).
-    #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_action)]
+    /// Standard deviation of the candidates' Gaussian, `DX,DY,DYAW` (each at least 0), in the
+    /// units of --init-mean (default: the search's, 1.5,1,1.5 for the closed loop and 1.5,1,0.3
+    /// for the NWM protocol; the robot's bounds clip every candidate).
+    #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_spread)]
     init_std: Option<plan8_core::Action>,
+}
+
+/// `DX,DY,DYAW` of a spread: three finite numbers, none negative.
+fn parse_spread(s: &str) -> Result<plan8_core::Action, String> {
+    let a = parse_action(s)?;
+    if a.dx_m < 0.0 || a.dy_m < 0.0 || a.dyaw_rad < 0.0 {
+        return Err(format!("`{s}`: a standard deviation cannot be negative"));
+    }
+    Ok(a)
 }
 
 /// `DX,DY,DYAW`: three finite numbers.
@@ -1068,6 +1079,17 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
             },
             if a.chained_seeds { "chained" } else { "paired" }
         );
+        if !cfg.ensemble.is_empty() {
+            eprintln!(
+                "  ensemble: {} and {}",
+                cfg.world_model.display(),
+                cfg.ensemble
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
         let summary = run_eval(&cfg, |o, i, n| {
             eprintln!(
                 "  [{i}/{n}] world {} episode {}: {} in {} steps, {:.2} m / {:.2} rad from the goal, {} stops",

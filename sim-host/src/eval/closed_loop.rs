@@ -310,6 +310,23 @@ enum PlanClock {
     Local,
 }
 
+/// `; ensemble of M world models: FILE, ...` for a run with `--ensemble` (model dynamics), else
+/// nothing: so that a report says which models predicted.
+fn ensemble_note(cfg: &EvalConfig) -> String {
+    if cfg.ensemble.is_empty() || cfg.dynamics != Dynamics::Model {
+        return String::new();
+    }
+    let files: Vec<String> = std::iter::once(&cfg.world_model)
+        .chain(&cfg.ensemble)
+        .map(|p| p.display().to_string())
+        .collect();
+    format!(
+        "; ensemble of {} world models: {}",
+        files.len(),
+        files.join(", ")
+    )
+}
+
 /// The wrong token count for eval.
 fn token_count_err(n: usize) -> SimError {
     SimError::Model(format!("{n} tokens per frame; eval runs 8 or 16"))
@@ -371,8 +388,18 @@ pub fn run_eval(
     };
     let (encoder, cam_link, clock, mut local, tokens, precision) = match cfg.dynamics {
         Dynamics::Model => {
+            let m = 1 + cfg.ensemble.len();
+            if !cem.rollouts.is_multiple_of(m) || !HOST_BATCH.is_multiple_of(m) {
+                return Err(SimError::InvalidConfig(format!(
+                    "an ensemble of {m} world models needs rollouts per candidate (--rollouts \
+                     {}) and the planner's batch of {HOST_BATCH} rows that it divides, so that \
+                     every candidate is rolled out by each member equally often",
+                    cem.rollouts
+                )));
+            }
+            // Each member runs its share of every batch: its lanes get plans for that share.
             let options = plan8_onnx::LoadOptions {
-                batch: Some(HOST_BATCH),
+                batch: Some(HOST_BATCH / m),
                 runtime: cfg.runtime,
                 ..Default::default()
             };
@@ -386,17 +413,8 @@ pub fn run_eval(
             }
             let mut members = vec![wm];
             for path in &cfg.ensemble {
-                let m = OnnxWorldModel::load_with(path, options).map_err(SimError::from)?;
-                members.push(m);
-            }
-            if !cem.rollouts.is_multiple_of(members.len()) {
-                return Err(SimError::InvalidConfig(format!(
-                    "an ensemble of {} world models needs rollouts per candidate that it \
-                     divides (--rollouts {}), so that every candidate is rolled out by each \
-                     member equally often",
-                    members.len(),
-                    cem.rollouts
-                )));
+                let member = OnnxWorldModel::load_with(path, options).map_err(SimError::from)?;
+                members.push(member);
             }
             let wm = Ensemble::new(members).map_err(SimError::from)?;
             let info = wm.info().clone();
@@ -557,7 +575,7 @@ pub fn run_eval(
                 "off".into()
             },
             super::report::sampling_settings(c, None)
-        ),
+        ) + &ensemble_note(cfg),
         dynamics: cfg.dynamics.name(),
         cost: cfg.cost.name(),
         timing: match (cfg.dynamics, cfg.realtime) {
