@@ -105,6 +105,19 @@ fn parse_num<T: std::str::FromStr>(
         .map_err(|_| meta_err(path, key, expected, format!("`{v}`")))
 }
 
+/// [`parse_num`] for a count that must be at least 1.
+fn parse_count(
+    m: &HashMap<String, String>,
+    path: &Path,
+    key: &'static str,
+    expected: &str,
+) -> Result<usize> {
+    match parse_num(m, path, key, expected)? {
+        0 => Err(meta_err(path, key, "at least 1", "0")),
+        n => Ok(n),
+    }
+}
+
 impl ModelInfo {
     /// The rollout a search of `horizon` steps runs on this world model: `requested`, if the
     /// model can do it, else an error that says what the file was trained for; `None` (auto)
@@ -239,27 +252,19 @@ impl ModelInfo {
                 }
             }
             ModelKind::WorldModel => {
-                let h: usize = parse_num(
+                info.history = Some(parse_count(
                     &m,
                     path,
                     "plan8.history",
                     "the number of history frames, e.g. 4",
-                )?;
-                if h == 0 {
-                    return Err(meta_err(path, "plan8.history", "at least 1", "0"));
-                }
-                info.history = Some(h);
+                )?);
                 if m.contains_key("plan8.jump_steps") {
-                    let k: usize = parse_num(
+                    info.jump_steps = Some(parse_count(
                         &m,
                         path,
                         "plan8.jump_steps",
                         "the longest jump in steps, e.g. 8",
-                    )?;
-                    if k == 0 {
-                        return Err(meta_err(path, "plan8.jump_steps", "at least 1", "0"));
-                    }
-                    info.jump_steps = Some(k);
+                    )?);
                 }
                 info.head = Some(
                     match get(&m, path, "plan8.head", "`factorized` or `joint`")? {

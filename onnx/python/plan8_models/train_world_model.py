@@ -25,10 +25,9 @@ class WorldModelTrainConfig:
 
 
 def windows(ids, data, tau):
-    """Returns (history [K,tau,N], action [K,3], target [K,N]) for every window in `data`."""
-    f = data.windows(tau + 1)
-    hist = np.stack([ids[f + k] for k in range(tau)], 1)
-    return hist, data.actions[f + tau - 1], ids[f + tau]
+    """Returns (history [K,tau,N], action [K,3], target [K,N]) for every window in `data`: the
+    one-step windows, `jump_windows` of one step (one action composed is that action)."""
+    return jump_windows(ids, data, tau, 1)
 
 
 def compose(steps):

@@ -34,10 +34,12 @@ def test_jump_windows_stay_inside_a_trajectory_and_target_k_steps_ahead():
     np.testing.assert_array_equal(hist[:, :, 0], [[0, 1], [1, 2]])
     np.testing.assert_array_equal(tgt[:, 0], [4, 5])
     np.testing.assert_allclose(act, [[0.3, 0.0, 0.0]] * 2, atol=1e-6)
-    # One step ahead is the one-step window.
-    one = twm.jump_windows(ids, data, tau=2, k=1)
-    for a, b in zip(one, twm.windows(ids, data, 2)):
-        np.testing.assert_array_equal(a, b)
+    # One step ahead is the one-step window: every start of both trajectories, the action as
+    # commanded at the newest history frame, the frame after it.
+    hist, act, tgt = twm.jump_windows(ids, data, tau=2, k=1)
+    np.testing.assert_array_equal(hist[:, :, 0], [[0, 1], [1, 2], [2, 3], [3, 4], [6, 7], [7, 8]])
+    np.testing.assert_array_equal(tgt[:, 0], [2, 3, 4, 5, 8, 9])
+    np.testing.assert_array_equal(act, data.actions[[1, 2, 3, 4, 7, 8]])
 
 
 def test_training_windows_of_a_jump_model_hold_every_jump_up_to_k():

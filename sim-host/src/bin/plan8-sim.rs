@@ -1079,16 +1079,9 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
             },
             if a.chained_seeds { "chained" } else { "paired" }
         );
-        if !cfg.ensemble.is_empty() {
-            eprintln!(
-                "  ensemble: {} and {}",
-                cfg.world_model.display(),
-                cfg.ensemble
-                    .iter()
-                    .map(|p| p.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
+        let note = plan8_sim_host::eval::closed_loop::ensemble_note(&cfg);
+        if !note.is_empty() {
+            eprintln!("  {}", note.trim_start_matches("; "));
         }
         let summary = run_eval(&cfg, |o, i, n| {
             eprintln!(

@@ -311,8 +311,8 @@ enum PlanClock {
 }
 
 /// `; ensemble of M world models: FILE, ...` for a run with `--ensemble` (model dynamics), else
-/// nothing: so that a report says which models predicted.
-fn ensemble_note(cfg: &EvalConfig) -> String {
+/// nothing: so that a report (and `plan8-sim eval`'s header) says which models predicted.
+pub fn ensemble_note(cfg: &EvalConfig) -> String {
     if cfg.ensemble.is_empty() || cfg.dynamics != Dynamics::Model {
         return String::new();
     }

@@ -22,8 +22,9 @@ pub const DECOMPOSITION: [(Dynamics, CostKind); 4] = [
 
 /// The settings of `c` that say how frames are predicted and scored and how MaskGIT samples
 /// them, as every report names them: `candidates mean (1, 0, 0) std (1.5, 1, 1.5), rollout
-/// jump, scored frames final; MaskGIT temperature 1, Gumbel 1, history mask 0.2`. `rollout` names the rollout where it differs from `c`'s (e.g.
-/// `auto` before the world model has chosen); `None`: `c`'s.
+/// jump, scored frames final; MaskGIT temperature 1, Gumbel 1, history mask 0.2`. `rollout`
+/// names the rollout where it differs from `c`'s (e.g. `auto` before the world model has
+/// chosen); `None`: `c`'s.
 pub fn sampling_settings(c: &plan8_core::CemConfig, rollout: Option<&str>) -> String {
     let (m, s) = (c.init_mean, c.init_std);
     format!(
