@@ -2,8 +2,10 @@
 //! RECON dataset's random exploration): cruising with slowly drifting curvature, turns on the
 //! spot, stops, sideways drifts and short reversals, with a look-ahead that turns away before
 //! obstacles. Commands are low-pass filtered so that consecutive actions are correlated.
+//! One more mode, off in the default mix, moves as the closed-loop planner does
+//! ([`Mode::Arc`]): a world model trained on it sees the actions it is asked about.
 
-use plan8_core::{Action, ActionBounds};
+use plan8_core::{Action, ActionBounds, CemConfig};
 
 use crate::robot::ROBOT_RADIUS_M;
 use crate::world::Pose;
@@ -23,6 +25,12 @@ pub enum Mode {
     Strafe,
     /// Backing up.
     Reverse,
+    /// Two to six steps of an action drawn as the closed-loop planner draws its candidates'
+    /// first steps ([`CemConfig::closed_loop`]: the arc's whole displacement from its
+    /// Gaussian, clamped to the bounds of its horizon, divided over the steps), unfiltered:
+    /// forward, sideways and turning at once, mostly at the robot's bounds, which none of the
+    /// other modes does.
+    Arc,
 }
 
 /// How often the explorer picks each mode, in percent (they sum to 100). The default is the
@@ -40,6 +48,8 @@ pub struct ModeMix {
     pub strafe: u8,
     /// Percent [`Mode::Reverse`].
     pub reverse: u8,
+    /// Percent [`Mode::Arc`] (0 in the default mix).
+    pub arc: u8,
 }
 
 impl Default for ModeMix {
@@ -50,6 +60,7 @@ impl Default for ModeMix {
             stop: 10,
             strafe: 10,
             reverse: 5,
+            arc: 0,
         }
     }
 }
@@ -68,6 +79,7 @@ impl ModeMix {
             (self.turn, Mode::Turn),
             (self.stop, Mode::Stop),
             (self.strafe, Mode::Strafe),
+            (self.arc, Mode::Arc),
         ] {
             upper += u64::from(share);
             if roll < upper {
@@ -84,24 +96,29 @@ impl std::fmt::Display for ModeMix {
             f,
             "cruise={},turn={},stop={},strafe={},reverse={}",
             self.cruise, self.turn, self.stop, self.strafe, self.reverse
-        )
+        )?;
+        // Only when in use: the mixes of earlier datasets read as before.
+        if self.arc > 0 {
+            write!(f, ",arc={}", self.arc)?;
+        }
+        Ok(())
     }
 }
 
 impl std::str::FromStr for ModeMix {
     type Err = String;
 
-    /// `cruise=45,turn=20,stop=5,strafe=25,reverse=5`: every mode named once, percentages
-    /// summing to 100 (a mode left out gets 0).
+    /// `cruise=45,turn=20,stop=5,strafe=25,reverse=5` (and `arc=N`): every mode named at
+    /// most once, percentages summing to 100 (a mode left out gets 0).
     fn from_str(s: &str) -> Result<Self, String> {
-        let mut mix = [None::<u8>; 5];
-        let names = ["cruise", "turn", "stop", "strafe", "reverse"];
+        let mut mix = [None::<u8>; 6];
+        let names = ["cruise", "turn", "stop", "strafe", "reverse", "arc"];
         for part in s.split(',').filter(|p| !p.trim().is_empty()) {
             let (key, value) = part
                 .split_once('=')
                 .ok_or_else(|| format!("mode mix `{part}`: expected MODE=PERCENT"))?;
             let i = names.iter().position(|n| *n == key.trim()).ok_or_else(|| {
-                format!("mode mix: unknown mode `{key}` (cruise, turn, stop, strafe, reverse)")
+                format!("mode mix: unknown mode `{key}` (cruise, turn, stop, strafe, reverse, arc)")
             })?;
             let v: u8 = value
                 .trim()
@@ -111,8 +128,8 @@ impl std::str::FromStr for ModeMix {
                 return Err(format!("mode mix: {key} is given twice"));
             }
         }
-        let [cruise, turn, stop, strafe, reverse] = mix.map(|v| v.unwrap_or(0));
-        let sum: u32 = [cruise, turn, stop, strafe, reverse]
+        let [cruise, turn, stop, strafe, reverse, arc] = mix.map(|v| v.unwrap_or(0));
+        let sum: u32 = [cruise, turn, stop, strafe, reverse, arc]
             .iter()
             .map(|&v| u32::from(v))
             .sum();
@@ -127,6 +144,7 @@ impl std::str::FromStr for ModeMix {
             stop,
             strafe,
             reverse,
+            arc,
         })
     }
 }
@@ -243,6 +261,11 @@ impl Explorer {
     }
 
     fn filtered(&mut self, target: Action) -> Action {
+        if self.mode == Mode::Arc {
+            // As the planner commands: the drawn action itself.
+            self.last = target;
+            return target;
+        }
         if self.mode == Mode::Stop {
             // Brake hard, then stand exactly still.
             let brake = |v: f32| if v.abs() < 0.05 { 0.0 } else { 0.3 * v };
@@ -303,6 +326,7 @@ impl Explorer {
                 2 + rng.below(3) as u32,
                 Action::new(-rng.range_f32(0.1, 0.2), 0.0, 0.0),
             ),
+            Mode::Arc => (2 + rng.below(5) as u32, planner_like_step(rng)),
         };
         self.mode = mode;
         self.steps_left = steps;
@@ -324,6 +348,29 @@ impl Rotated for Action {
             self.dyaw_rad,
         )
     }
+}
+
+/// A first step as [`CemConfig::closed_loop`] draws it for an arc candidate (its mean, spread,
+/// horizon and bounds): the whole displacement from the Gaussian, clamped to the horizon's
+/// bounds, divided over the horizon's steps.
+fn planner_like_step(rng: &mut SplitMix64) -> Action {
+    let cfg = CemConfig::closed_loop(8);
+    let h = cfg.horizon.max(1) as f32;
+    let (m, sd) = (cfg.init_mean.to_array(), cfg.init_std.to_array());
+    let (lo, hi) = (cfg.bounds.min.to_array(), cfg.bounds.max.to_array());
+    let mut step = [0.0f32; 3];
+    for c in 0..3 {
+        let u = (m[c] + sd[c] * gaussian(rng)).clamp(lo[c] * h, hi[c] * h);
+        step[c] = u / h;
+    }
+    Action::from_array(step)
+}
+
+/// A standard normal draw (Box–Muller, one of the pair).
+fn gaussian(rng: &mut SplitMix64) -> f32 {
+    let u1 = 1.0 - rng.unit_f32(); // in (0, 1]
+    let u2 = rng.unit_f32();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
 #[cfg(test)]
@@ -369,20 +416,24 @@ mod tests {
         assert_eq!(mix.to_string().parse::<ModeMix>(), Ok(mix));
     }
 
+    /// Of 2,000 steps explored in world 11 with `mix`, how many actions are `such`.
+    fn count_actions(mix: ModeMix, such: impl Fn(Action) -> bool) -> usize {
+        let world = World::generate(11);
+        let mut robot = Robot::new(&world, world.spawn_pose(ROBOT_RADIUS_M).unwrap()).unwrap();
+        let mut explorer = Explorer::with_mix(5, mix);
+        (0..2000)
+            .filter(|_| {
+                let a = explorer.next_action(&world, robot.pose());
+                assert!(ActionBounds::ROBOT.contains(a));
+                robot.step(&world, a);
+                such(a)
+            })
+            .count()
+    }
+
     #[test]
     fn a_strafing_mix_strafes_more_and_bad_mixes_are_refused() {
-        let world = World::generate(11);
-        let strafing = |mix: ModeMix| {
-            let mut robot = Robot::new(&world, world.spawn_pose(ROBOT_RADIUS_M).unwrap()).unwrap();
-            let mut explorer = Explorer::with_mix(5, mix);
-            (0..2000)
-                .filter(|_| {
-                    let a = explorer.next_action(&world, robot.pose());
-                    robot.step(&world, a);
-                    a.dy_m.abs() > 1e-6
-                })
-                .count()
-        };
+        let strafing = |mix: ModeMix| count_actions(mix, |a| a.dy_m.abs() > 1e-6);
         let more: ModeMix = "cruise=45,turn=20,stop=5,strafe=25,reverse=5"
             .parse()
             .unwrap();
@@ -395,5 +446,35 @@ mod tests {
         ] {
             assert!(bad.parse::<ModeMix>().is_err(), "{bad} was accepted");
         }
+    }
+
+    #[test]
+    fn the_arc_mode_moves_forward_sideways_and_turning_at_once_as_the_planner_does() {
+        let mix: ModeMix = "cruise=20,turn=10,stop=5,strafe=5,reverse=5,arc=55"
+            .parse()
+            .unwrap();
+        assert_eq!(mix.to_string().parse::<ModeMix>(), Ok(mix));
+        assert_eq!(
+            mix.to_string(),
+            "cruise=20,turn=10,stop=5,strafe=5,reverse=5,arc=55"
+        );
+        let combined = |mix: ModeMix| {
+            count_actions(mix, |a| {
+                a.dx_m.abs() > 0.2 && a.dy_m.abs() > 0.1 && a.dyaw_rad.abs() > 0.2
+            })
+        };
+        // None of the other modes combines the three; a planner's first steps mostly do.
+        assert_eq!(combined(ModeMix::default()), 0);
+        let n = combined(mix);
+        assert!(n > 200, "{n} of 2000 steps");
+        // The planner's draw, clamped per step to the robot's bounds, sits mostly on them.
+        let mut rng = SplitMix64::new(3);
+        let steps: Vec<Action> = (0..4000).map(|_| planner_like_step(&mut rng)).collect();
+        let at_max_dx = steps.iter().filter(|a| a.dx_m >= 0.5 - 1e-6).count();
+        assert!(
+            (1700..2300).contains(&at_max_dx),
+            "{at_max_dx} of 4000 at dx 0.5 m"
+        );
+        assert!(steps.iter().all(|a| ActionBounds::ROBOT.contains(*a)));
     }
 }

@@ -493,7 +493,9 @@ struct DatasetArgs {
     threads: usize,
     /// How often the explorer picks each mode, in percent summing to 100, e.g.
     /// cruise=45,turn=20,stop=5,strafe=25,reverse=5 (default: the mix of the shipped models'
-    /// data, cruise=55,turn=20,stop=10,strafe=10,reverse=5). Recorded in the manifest.
+    /// data, cruise=55,turn=20,stop=10,strafe=10,reverse=5). A sixth mode, arc (0 unless
+    /// named), moves as the closed-loop planner's candidates do: forward, sideways and turning
+    /// at once, mostly at the robot's bounds. Recorded in the manifest.
     #[arg(long, default_value_t = plan8_sim_host::explore::ModeMix::default())]
     mode_mix: plan8_sim_host::explore::ModeMix,
     /// Output folder (created; files of the same names are overwritten).
