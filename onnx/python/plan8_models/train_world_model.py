@@ -130,6 +130,24 @@ def data_range_text():
     return f"{simdata.TRAIN_SEEDS[0]}-{simdata.TRAIN_SEEDS[1] - 1}"
 
 
+MODES = ("cruise", "turn", "stop", "strafe", "reverse", "arc")
+
+
+def check_mode_mix(text):
+    """`text` if it is a mode mix that `plan8-sim dataset --mode-mix` takes (every mode named at
+    most once, whole percentages summing to 100), else SystemExit before any work."""
+    seen = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        key, eq, value = part.partition("=")
+        if not eq or key.strip() not in MODES or key.strip() in seen or not value.strip().isdigit():
+            raise SystemExit(f"--mode-mix {text!r}: {part!r} is not MODE=PERCENT with MODE one of "
+                             f"{', '.join(MODES)}, each at most once")
+        seen[key.strip()] = int(value)
+    if sum(seen.values()) != 100:
+        raise SystemExit(f"--mode-mix {text!r}: the percentages sum to {sum(seen.values())}, not 100")
+    return text
+
+
 def parse_train_worlds(text):
     """`FIRST-LAST` (both included) -> (first, last + 1), inside the training seed range;
     SystemExit with the reason otherwise."""
@@ -182,6 +200,10 @@ def main(argv=None):
                     help="training world seeds, both ends included (default: the preset's, 0-499 for full; "
                          f"within the training range {data_range_text()}); the trajectories per world and "
                          "frames per trajectory stay the preset's")
+    ap.add_argument("--mode-mix", metavar="MIX",
+                    help="the explorer's mode mix of the training worlds' recordings, as plan8-sim dataset "
+                         "--mode-mix reads it (e.g. cruise=35,turn=25,stop=5,strafe=25,reverse=10; default: the "
+                         "preset's, the mix of the shipped models' data); the held-out worlds keep the default")
     ap.add_argument("--jump-steps", type=int, metavar="K",
                     help="train a jump model: the action is the displacement of 1..K steps composed into "
                          "one, the target the frame that many steps ahead, so that the planner's jump "
@@ -193,6 +215,8 @@ def main(argv=None):
     ap.add_argument("--out", required=True, help="folder to write into")
     args = ap.parse_args(argv)
     train_worlds = parse_train_worlds(args.train_worlds) if args.train_worlds else None
+    if args.mode_mix:
+        check_mode_mix(args.mode_mix)
     size = {}
     if args.size:
         try:
@@ -232,6 +256,8 @@ def main(argv=None):
         shutil.copyfile(args.encoder, beside)
     train_spec = preset.train if train_worlds is None else replace(
         preset.train, seed_start=train_worlds[0], seed_end=train_worlds[1])
+    if args.mode_mix:
+        train_spec = replace(train_spec, mode_mix=args.mode_mix)
     tr = simdata.load(simdata.make_dataset(train_spec))
     ho = simdata.load(simdata.make_dataset(preset.heldout))
     ids_tr, ids_ho = (latents_to_ids(run_encoder(args.encoder, d.frames), levels) for d in (tr, ho))
