@@ -9,7 +9,8 @@ between frames of one world. This module has:
   as `plan8-sim eval --cost pose`);
 - `rank_loss`: a pairwise logistic ranking loss on groups of frames from one trajectory: for an
   anchor (a goal) and K other frames, every pair whose pose distances to the anchor differ by
-  more than a margin should be ordered the same way by the latent L1 distance;
+  more than a margin should be ordered the same way by the latent L1 distance (or, with
+  `group_targets(..., "pixels")`, their pixel distances: the image cost that plans best);
 - `ranking_report`: the proxy: per anchor, the Spearman correlation of a cost (token L1, or
   mean absolute RGB difference) with the pose distance over the frames within a window of the
   same trajectory, and the pose distance of the frame that the cost ranks first (what a
@@ -33,6 +34,26 @@ def pose_distance(pa, pb):
     import torch
     yaw = torch.remainder(d[..., 2] + np.pi, 2 * np.pi) - np.pi
     return torch.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + 1e-12) + YAW_WEIGHT * yaw.abs()
+
+
+def pixel_distance(fa, fb):
+    """Frames [..., H, W, 3] (uint8 torch tensors) -> their mean absolute RGB difference in
+    [0, 1] [...], the image cost of `plan8-sim eval --cost pixels` up to its scale."""
+    return (fa.float() - fb.float()).abs().mean((-3, -2, -1)) / 255
+
+
+def group_targets(data, g, target="pose"):
+    """What `rank_loss` orders the frames of groups `g` ([G, K+1] frame indices, anchor first)
+    by: their pose distance (`pose_distance`) or pixel distance (`pixel_distance`) to the
+    anchor, [G, K] (torch)."""
+    import torch
+    if target == "pixels":
+        f = torch.from_numpy(data.frames[g])
+        return pixel_distance(f[:, :1], f[:, 1:])
+    if target == "pose":
+        p = torch.from_numpy(data.poses[g])
+        return pose_distance(p[:, :1], p[:, 1:])
+    raise ValueError(f"rank target {target!r}: pose or pixels")
 
 
 def group_indices(data, n_groups, k, window, rng):

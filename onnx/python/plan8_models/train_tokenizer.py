@@ -35,6 +35,11 @@ class TokenizerTrainConfig:
     rank_window: int = 16
     rank_temperature: float = 0.1
     spread_weight: float = 0.0   # metric.spread_loss on the rank groups' latents; 0 = off
+    # What the ranking follows: "pose" (the pose oracle's distance to the anchor) or "pixels"
+    # (the mean absolute RGB difference to the anchor frame, the image cost that plans best on
+    # oracle dynamics); rank_margin is in the target's units.
+    rank_target: str = "pose"
+    rank_margin: float = 0.1
     # Forward dynamics (tokenizer.ForwardDynamicsHead): frame t+1's codes predicted from frame
     # t's and the action, so that the codes change as the action says; 0 = off.
     dynamics_weight: float = 0.0
@@ -109,8 +114,8 @@ def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, da
                 codes = fsq.quantize(z.float(), cfg.levels).reshape(*g.shape, cfg.tokens, len(cfg.levels))
                 if tc.spread_weight > 0:
                     loss = loss + tc.spread_weight * metric.spread_loss(z.float(), cfg.levels)
-                p = torch.from_numpy(data.poses[g])
-                rank = metric.rank_loss(codes, metric.pose_distance(p[:, :1], p[:, 1:]),
+                target = metric.group_targets(data, g, tc.rank_target)
+                rank = metric.rank_loss(codes, target, margin=tc.rank_margin,
                                         temperature=tc.rank_temperature)
                 loss = loss + tc.rank_weight * rank
         opt.zero_grad(set_to_none=True)
@@ -200,6 +205,12 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, help="resampler steps (default: the preset's)")
     ap.add_argument("--rank-weight", type=float, default=0.0,
                     help="weight of the planning-cost ranking loss (plan8_models.metric.rank_loss); 0 = off")
+    ap.add_argument("--rank-target", choices=("pose", "pixels"), default="pose",
+                    help="what the ranking loss orders frames by: their pose distance to the anchor (default) "
+                         "or their mean absolute RGB difference to it (the pixel cost)")
+    ap.add_argument("--rank-margin", type=float,
+                    help="pairs closer than this in the target are not ranked (default 0.1 for pose, in m; "
+                         "0.005 for pixels, in [0, 1] RGB: about 6 %% of either's median over the groups)")
     ap.add_argument("--idm-weight", type=float, help="weight of the inverse-dynamics loss (default: the preset's)")
     ap.add_argument("--spread-weight", type=float, default=0.0,
                     help="weight of the term that keeps the codes spread (plan8_models.metric.spread_loss; with "
@@ -216,8 +227,11 @@ def main(argv=None):
     cfg = TokenizerConfig(**{**preset.tok_cfg, "tokens": args.tokens})
     if args.dynamics_weight < 0:
         raise SystemExit(f"--dynamics-weight must be 0 or above, got {args.dynamics_weight}")
+    margin = args.rank_margin if args.rank_margin is not None else (0.1 if args.rank_target == "pose" else 0.005)
+    if not margin >= 0:
+        raise SystemExit(f"--rank-margin must be 0 or above, got {args.rank_margin}")
     tc = replace(preset.tok, rank_weight=args.rank_weight, bf16=args.bf16, spread_weight=args.spread_weight,
-                 dynamics_weight=args.dynamics_weight,
+                 dynamics_weight=args.dynamics_weight, rank_target=args.rank_target, rank_margin=margin,
                  **({"steps": args.steps} if args.steps else {}),
                  **({"idm_weight": args.idm_weight} if args.idm_weight is not None else {}))
     print(tc, flush=True)

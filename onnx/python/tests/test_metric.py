@@ -1,6 +1,7 @@
 """The planning-cost ranking loss and its proxy (plan8_models.metric)."""
 
 import numpy as np
+import pytest
 import torch
 
 from plan8_models import data as simdata
@@ -103,3 +104,20 @@ def test_a_file_that_is_not_a_tokenizer_checkpoint_is_refused_with_its_name(tmp_
     torch.save({"state_dict": {}}, str(other))
     with pytest.raises(SystemExit, match="expected the keys"):
         load_tokenizer(other)
+
+
+def test_group_targets_are_pose_or_pixel_distances_to_the_anchor():
+    data = _trajectories()
+    data.frames[:] = np.random.default_rng(1).integers(0, 256, data.frames.shape, dtype=np.uint8)
+    g = np.array([[0, 1, 2], [3, 3, 5]])
+    pose = metric.group_targets(data, g, "pose")
+    assert torch.allclose(pose, metric.pose_distance(torch.from_numpy(data.poses[g[:, :1]]),
+                                                     torch.from_numpy(data.poses[g[:, 1:]])))
+    pix = metric.group_targets(data, g, "pixels")
+    assert pix.shape == (2, 2)
+    assert pix[1, 0] == 0                      # the anchor itself
+    want = np.abs(data.frames[1].astype(np.float64) - data.frames[0]).mean() / 255
+    assert abs(float(pix[0, 0]) - want) < 1e-6
+    assert ((pix >= 0) & (pix <= 1)).all()
+    with pytest.raises(ValueError):
+        metric.group_targets(data, g, "tokens")
