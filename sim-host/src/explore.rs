@@ -3,7 +3,8 @@
 //! spot, stops, sideways drifts and short reversals, with a look-ahead that turns away before
 //! obstacles. Commands are low-pass filtered so that consecutive actions are correlated.
 //! One more mode, off in the default mix, moves as the closed-loop planner does
-//! ([`Mode::Arc`]): a world model trained on it sees the actions it is asked about.
+//! ([`Mode::Arc`]), so that a world model can be trained on the actions it is asked about
+//! (session 22's such model planned no better: docs/results.md).
 
 use plan8_core::{Action, ActionBounds, CemConfig};
 

@@ -210,7 +210,7 @@ def main(argv=None):
                          "or their mean absolute RGB difference to it (the pixel cost)")
     ap.add_argument("--rank-margin", type=float,
                     help="pairs closer than this in the target are not ranked (default 0.1 for pose, in m; "
-                         "0.005 for pixels, in [0, 1] RGB: about 6 %% of either's median over the groups)")
+                         "0.005 for pixels, in [0, 1] RGB: 4-6 %% of either's median over the groups)")
     ap.add_argument("--idm-weight", type=float, help="weight of the inverse-dynamics loss (default: the preset's)")
     ap.add_argument("--spread-weight", type=float, default=0.0,
                     help="weight of the term that keeps the codes spread (plan8_models.metric.spread_loss; with "
