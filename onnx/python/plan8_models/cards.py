@@ -88,14 +88,22 @@ def _tokenizer_provenance(pre, m):
         by = (f"Resampler trained by `{src['command']}` on the frozen backbone of `{src['backbone_from']}` "
               f"(tokenizer id `{src['backbone_tokenizer_id']}`, itself from the MAE stage of "
               f"`python -m plan8_models.pipeline --preset {pre.name}`); then exported, probed and given its world model by "
-              f"`python -m plan8_models.pipeline --preset {pre.name} --tokenizer N=CHECKPOINT` (`scripts/train-models.sh rank8`).")
+              f"`python -m plan8_models.pipeline --preset {pre.name} --tokenizer N=CHECKPOINT` (`scripts/train-models.sh "
+              + ("pixrank8`, the second stage of the shipped preset full)." if tc.get("rank_target") == "pixels"
+                 else "rank8`)."))
         steps = f"resampler {tc['steps']} x {tc['batch']} frame pairs (backbone: the earlier run's MAE stage)"
         wall = f"resampler {m['tokenizer_wall_s']:.0f} s"
     rank = ""
     if tc.get("rank_weight", 0) > 0:
+        pixels = tc.get("rank_target", "pose") == "pixels"
         rank = "\n" + render("ranking_loss.md", "ranking-loss paragraph", {}, rank_weight=tc["rank_weight"],
                              rank_k=tc.get("rank_k", 8), rank_window=tc.get("rank_window", 16),
-                             rank_temperature=tc.get("rank_temperature", 0.1))
+                             rank_temperature=tc.get("rank_temperature", 0.1),
+                             rank_margin=tc.get("rank_margin", 0.005 if pixels else 0.1),
+                             target_name="pixel distance (`--rank-target pixels`)" if pixels else "pose",
+                             target_def=("pixel distances to the anchor (`metric.pixel_distance`: the mean absolute "
+                                         "RGB difference in [0, 1], the image cost that plans best on oracle dynamics)")
+                             if pixels else "pose distances to the anchor (||dp|| + 0.5 m/rad |dyaw|)").rstrip("\n")
     if tc.get("spread_weight", 0) > 0 and tc.get("rank_weight", 0) > 0:
         # Training applies the spread term to the ranking groups only.
         rank += (f" A **spread term** (weight {tc['spread_weight']}, `plan8_models.metric.spread_loss`) keeps "
@@ -104,7 +112,7 @@ def _tokenizer_provenance(pre, m):
         rank += (f"\n\nA **forward-dynamics term** (weight {tc['dynamics_weight']}, "
                  "`plan8_models.tokenizer.ForwardDynamicsHead`, training only): the MSE of an MLP's prediction "
                  "of frame t+1's codes from frame t's and the action, so that the codes move as the action says.")
-    return by, steps, wall, rank
+    return by, steps, wall, rank + "\n" if rank else rank
 
 
 def short_card_prefix(N, pre, m, files):
@@ -134,7 +142,11 @@ def short_card_wm(N, pre, m, files, cfg):
     acc, acc20 = m["wm_acc"], m["wm_acc_hm20"]
     retrained = m.get("world_model_retrained")
     retrained = f"Retrained alone with `--world-model-only` on the shipped tokenizer: {retrained}." if retrained else ""
-    return render("world_model.md", m.card, m, **_common(N, pre, m, files), cfg=cfg, by=_trained_by(pre),
+    by = _trained_by(pre)
+    if m.get("tokenizer_from"):
+        by = (f"Trained by `python -m plan8_models.pipeline --preset {pre.name} --tokenizer {N}=CHECKPOINT` "
+              f"on the tokens of that tokenizer checkpoint (the encoder's card says how it was trained).")
+    return render("world_model.md", m.card, m, **_common(N, pre, m, files), cfg=cfg, by=by,
                   retrained=retrained, wm_steps=m.get("wm_steps", pre.wm.steps),
                   acc_pcts=_pcts(acc[f"acc_dim{i}"] for i in range(6)),
                   acc20_pcts=_pcts(acc20[f"acc_dim{i}"] for i in range(6)),

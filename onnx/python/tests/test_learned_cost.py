@@ -58,10 +58,11 @@ def test_training_learns_the_pose_distance_of_a_code_that_holds_it():
     assert np.abs(pred - y).mean() < 0.1 * y.mean()
 
 
-def test_the_experiments_cost_fits_the_shipped_encoder_and_its_probe():
+def test_the_experiments_cost_fits_its_encoder_and_its_probe():
+    # The cost was trained on the 8 tokens shipped until session 23, kept in docs/experiments/recon8.
     cost = json.loads(EXPERIMENT.read_text())
     assert cost["format"] == learned_cost.FORMAT and cost["activation"] == "relu"
-    enc = onnx.load(str(ROOT / "onnx" / "models" / "encoder_8tok.onnx"), load_external_data=False)
+    enc = onnx.load(str(ROOT / "docs" / "experiments" / "recon8" / "encoder_8tok.onnx"), load_external_data=False)
     assert cost["tokenizer_id"] == export.metadata(enc)["plan8.tokenizer_id"]
     assert cost["tokens"] == 8 and cost["levels"] == list(fsq.LEVELS)
     got = learned_cost.embed(cost, cost["probe"]["ids"])

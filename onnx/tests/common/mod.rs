@@ -43,6 +43,22 @@ pub fn same_tokens(tokens: &[u16], want: &[i64]) -> usize {
         .count()
 }
 
+/// (agreeing, compared) FSQ digits of `tokens` and the fixture's `want` at the same positions
+/// (levels 8,8,8,5,5,5): a token differs when any of its six digits does.
+pub fn same_digits(tokens: &[u16], want: &[i64]) -> (usize, usize) {
+    let fsq = plan8_core::Fsq::default_levels();
+    let (mut same, mut total) = (0, 0);
+    for (&a, &b) in tokens.iter().zip(want) {
+        let da = fsq.digits(a).expect("a token id of the encoder");
+        let db = fsq
+            .digits(u16::try_from(b).expect("a fixture token id"))
+            .expect("a fixture token id");
+        same += (0..fsq.dims()).filter(|&d| da[d] == db[d]).count();
+        total += fsq.dims();
+    }
+    (same, total)
+}
+
 /// (agreeing, compared) per-(token, FSQ dimension) argmaxes of two factorized-head logit sets.
 pub fn argmax_agreement(got: &[f32], want: &[f32]) -> (usize, usize) {
     let width: usize = LEVELS.iter().sum();

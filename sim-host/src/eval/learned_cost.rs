@@ -353,9 +353,10 @@ mod tests {
     }
 
     #[test]
-    fn the_experiments_cost_fits_the_shipped_encoder_and_reproduces_its_probe() {
+    fn the_experiments_cost_fits_its_encoder_and_reproduces_its_probe() {
         // The probe was computed by PyTorch when the file was written: loading recomputes it.
-        let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../onnx/models");
+        // The cost was trained on the 8 tokens shipped until session 23, kept in recon8.
+        let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/experiments/recon8");
         let encoder = plan8_onnx::Encoder::load(&models.join("encoder_8tok.onnx")).unwrap();
         let info = encoder.info();
         let file = Path::new(env!("CARGO_MANIFEST_DIR"))
