@@ -8,7 +8,8 @@
 #                                      #     16-token tokenizers (reconstruction + IDM) and their
 #                                      #     world models (the 16-token ones are shipped from here);
 #                                      #  2. "pixrank8" on stage 1's 8-token encoder (below).
-#                                      # ~75 min on the 2-core machine, budget ~2 h on a busy one
+#                                      # ~75 min on the 2-core machine (estimated from the stages'
+#                                      # times; not run end to end), budget ~2 h on a busy one
 #   scripts/train-models.sh pixrank8 [CHECKPOINT]
 #                                      # stage 2 alone, on the frozen backbone of the committed
 #                                      # 8-token encoder: the 8-token resampler retrained with the
