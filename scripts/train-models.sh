@@ -56,7 +56,7 @@ mkdir -p "$STAGE"
 
 # The flags of the shipped 8-token resampler (stage 2): the ranking loss orders a trajectory's
 # frames by their pixel distance to the anchor frame, the image cost that plans best on oracle
-# dynamics (docs/models.md, "Tokens ranked like pixels").
+# dynamics (docs/models.md, "Ranked as pixels do").
 PIXRANK_FLAGS=(--tokens 8 --rank-weight 1 --spread-weight 1 --rank-target pixels)
 
 # resampler_on BACKBONE_ENCODER OUT_DIR FLAGS...: a resampler trained by train_tokenizer on the
