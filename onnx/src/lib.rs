@@ -21,6 +21,7 @@ pub mod contract;
 pub mod ensemble;
 pub mod error;
 pub mod float;
+mod lane_pool;
 mod lanes;
 pub mod native;
 pub mod peak;

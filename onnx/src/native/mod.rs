@@ -36,6 +36,7 @@ use plan8_core::{Action, HeadKind, WorldModel};
 
 use crate::contract::{ModelInfo, ModelKind, read_proto};
 use crate::error::{ModelError, Result};
+use crate::lane_pool::LanePool;
 use crate::world_model::{LoadOptions, OnnxWorldModel, Runtime};
 
 use forward::{Context, Isa, Work};
@@ -59,6 +60,7 @@ pub struct NativeWorldModel {
     weights: Weights,
     lanes: Vec<Lane>,
     lane_count: usize,
+    pool: LanePool,
     head: HeadKind,
     isa: Isa,
     parity: ParityReference,
@@ -163,6 +165,7 @@ impl NativeWorldModel {
             weights,
             lanes: Vec::new(),
             lane_count: lanes.max(1),
+            pool: LanePool::new(lanes.max(1) - 1),
             head,
             isa: Isa::detect(),
             parity: ParityReference::Unchecked,
@@ -327,7 +330,7 @@ impl WorldModel for NativeWorldModel {
         self.lanes.truncate(count);
         self.lanes.resize_with(count, Lane::default);
         let (weights, isa) = (&self.weights, self.isa);
-        let results: Vec<std::result::Result<(), String>> = {
+        let result = {
             let lanes = &mut self.lanes;
             for (i, lane) in lanes.iter_mut().enumerate() {
                 lane.start = i * per;
@@ -343,11 +346,11 @@ impl WorldModel for NativeWorldModel {
                 let h = &history[lane.start * tau * n..(lane.start + lane.len) * tau * n];
                 forward::set_context(isa, weights, h, &lane.actions, &mut lane.ctx)
             };
-            on_lanes(lanes, &run)
+            on_lanes(&self.pool, lanes, &run)
         };
-        match results.into_iter().find_map(|r| r.err()) {
-            None => Ok(()),
-            Some(e) => {
+        match result {
+            Ok(()) => Ok(()),
+            Err(e) => {
                 // Some lanes may hold the new context and some the old: none is kept, so that a
                 // predict before the next good context is an error rather than a mixed batch.
                 self.lanes.clear();
@@ -368,7 +371,13 @@ impl WorldModel for NativeWorldModel {
     }
 
     fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
-        crate::lanes::for_each_chunk(self.lane_count, rows, work);
+        let lanes = self.lane_count.min(rows.len()).max(1);
+        let per = rows.len().div_ceil(lanes);
+        // A panic in `work` is a bug; on a lane thread it is caught, so it is raised here.
+        assert!(
+            self.pool.for_each_chunk(rows, per, work),
+            "a lane's thread panicked"
+        );
     }
 }
 
@@ -395,6 +404,8 @@ impl NativeWorldModel {
             )));
         }
         let (weights, isa) = (&self.weights, self.isa);
+        // One small vector a call (the lanes' shares of the logits); the lanes' own buffers
+        // are kept across calls.
         let mut jobs: Vec<(&mut Lane, &mut [f32])> = Vec::with_capacity(self.lanes.len());
         let mut rest = logits;
         for lane in self.lanes.iter_mut() {
@@ -407,41 +418,35 @@ impl NativeWorldModel {
             let lane = &mut **lane;
             forward::predict(isa, weights, &lane.ctx, t, out, &mut lane.work, masked_only)
         };
-        let results = on_lanes(&mut jobs, &run);
-        results
-            .into_iter()
-            .find_map(|r| r.err())
-            .map_or(Ok(()), |e| Err(self.run_err(e)))
+        on_lanes(&self.pool, &mut jobs, &run).map_err(|e| self.run_err(e))
     }
 }
 
-/// Runs `job` on every item, the first on the caller's thread and each other on a scoped
-/// thread of its own; returns the results in order.
+/// Runs `job` on every item (a lane's), one on the caller's thread and each other on a
+/// thread of `pool`; the first error, if any.
 fn on_lanes<T: Send>(
+    pool: &LanePool,
     items: &mut [T],
     job: &(dyn Fn(&mut T) -> std::result::Result<(), String> + Sync),
-) -> Vec<std::result::Result<(), String>> {
-    let Some((first, others)) = items.split_first_mut() else {
-        return Vec::new();
-    };
-    if others.is_empty() {
-        return vec![job(first)];
-    }
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = others
-            .iter_mut()
-            .map(|t| scope.spawn(move || job(t)))
-            .collect();
-        let mut out = vec![job(first)];
-        for h in handles {
-            // A panic in the forward pass is a bug; it is reported as a failed run.
-            out.push(
-                h.join()
-                    .unwrap_or_else(|_| Err("a lane's thread panicked".into())),
-            );
+) -> std::result::Result<(), String> {
+    let first_error = std::sync::Mutex::new(None);
+    let ok = pool.for_each(items, &|item| {
+        if let Err(e) = job(item) {
+            let mut slot = first_error
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            slot.get_or_insert(e);
         }
-        out
-    })
+    });
+    let error = first_error
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    match (ok, error) {
+        (_, Some(e)) => Err(e),
+        // A panic in the forward pass is a bug; it is reported as a failed run.
+        (false, None) => Err("a lane's thread panicked".into()),
+        (true, None) => Ok(()),
+    }
 }
 
 /// The `expected` logits of a [`REFERENCE_LOGITS_KEY`] value, or why it is not one.
