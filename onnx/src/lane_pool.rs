@@ -115,15 +115,16 @@ impl LanePool {
         }
     }
 
-    /// Splits `rows` into chunks of `per` rows (the last may be shorter) and runs `work` on
-    /// each, like [`LanePool::for_each`]; `false` if one panicked on a lane thread.
+    /// Splits `rows` into one chunk per thread (the lane threads and the caller's; the last
+    /// chunk may be shorter) and runs `work` on each, like [`LanePool::for_each`]; `false` if
+    /// one panicked on a lane thread.
     pub(crate) fn for_each_chunk<R: Send>(
         &self,
         rows: &mut [R],
-        per: usize,
         work: &(dyn Fn(&mut [R]) + Sync),
     ) -> bool {
-        self.chunks_from(0, rows, per.max(1), work)
+        let threads = (self.lanes.len() + 1).min(rows.len()).max(1);
+        self.chunks_from(0, rows, rows.len().div_ceil(threads).max(1), work)
     }
 
     fn chunks_from<R: Send>(
@@ -281,11 +282,25 @@ mod tests {
 
     #[test]
     fn chunks_cover_the_rows_in_order() {
-        let pool = LanePool::new(2);
-        for (len, per) in [(0, 4), (7, 3), (9, 3), (10, 3), (5, 10)] {
-            let mut rows: Vec<u32> = (0..len).collect();
-            assert!(pool.for_each_chunk(&mut rows, per, &|c| c.iter_mut().for_each(|v| *v *= 2)));
-            assert_eq!(rows, (0..len).map(|v| v * 2).collect::<Vec<_>>());
+        for threads in [0, 2] {
+            let pool = LanePool::new(threads);
+            for len in [0, 1, 2, 7, 9, 10] {
+                let mut rows: Vec<u32> = (0..len).collect();
+                let chunks = std::sync::Mutex::new(Vec::new());
+                assert!(pool.for_each_chunk(&mut rows, &|c| {
+                    chunks.lock().unwrap().push(c.len());
+                    c.iter_mut().for_each(|v| *v *= 2);
+                }));
+                assert_eq!(rows, (0..len).map(|v| v * 2).collect::<Vec<_>>());
+                let mut chunks = chunks.into_inner().unwrap();
+                chunks.sort_unstable();
+                let most = len.div_ceil((threads as u32 + 1).min(len).max(1)) as usize;
+                assert!(
+                    chunks.len() <= threads + 1,
+                    "{threads} threads, {len} rows: {chunks:?}"
+                );
+                assert!(chunks.iter().all(|&c| c <= most.max(1)), "{chunks:?}");
+            }
         }
     }
 

@@ -371,11 +371,9 @@ impl WorldModel for NativeWorldModel {
     }
 
     fn for_each_chunk<R: Send>(&mut self, rows: &mut [R], work: &(dyn Fn(&mut [R]) + Sync)) {
-        let lanes = self.lane_count.min(rows.len()).max(1);
-        let per = rows.len().div_ceil(lanes);
         // A panic in `work` is a bug; on a lane thread it is caught, so it is raised here.
         assert!(
-            self.pool.for_each_chunk(rows, per, work),
+            self.pool.for_each_chunk(rows, work),
             "a lane's thread panicked"
         );
     }
