@@ -29,7 +29,6 @@
 # only when the whole run succeeded, so it never holds a half-written model set.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-ROOT=$PWD
 PRESET=${1:-full}
 CKPT=${2:-}
 case "$PRESET" in
