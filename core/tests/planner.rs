@@ -448,3 +448,38 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn an_observed_plan_shows_every_iteration_and_plans_as_plan() {
+    let fsq = Fsq::default_levels();
+    let mut model: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
+    let goal = line_goal(&model, 1.5, 0.3, 0.2);
+    let history = HistoryWindow::filled_with(start());
+    let mut scratch = HostScratch::<8>::boxed();
+    let cfg = CemConfig {
+        iterations: 3,
+        ..CemConfig::nwm(8)
+    };
+    let plain = NwmPlanner::new(cfg, fsq)
+        .unwrap()
+        .plan(&mut model, &history, &goal, &mut scratch, 11)
+        .unwrap();
+    let mut seen = Vec::new();
+    let observed = NwmPlanner::new(cfg, fsq)
+        .unwrap()
+        .plan_observed(&mut model, &history, &goal, &mut scratch, 11, |it| {
+            assert_eq!((it.len(), it.horizon()), (80, 8));
+            assert!(it.actions(it.len()).is_none());
+            seen.push((it.index(), it.costs().to_vec(), it.actions(0).unwrap()));
+        })
+        .unwrap();
+    assert_eq!(plain, observed);
+    assert_eq!(seen.iter().map(|s| s.0).collect::<Vec<_>>(), vec![0, 1, 2]);
+    // The plan is the last iteration's cheapest candidate.
+    let last = &seen[2].1;
+    let cheapest = last.iter().copied().fold(f32::INFINITY, f32::min);
+    assert_eq!(observed.cost, cheapest);
+    // A straight line: the last step carries the turn, the others none.
+    let a = seen[0].2;
+    assert!(a[..7].iter().all(|s| s.dyaw_rad == 0.0));
+}

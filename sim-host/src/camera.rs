@@ -703,4 +703,9 @@ pub trait LocalPlanner {
     fn finish(&mut self) -> Result<()> {
         Ok(())
     }
+    /// The ranking audit's rows, for a planner that audits its world model's ranking
+    /// ([`crate::eval::ranking`]); `None` for the others.
+    fn ranking(&self) -> Option<&[crate::eval::ranking::IterationAudit]> {
+        None
+    }
 }

@@ -81,6 +81,8 @@ fn eval_config(
         cost_model: None,
         record_candidates: None,
         realtime: false,
+        audit_ranking: false,
+        audit_candidates: None,
         paired_seeds: true,
         rollout: None,
         runtime: plan8_onnx::Runtime::Auto,
@@ -437,4 +439,62 @@ fn paired_seeds_keep_an_episodes_plan_seeds_whatever_the_episode_before_took() {
     // Without pairing the 12 ticks episode 0 did not take move every later seed.
     let (short, long) = (seeds_of_episode_1(4, false), seeds_of_episode_1(8, false));
     assert!(short.iter().zip(&long).all(|(a, b)| a != b));
+}
+
+#[test]
+fn the_ranking_audit_plans_as_the_lockstep_node_and_audits_every_iteration() {
+    let mut cfg = eval_config(
+        "none",
+        "audit",
+        Duration::from_secs(5),
+        Duration::from_secs(5),
+    );
+    cfg.episodes_per_world = 2;
+    let deployed = run_eval(&cfg, |_, _, _| {}).unwrap();
+    assert!(deployed.ranking.is_none());
+    let lines = std::env::temp_dir().join(format!("plan8-audit-{}.jsonl", std::process::id()));
+    cfg.audit_ranking = true;
+    cfg.audit_candidates = Some(lines.clone());
+    let audited = run_eval(&cfg, |_, _, _| {}).unwrap();
+    // The same search on the same world model and history: the same episodes.
+    assert_eq!(deployed.outcomes, audited.outcomes);
+    let r = audited.ranking.as_ref().expect("the audit's summary");
+    // One row per iteration of every plan (one plan per executed tick).
+    let plans = audited.plan_latency_ms.n;
+    assert!(plans >= 2, "{audited:?}");
+    assert_eq!(r.all.n, plans * cfg.cem.iterations);
+    assert_eq!(r.by_iteration.len(), cfg.cem.iterations);
+    assert_eq!(r.reached.n + r.missed.n, r.all.n);
+    assert_eq!(r.near.n + r.far.n, r.all.n);
+    for m in [r.all, r.reached, r.missed] {
+        for rho in [m.rho_model_tokens, m.rho_model_pose, m.rho_tokens_pose] {
+            assert!((-1.0..=1.0).contains(&rho), "{m:?}");
+        }
+        assert!(m.regret_model >= 0.0 && m.regret_tokens >= 0.0, "{m:?}");
+        assert!((0.0..=1.0).contains(&m.elite_overlap), "{m:?}");
+    }
+    // Every iteration's candidates, one JSON line each.
+    let text = std::fs::read_to_string(&lines).unwrap();
+    assert_eq!(text.lines().count(), r.all.n);
+    let first: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    assert_eq!(first["model"].as_array().unwrap().len(), cfg.cem.population);
+    assert_eq!(first["jump"].as_array().unwrap().len(), cfg.cem.population);
+    let _ = std::fs::remove_file(&lines);
+    // The audit runs on a clean link, in lockstep, with model dynamics only.
+    let mut faulty = eval_config(
+        "drop=0.01",
+        "audit-faulty",
+        Duration::from_secs(5),
+        Duration::from_secs(5),
+    );
+    faulty.audit_ranking = true;
+    let e = run_eval(&faulty, |_, _, _| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("ranking audit") && e.contains("clean link"),
+        "{e}"
+    );
+    let mut lonely = cfg.clone();
+    lonely.audit_ranking = false;
+    let e = run_eval(&lonely, |_, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("--audit-ranking"), "{e}");
 }

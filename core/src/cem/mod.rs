@@ -147,6 +147,51 @@ impl<const H: usize> Plan<H> {
     }
 }
 
+/// One iteration's candidates and their costs, as [`CemPlanner::plan_observed`] shows them
+/// before ranking.
+pub struct Iteration<'a, const POP: usize, const H: usize> {
+    planner: &'a CemPlanner<POP, H>,
+    index: usize,
+}
+
+impl<const POP: usize, const H: usize> Iteration<'_, POP, H> {
+    /// The iteration's index in the plan, from 0.
+    pub fn index(&self) -> usize {
+        self.index
+    }
+
+    /// Candidates in the iteration (the configured population).
+    pub fn len(&self) -> usize {
+        self.planner.config.population
+    }
+
+    /// Whether the iteration has no candidates (never, for a valid configuration).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Steps of each candidate (the configured horizon).
+    pub fn horizon(&self) -> usize {
+        self.planner.config.horizon
+    }
+
+    /// Candidate `j`'s actions (the first [`Iteration::horizon`] are meaningful); `None`
+    /// past the population.
+    pub fn actions(&self, j: usize) -> Option<[Action; H]> {
+        let p = self.planner.params.get(j).filter(|_| j < self.len())?;
+        let mut out = [Action::STOP; H];
+        for (t, a) in out.iter_mut().enumerate().take(self.horizon()) {
+            *a = self.planner.action_at(p, t);
+        }
+        Some(out)
+    }
+
+    /// Every candidate's cost (the mean over its rollouts), in candidate order.
+    pub fn costs(&self) -> &[f32] {
+        &self.planner.costs[..self.len()]
+    }
+}
+
 /// A CEM planner with room for `POP` candidates of `H` steps.
 pub struct CemPlanner<const POP: usize, const H: usize> {
     config: CemConfig,
@@ -239,6 +284,25 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         goal: &TokenFrame<N>,
         scratch: &mut RolloutScratch<N, TAU, B, W>,
         seed: u64,
+    ) -> Result<Plan<H>, PlanError<M::Error>>
+    where
+        M: WorldModel,
+    {
+        self.plan_observed(model, history, goal, scratch, seed, |_| {})
+    }
+
+    /// As [`CemPlanner::plan`], and `observe` sees every iteration's candidates with their
+    /// world-model costs before they are ranked (for evaluation: how well the model's costs
+    /// rank the candidates against their true outcomes). The observer cannot change the plan:
+    /// the same inputs give the same plan as [`CemPlanner::plan`].
+    pub fn plan_observed<M, const N: usize, const TAU: usize, const B: usize, const W: usize>(
+        &mut self,
+        model: &mut M,
+        history: &HistoryWindow<N, TAU>,
+        goal: &TokenFrame<N>,
+        scratch: &mut RolloutScratch<N, TAU, B, W>,
+        seed: u64,
+        mut observe: impl FnMut(&Iteration<'_, POP, H>),
     ) -> Result<Plan<H>, PlanError<M::Error>>
     where
         M: WorldModel,
@@ -340,6 +404,10 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                 }
                 start += b;
             }
+            observe(&Iteration {
+                planner: self,
+                index: it,
+            });
             self.rank_and_refit(&mut mean, &mut std, plen);
         }
         Ok(self.finish(&mean, &std, plen, calls))

@@ -250,6 +250,20 @@ struct EvalArgs {
     /// episodes on any machine; plan latency is still measured).
     #[arg(long)]
     realtime: bool,
+    /// With model dynamics: plan in the camera's process (the planner node's search, world
+    /// model and history, so the same plans) and audit every iteration: each candidate is
+    /// also executed in the true world, and the world model's costs are compared with the
+    /// costs of the true final frame's tokens and pose (Spearman correlations, how far the
+    /// candidate each puts first ends from the best one, elite overlap). Prints the audit and
+    /// adds it to --json as `ranking`; clean link, lockstep; several times slower than a plain
+    /// evaluation (every candidate is rendered and encoded).
+    #[arg(long, conflicts_with_all = ["decompose", "realtime"])]
+    audit_ranking: bool,
+    /// With --audit-ranking: write every iteration's candidates to FILE, one JSON line per
+    /// iteration (episode, iteration, start and goal poses, each candidate's composed
+    /// displacement and its model, exact-token and pose costs), for analysis.
+    #[arg(long, value_name = "FILE", requires = "audit_ranking")]
+    audit_candidates: Option<PathBuf>,
     /// Carry every episode's tick and sequence numbers (which the plan seeds mix in) over from
     /// where the previous episode ended, as runs before session 15 did. Without it (the
     /// default) they start at a base set by the episode's index, so that two runs that part in
@@ -1032,6 +1046,8 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
             .transpose()?,
         record_candidates: a.record_candidates.clone(),
         realtime: a.realtime,
+        audit_ranking: a.audit_ranking,
+        audit_candidates: a.audit_candidates.clone(),
         paired_seeds: !a.chained_seeds,
         runtime: a.runtime,
         rollout: a.search.rollout,

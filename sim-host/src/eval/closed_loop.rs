@@ -36,6 +36,7 @@ use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
 use crate::eval::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
 use crate::eval::oracle::{CostKind, Dynamics, OraclePlanner};
+use crate::eval::ranking::{RankingAudit, RankingSummary};
 use crate::link::{LinkConfig, LinkSim};
 use crate::render::{CameraConfig, Renderer};
 use crate::world::World;
@@ -82,6 +83,13 @@ pub struct EvalConfig {
     pub record_candidates: Option<PathBuf>,
     /// Run the planner on its own thread on the wall clock (otherwise in lockstep).
     pub realtime: bool,
+    /// Model dynamics: run the deployed search in the camera's process and audit how the world
+    /// model's costs rank every iteration's candidates against their true outcomes
+    /// ([`crate::eval::ranking`]; clean link, lockstep).
+    pub audit_ranking: bool,
+    /// With the ranking audit: the file to write every iteration's candidates to (JSON
+    /// lines); `None`: none.
+    pub audit_candidates: Option<PathBuf>,
     /// Start every episode's ticks and sequence numbers at a base set by its index
     /// ([`crate::camera::Camera::start_episode_at`]), so that runs which part in one episode
     /// stay paired in the others.
@@ -196,6 +204,9 @@ pub struct EvalSummary {
     pub paired_seeds: bool,
     /// Every episode, in order.
     pub outcomes: Vec<EpisodeRecord>,
+    /// The ranking audit (`--audit-ranking`), else absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ranking: Option<RankingSummary>,
     /// Wall time, seconds.
     pub wall_s: f64,
 }
@@ -277,6 +288,23 @@ fn oracle_planner<const N: usize>(
     Ok(Box::new(planner))
 }
 
+/// The ranking audit for `N`-token frames ([`RankingAudit::new`]), writing its candidates
+/// where `cfg` asks.
+fn ranking_audit<const N: usize>(
+    cfg: &EvalConfig,
+    cem: CemConfig,
+    wm: Ensemble,
+    renderer: Renderer,
+    camera_encoder: Encoder,
+    scorer: Encoder,
+) -> Result<Box<dyn LocalPlanner>> {
+    let mut audit = RankingAudit::<N>::new(cem, wm, renderer, camera_encoder, scorer)?;
+    if let Some(path) = &cfg.audit_candidates {
+        audit.write_candidates(path);
+    }
+    Ok(Box::new(audit))
+}
+
 fn planner_thread<const N: usize>(
     wm: Ensemble,
     link: Link,
@@ -327,6 +355,11 @@ pub fn ensemble_note(cfg: &EvalConfig) -> String {
     )
 }
 
+/// Whether `cfg`'s link injects faults.
+fn faulty_link(cfg: &EvalConfig) -> bool {
+    !cfg.link.faults.is_clean()
+}
+
 /// The wrong token count for eval.
 fn token_count_err(n: usize) -> SimError {
     SimError::Model(format!("{n} tokens per frame; eval runs 8 or 16"))
@@ -365,11 +398,23 @@ pub fn run_eval(
             cfg.cost.name()
         )));
     }
+    if cfg.audit_candidates.is_some() && !cfg.audit_ranking {
+        return Err(SimError::InvalidConfig(
+            "the audit's candidates are written by the ranking audit (--audit-ranking)".into(),
+        ));
+    }
+    if cfg.audit_ranking && (cfg.dynamics != Dynamics::Model || cfg.realtime || faulty_link(cfg)) {
+        return Err(SimError::InvalidConfig(
+            "the ranking audit runs the world model's search in lockstep on a clean link \
+             (--dynamics model, no --realtime, no --faults)"
+                .into(),
+        ));
+    }
     let reply_steps = cfg.loop_options.execute;
     // The search as run: the rollout is resolved once the world model is loaded.
     let mut cem = cfg.cem;
     let oracle: FrameOracle = Arc::new(Mutex::new(HashSet::new()));
-    let faulty = !cfg.link.faults.is_clean();
+    let faulty = faulty_link(cfg);
     let sim = |salt: u64| -> Result<Option<LinkSim>> {
         if faulty || cfg.pace {
             Ok(Some(LinkSim::new(cfg.link, cfg.link_seed ^ salt)?))
@@ -419,47 +464,69 @@ pub fn run_eval(
             let wm = Ensemble::new(members).map_err(SimError::from)?;
             let info = wm.info().clone();
             cem.rollout = info.rollout_for(cfg.rollout, cem.horizon)?;
-            let (link, clock) = if cfg.realtime {
-                let pipe = |what: &str| {
-                    std::io::pipe()
-                        .map_err(|e| SimError::link_io(format!("cannot create the {what} pipe"), e))
-                };
-                let (to_cam_r, to_cam_w) = pipe("planner→camera")?;
-                let (to_planner_r, to_planner_w) = pipe("camera→planner")?;
-                let planner_link = Link::from_parts(
-                    Box::new(to_planner_r),
-                    Box::new(RecordingWriter {
-                        inner: to_cam_w,
-                        pending: Vec::new(),
-                        frames: oracle.clone(),
-                    }),
-                );
-                let handle = match info.tokens {
-                    8 => planner_thread::<8>(wm, planner_link, cem, reply_steps)?,
-                    16 => planner_thread::<16>(wm, planner_link, cem, reply_steps)?,
+            if cfg.audit_ranking {
+                let renderer =
+                    Renderer::new(CameraConfig::for_encoder_image(encoder.info().image)?)?;
+                let camera_encoder = Encoder::load(&cfg.encoder).map_err(SimError::from)?;
+                let scorer = Encoder::load(&cfg.encoder).map_err(SimError::from)?;
+                let audit = match info.tokens {
+                    8 => ranking_audit::<8>(cfg, cem, wm, renderer, camera_encoder, scorer)?,
+                    16 => ranking_audit::<16>(cfg, cem, wm, renderer, camera_encoder, scorer)?,
                     n => return Err(token_count_err(n)),
                 };
-                let link = camera_link(Box::new(OsTransport::new(Link::from_parts(
-                    Box::new(to_cam_r),
-                    Box::new(to_planner_w),
-                ))))?;
-                (link, PlanClock::Thread(handle))
-            } else {
-                let clock = SimClock::new();
-                let node = match info.tokens {
-                    8 => lockstep_node::<8>(wm, cem, reply_steps, clock.clone())?,
-                    16 => lockstep_node::<16>(wm, cem, reply_steps, clock.clone())?,
-                    n => return Err(token_count_err(n)),
-                };
-                let times = PlanTimes::default();
-                let transport =
-                    LockstepTransport::new(node, clock, Some(oracle.clone()), times.clone())?;
+                let link = camera_link(Box::<Unconnected>::default())?;
                 (
-                    camera_link(Box::new(transport))?,
-                    PlanClock::Lockstep(times),
+                    encoder,
+                    link,
+                    PlanClock::Local,
+                    Some(audit),
+                    info.tokens,
+                    info.precision,
                 )
-            };
-            (encoder, link, clock, None, info.tokens, info.precision)
+            } else {
+                let (link, clock) = if cfg.realtime {
+                    let pipe = |what: &str| {
+                        std::io::pipe().map_err(|e| {
+                            SimError::link_io(format!("cannot create the {what} pipe"), e)
+                        })
+                    };
+                    let (to_cam_r, to_cam_w) = pipe("planner→camera")?;
+                    let (to_planner_r, to_planner_w) = pipe("camera→planner")?;
+                    let planner_link = Link::from_parts(
+                        Box::new(to_planner_r),
+                        Box::new(RecordingWriter {
+                            inner: to_cam_w,
+                            pending: Vec::new(),
+                            frames: oracle.clone(),
+                        }),
+                    );
+                    let handle = match info.tokens {
+                        8 => planner_thread::<8>(wm, planner_link, cem, reply_steps)?,
+                        16 => planner_thread::<16>(wm, planner_link, cem, reply_steps)?,
+                        n => return Err(token_count_err(n)),
+                    };
+                    let link = camera_link(Box::new(OsTransport::new(Link::from_parts(
+                        Box::new(to_cam_r),
+                        Box::new(to_planner_w),
+                    ))))?;
+                    (link, PlanClock::Thread(handle))
+                } else {
+                    let clock = SimClock::new();
+                    let node = match info.tokens {
+                        8 => lockstep_node::<8>(wm, cem, reply_steps, clock.clone())?,
+                        16 => lockstep_node::<16>(wm, cem, reply_steps, clock.clone())?,
+                        n => return Err(token_count_err(n)),
+                    };
+                    let times = PlanTimes::default();
+                    let transport =
+                        LockstepTransport::new(node, clock, Some(oracle.clone()), times.clone())?;
+                    (
+                        camera_link(Box::new(transport))?,
+                        PlanClock::Lockstep(times),
+                    )
+                };
+                (encoder, link, clock, None, info.tokens, info.precision)
+            }
         }
         Dynamics::Oracle => {
             let encoder = Encoder::load(&cfg.encoder).map_err(SimError::from)?;
@@ -515,6 +582,11 @@ pub fn run_eval(
     if let Some(p) = local.as_mut() {
         p.finish()?;
     }
+    let reached: Vec<bool> = outcomes.iter().map(|o| o.success).collect();
+    let ranking = local
+        .as_ref()
+        .and_then(|p| p.ranking())
+        .map(|rows| RankingSummary::of(rows, &reached));
     let cam_stats = camera.stats();
     drop(camera); // closes the pipes: a realtime planner sees end of file and returns
     let reply: Vec<f64> = outcomes
@@ -594,6 +666,7 @@ pub fn run_eval(
                 yaw_error_rad: o.yaw_error_rad,
             })
             .collect(),
+        ranking,
         wall_s: t0.elapsed().as_secs_f64(),
     })
 }

@@ -9,6 +9,7 @@ use super::bench::BenchReport;
 use super::closed_loop::EvalSummary;
 use super::nwm::NwmEvalReport;
 use super::oracle::{CostKind, Dynamics};
+use super::ranking::{AuditMeans, NEAR_COST, RankingSummary};
 use crate::error::{Result, SimError};
 
 /// The decomposition's runs, in the table's order: the deployed planner, then oracle
@@ -90,7 +91,9 @@ impl fmt::Display for EvalSummary {
             self.plan_latency_ms.p95,
             self.reply_latency_ms.median
         )?;
-        if self.dynamics == Dynamics::Model.name() {
+        if let Some(r) = &self.ranking {
+            write!(f, "\n{r}")?;
+        } else if self.dynamics == Dynamics::Model.name() {
             write!(
                 f,
                 "\nlink: {} frames sent, {} rejected, {} corrupt accepted, {:.1} bytes per observation (max {})",
@@ -99,6 +102,56 @@ impl fmt::Display for EvalSummary {
                 self.corrupt_frames_accepted,
                 self.bytes_per_observation,
                 self.max_observation_frame_bytes
+            )?;
+        }
+        Ok(())
+    }
+}
+
+impl fmt::Display for RankingSummary {
+    /// The audit as a table: one row per set of plans' iterations.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "ranking audit (Spearman of the costs over one iteration's candidates; regret: pose \
+             cost of the candidate put first minus the best there was, m; elites shared):"
+        )?;
+        writeln!(
+            f,
+            "  {:<22} {:>6} {:>13} {:>12} {:>13} {:>13} {:>14} {:>14} {:>13}",
+            "iterations",
+            "n",
+            "model~tokens",
+            "model~pose",
+            "tokens~pose",
+            "regret model",
+            "regret tokens",
+            "regret random",
+            "elites shared"
+        )?;
+        let mut rows: Vec<(String, &AuditMeans)> = vec![
+            ("all".into(), &self.all),
+            ("episodes reached".into(), &self.reached),
+            ("episodes missed".into(), &self.missed),
+            (format!("start < {NEAR_COST} from goal"), &self.near),
+            ("start farther".into(), &self.far),
+        ];
+        for (i, m) in self.by_iteration.iter().enumerate() {
+            rows.push((format!("iteration {}", i + 1), m));
+        }
+        for (name, m) in rows {
+            writeln!(
+                f,
+                "  {:<22} {:>6} {:>13.3} {:>12.3} {:>13.3} {:>13.3} {:>14.3} {:>14.3} {:>13.2}",
+                name,
+                m.n,
+                m.rho_model_tokens,
+                m.rho_model_pose,
+                m.rho_tokens_pose,
+                m.regret_model,
+                m.regret_tokens,
+                m.regret_random,
+                m.elite_overlap
             )?;
         }
         Ok(())
