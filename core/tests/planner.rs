@@ -483,3 +483,46 @@ fn an_observed_plan_shows_every_iteration_and_plans_as_plan() {
     let a = seen[0].2;
     assert!(a[..7].iter().all(|s| s.dyaw_rad == 0.0));
 }
+
+#[test]
+fn risk_aversion_adds_the_spread_of_a_candidates_rollouts_to_their_mean() {
+    let fsq = Fsq::default_levels();
+    let mut model: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
+    let goal = line_goal(&model, 1.5, 0.3, 0.2);
+    let history = HistoryWindow::filled_with(start());
+    let mut scratch = HostScratch::<8>::boxed();
+    let mut first_costs = |risk_aversion: f32| {
+        let cfg = CemConfig {
+            risk_aversion,
+            ..CemConfig::nwm(8)
+        };
+        let mut costs = Vec::new();
+        NwmPlanner::new(cfg, fsq)
+            .unwrap()
+            .plan_observed(&mut model, &history, &goal, &mut scratch, 5, |it| {
+                costs = it.costs().to_vec();
+            })
+            .unwrap();
+        costs
+    };
+    // The same seed draws the same candidates and rollouts; only the ranking cost differs.
+    let mean = first_costs(0.0);
+    let averse = first_costs(1.0);
+    assert_eq!(mean.len(), averse.len());
+    assert!(mean.iter().zip(&averse).all(|(m, a)| a >= m));
+    assert!(
+        mean.iter().zip(&averse).any(|(m, a)| a > m),
+        "sampled rollouts of some candidate differ: {mean:?}"
+    );
+    for bad in [-0.5, f32::NAN, f32::INFINITY] {
+        let cfg = CemConfig {
+            risk_aversion: bad,
+            ..CemConfig::nwm(8)
+        };
+        assert_eq!(
+            NwmPlanner::new(cfg, fsq).err(),
+            Some(plan8_core::cem::CemConfigError::BadDistribution),
+            "risk aversion {bad}"
+        );
+    }
+}
