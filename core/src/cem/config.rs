@@ -210,11 +210,6 @@ pub struct CemConfig {
     /// 1 keeps the initial spread and warm-starts only the mean; smaller values let the
     /// search narrow across ticks.
     pub warm_std_floor: f32,
-    /// Weight of the spread of a candidate's rollout costs added to their mean (0: the mean
-    /// alone, the paper's): `cost = mean + risk_aversion × standard deviation` over its
-    /// `rollouts`, so that a candidate whose outcome the world model is unsure of ranks lower.
-    /// Must be finite and non-negative.
-    pub risk_aversion: f32,
 }
 
 impl CemConfig {
@@ -240,7 +235,6 @@ impl CemConfig {
             maskgit: MaskGitConfig::paper(tokens),
             warm_start: false,
             warm_std_floor: 1.0,
-            risk_aversion: 0.0,
         }
     }
 
@@ -343,8 +337,8 @@ impl core::fmt::Display for CemConfigError {
                 f.write_str("iterations, rollouts and MaskGIT steps must be at least 1")
             }
             CemConfigError::BadDistribution => f.write_str(
-                "the initial mean, spread or action bounds are not finite, a spread or the risk \
-                 aversion is negative, or a bound's minimum exceeds its maximum",
+                "the initial mean, spread or action bounds are not finite, a spread is negative, \
+                 or a bound's minimum exceeds its maximum",
             ),
             CemConfigError::TooManyRollouts => {
                 f.write_str("more than 65,535 rollouts per iteration")
@@ -402,8 +396,6 @@ pub(crate) fn validate(c: &CemConfig, pop_cap: usize, h_cap: usize) -> Result<()
         && finite(c.bounds.max)
         && ordered(c.bounds)
         && (0.0..=1.0).contains(&c.warm_std_floor)
-        && c.risk_aversion.is_finite()
-        && c.risk_aversion >= 0.0
         && c.maskgit.temperature.is_finite()
         && c.maskgit.gumbel_scale.is_finite()
         && (0.0..=1.0).contains(&c.maskgit.history_mask_ratio);

@@ -199,8 +199,6 @@ pub struct CemPlanner<const POP: usize, const H: usize> {
     sampler: MaskGitSampler,
     params: [[Action; H]; POP],
     costs: [f32; POP],
-    /// Mean squared rollout cost per candidate (for [`CemConfig::risk_aversion`]).
-    squares: [f32; POP],
     order: [u16; POP],
     warm: Option<([Action; H], [Action; H])>,
 }
@@ -215,7 +213,6 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
             sampler: MaskGitSampler::new(config.maskgit, fsq),
             params: [[Action::STOP; H]; POP],
             costs: [0.0; POP],
-            squares: [0.0; POP],
             order: [0; POP],
             warm: None,
         })
@@ -404,14 +401,8 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                             .map_err(PlanError::Token)?,
                     };
                     self.costs[j] += c / cfg.rollouts as f32;
-                    self.squares[j] += c * c / cfg.rollouts as f32;
                 }
                 start += b;
-            }
-            if cfg.risk_aversion > 0.0 {
-                for (c, sq) in self.costs[..pop].iter_mut().zip(&self.squares[..pop]) {
-                    *c += cfg.risk_aversion * libm::sqrtf((sq - *c * *c).max(0.0));
-                }
             }
             observe(&Iteration {
                 planner: self,
@@ -515,7 +506,6 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                 self.params[j][k] = bounds.clamp(Action::from_array(a));
             }
             self.costs[j] = 0.0;
-            self.squares[j] = 0.0;
         }
     }
 

@@ -342,11 +342,6 @@ struct SearchArgs {
     /// for the NWM protocol; the robot's bounds clip every candidate).
     #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_spread)]
     init_std: Option<plan8_core::Action>,
-    /// Rank candidates by the mean of their rollouts' costs plus this many standard
-    /// deviations of them (model dynamics; default 0, the mean alone): a candidate whose
-    /// outcome the world model is unsure of ranks lower.
-    #[arg(long, value_name = "K")]
-    risk_aversion: Option<f32>,
 }
 
 /// `DX,DY,DYAW` of a spread: three finite numbers, none negative.
@@ -399,7 +394,6 @@ impl SearchArgs {
             .unwrap_or(c.maskgit.history_mask_ratio);
         c.init_mean = self.init_mean.unwrap_or(c.init_mean);
         c.init_std = self.init_std.unwrap_or(c.init_std);
-        c.risk_aversion = self.risk_aversion.unwrap_or(c.risk_aversion);
         c
     }
 }
