@@ -16,6 +16,9 @@ files and prints, over all iterations:
     action space (bias, not noise) are not averaged away, and these regrets stay as they are.
 
   python -m plan8_models.audit 'RUN/cand_*.jsonl' [--json]
+  python -m plan8_models.audit 'RUN/cand_[34].jsonl' --debias-fit 'RUN/cand_[012].jsonl'
+      # and the regret of the model's costs minus a multiple of their error, fitted on other
+      # files as linear in the candidate's turn and distance (a bias by turn, removed)
 
 Only numpy; minutes of work for a 150-episode audit (~1,800 iterations of 80 candidates).
 """
@@ -145,6 +148,26 @@ def summarise(rows):
     }
 
 
+def bias_features(row):
+    """Per candidate: |turn| (rad), distance (m), 1 — the debias fit's features."""
+    J = row["jump"]
+    return np.c_[np.abs(J[:, 2]), np.hypot(J[:, 0], J[:, 1]), np.ones(len(J))]
+
+
+def debias(fit_rows, rows, scales=(0.0, 0.5, 1.0, 1.5, 2.0, 3.0)):
+    """Fits the model's cost error (model minus exact tokens) on `fit_rows` as linear in
+    `bias_features`, and returns the weights and the regret on `rows` of the model's costs minus
+    each multiple of the fitted error: {scale: regret}."""
+    X = np.concatenate([bias_features(r) for r in fit_rows])
+    y = np.concatenate([r["model"] - r["tokens"] for r in fit_rows])
+    w = np.linalg.lstsq(X, y, rcond=None)[0]
+    out = {}
+    for c in scales:
+        reg = [r["pose"][np.argmin(r["model"] - c * (bias_features(r) @ w))] - r["pose"].min() for r in rows]
+        out[c] = round(float(np.mean(reg)), 3)
+    return w, out
+
+
 def print_report(s, out=sys.stdout):
     """`s` (from `summarise`) as text."""
     w = lambda *a: print(*a, file=out)
@@ -172,12 +195,22 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("files", help="glob of the audit's JSON-lines files (quote it)")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    ap.add_argument("--debias-fit", metavar="GLOB", help="fit the model's cost error on these files and score its removal on FILES")
     a = ap.parse_args(argv)
-    s = summarise(load(a.files))
+    rows = load(a.files)
+    s = summarise(rows)
+    if a.debias_fit:
+        w, regrets = debias(load(a.debias_fit), rows)
+        s["debias"] = {"weights_turn_distance_const": np.round(w, 4).tolist(), "regret_by_scale": regrets}
     if a.json:
         print(json.dumps(s))
     else:
         print_report(s)
+        if "debias" in s:
+            d = s["debias"]
+            print(f"debiased (error fitted as {d['weights_turn_distance_const']} x (|turn|, distance, 1)):")
+            for c, r in d["regret_by_scale"].items():
+                print(f"  model cost minus {c} x the fitted error: regret {r:.3f}")
 
 
 if __name__ == "__main__":

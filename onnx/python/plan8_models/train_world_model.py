@@ -20,6 +20,7 @@ class WorldModelTrainConfig:
     lr: float = 2e-3
     history_mask_max: float = 0.5   # each history frame masks a ratio ~ U(0, this)
     change_weight: float = 1.0      # weight of a target digit that differs from the newest history frame's
+    ordinal_weight: float = 0.0     # weight of each digit's expected L1 distance (FSQ code units) to the truth
     seed: int = 0
     log_every: int = 200
 
@@ -79,7 +80,7 @@ def train(cfg: WorldModelConfig, tc: WorldModelTrainConfig, ids, data, log=print
         last = h[:, -1]
         h = torch.where(history_mask(B, cfg.history, cfg.tokens, tc.history_mask_max), cfg.mask_id, h)
         loss = wm.loss(h, act[j], tgt[j], cosine_target_mask(B, cfg.tokens), last=last,
-                       change_weight=tc.change_weight)
+                       change_weight=tc.change_weight, ordinal_weight=tc.ordinal_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(wm.parameters(), 1.0)
@@ -193,6 +194,10 @@ def main(argv=None):
     ap.add_argument("--change-weight", type=float, default=1.0,
                     help="weight of a target FSQ digit that differs from the newest history frame's, "
                          "the others 1 (default 1: the plain MaskGIT loss); for tokens that seldom change")
+    ap.add_argument("--ordinal-weight", type=float, default=0.0,
+                    help="add this weight times each masked FSQ digit's expected L1 distance to the truth, "
+                         "in FSQ code units as the planner's latent cost counts it, to its cross-entropy "
+                         "(factorized head; default 0: the plain MaskGIT loss)")
     ap.add_argument("--size", metavar="D,HEADS,DEPTH",
                     help="model width, attention heads and blocks (default: the preset's, 32,2,2 for full); "
                          "a larger one plans slower (onnx/models/world_model_8tok.md)")
@@ -228,6 +233,8 @@ def main(argv=None):
         size = dict(d=d, heads=heads, depth=depth)
     if args.jump_steps is not None and args.jump_steps < 0:
         raise SystemExit(f"--jump-steps must be 0 or more, got {args.jump_steps}")
+    if not args.ordinal_weight >= 0:
+        raise SystemExit(f"--ordinal-weight must be 0 or more, got {args.ordinal_weight}")
     if not args.change_weight > 0:
         raise SystemExit(f"--change-weight must be above 0, got {args.change_weight}")
     torch.set_num_threads(2)
@@ -264,7 +271,8 @@ def main(argv=None):
     jump = {} if args.jump_steps is None else {"jump_steps": args.jump_steps}
     cfg = WorldModelConfig(tokens=N, levels=levels, **{**preset.wm_cfg, **size, **jump})
     tc = WorldModelTrainConfig(**{**asdict(preset.wm), **({"steps": args.steps} if args.steps else {}),
-                                  "change_weight": args.change_weight, "seed": args.seed})
+                                  "change_weight": args.change_weight, "seed": args.seed,
+                                  "ordinal_weight": args.ordinal_weight})
     wm, stats = train(cfg, tc, ids_tr, tr, log=lambda s: print(s, flush=True))
     export.export_world_model(wm, out / f"world_model_{N}tok.onnx", tok_id)
     torch.save({"config": asdict(cfg), "state_dict": wm.state_dict(), "tokenizer_id": tok_id},

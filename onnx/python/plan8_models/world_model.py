@@ -195,12 +195,15 @@ class WorldModel(nn.Module):
         shift, scale = self.ada_out(c).split(self.cfg.d, dim=-1)
         return self.head(modulate(self.ln_out(x), shift, scale))
 
-    def loss(self, history, action, targets, masked, last=None, change_weight=1.0):
+    def loss(self, history, action, targets, masked, last=None, change_weight=1.0, ordinal_weight=0.0):
         """MaskGIT cross-entropy on the masked target positions. `targets` holds the true ids;
         `masked` [B,N] bool says which are replaced by the mask id in the input. With `last`
         (the newest history frame's true ids [B,N]) and `change_weight` w != 1, a target that
         differs from `last` weighs w (per FSQ digit for the factorized head: a digit that
-        changed), the others 1; the loss is the weighted mean."""
+        changed), the others 1; the loss is the weighted mean. With `ordinal_weight` a > 0
+        (factorized head), each digit's loss adds a times its expected L1 distance to the true
+        digit under the predicted softmax, in FSQ code units (levels spaced 2 / (L - 1) apart,
+        as the planner's latent L1 counts them)."""
         inp = torch.where(masked, self.cfg.mask_id, targets)
         logits = self(history, action, inp)
         m = masked.float()
@@ -217,6 +220,11 @@ class WorldModel(nn.Module):
         ce, weights = 0, 0
         for i, part in enumerate(logits.split(list(self.cfg.levels), dim=-1)):
             ce_i = F.cross_entropy(part.flatten(0, 1), digits[..., i].flatten(), reduction="none").view_as(m)
+            if ordinal_weight:
+                L = self.cfg.levels[i]
+                k = torch.arange(L, device=part.device, dtype=part.dtype)
+                dist = (k - digits[..., i, None].to(part.dtype)).abs() * (2.0 / (L - 1))
+                ce_i = ce_i + ordinal_weight * (part.softmax(-1) * dist).sum(-1)
             if weigh:
                 wt = 1.0 + (change_weight - 1.0) * changed[..., i].float()
                 ce_i, weights = ce_i * wt, weights + wt

@@ -47,3 +47,22 @@ def test_bad_lines_are_refused_with_the_file_and_line(tmp_path):
         audit.load(str(f))
     with pytest.raises(SystemExit, match="no file matches"):
         audit.load(str(tmp_path / "none*.jsonl"))
+
+
+def test_debiasing_recovers_a_bias_that_is_linear_in_the_turn(tmp_path):
+    # The model's cost is the exact one minus 0.5 per radian of turn: removing the fitted bias
+    # at scale 1 chooses as the exact tokens do.
+    rng = np.random.default_rng(0)
+    rows = []
+    for _ in range(20):
+        jump = rng.uniform(-1, 1, size=(16, 3))
+        tokens = rng.uniform(0, 2, size=16)
+        model = tokens - 0.5 * np.abs(jump[:, 2])
+        rows.append(line(model.tolist(), tokens.tolist(), tokens.tolist(), jump=jump.tolist()))
+    f = tmp_path / "b.jsonl"
+    write_lines(f, rows)
+    loaded = audit.load(str(f))
+    w, regrets = audit.debias(loaded, loaded, scales=(0.0, 1.0))
+    assert w == pytest.approx([-0.5, 0.0, 0.0], abs=1e-9)
+    assert regrets[1.0] == 0.0
+    assert regrets[0.0] > 0.0

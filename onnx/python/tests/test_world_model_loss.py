@@ -56,3 +56,21 @@ def test_change_weight_weighs_the_digits_that_differ_from_the_newest_history_fra
     same[:] = hist[:, -1]
     assert torch.allclose(wm.loss(hist, act, same, masked, last=hist[:, -1], change_weight=w),
                           wm.loss(hist, act, same, masked), rtol=1e-6)
+
+
+def test_the_ordinal_term_adds_each_digits_expected_l1_distance_in_code_units():
+    torch.manual_seed(0)
+    wm = WorldModel(CFG)
+    hist, act, tgt, masked = _batch()
+    plain = wm.loss(hist, act, tgt, masked)
+    assert torch.equal(plain, wm.loss(hist, act, tgt, masked, ordinal_weight=0.0))
+    logits = wm(hist, act, torch.where(masked, CFG.mask_id, tgt))
+    digits = fsq.indices_to_digits(tgt, CFG.levels)
+    expected_l1 = 0
+    for i, part in enumerate(logits.split(list(CFG.levels), dim=-1)):
+        L = CFG.levels[i]
+        dist = (torch.arange(L) - digits[..., i, None]).abs() * (2.0 / (L - 1))
+        expected_l1 = expected_l1 + (part.softmax(-1) * dist).sum(-1)
+    m = masked.float()
+    want = plain + 0.5 * (expected_l1 * m).sum() / m.sum()
+    assert torch.allclose(wm.loss(hist, act, tgt, masked, ordinal_weight=0.5), want, rtol=1e-5)
