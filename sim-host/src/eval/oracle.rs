@@ -130,20 +130,93 @@ fn no_learned_cost() -> SimError {
     SimError::InvalidConfig("the learned cost needs its cost file (--cost-model)".into())
 }
 
+/// Executes each candidate's first `horizon` actions in the true world from `pose` (collisions
+/// included) and writes where each ends into `ends` (cleared first).
+pub(crate) fn execute<A: AsRef<[Action]>>(
+    world: &World,
+    pose: Pose,
+    candidates: impl IntoIterator<Item = A>,
+    horizon: usize,
+    ends: &mut Vec<Pose>,
+) -> Result<()> {
+    ends.clear();
+    for acts in candidates {
+        let mut robot = Robot::new(world, pose)?;
+        for a in acts.as_ref().iter().take(horizon) {
+            robot.step(world, *a);
+        }
+        ends.push(robot.pose());
+    }
+    Ok(())
+}
+
+/// The exact tokens of the frames seen at a batch of poses: rendered, then encoded in one
+/// encoder call (the token and learned costs of oracle dynamics, and the ranking audit's).
+pub(crate) struct EndTokens {
+    /// Renders the frames.
+    pub(crate) renderer: Renderer,
+    /// Encodes them.
+    pub(crate) encoder: Encoder,
+    /// The last batch's frames, poses × frame bytes.
+    frames: Vec<u8>,
+    /// Their tokens, poses × tokens per frame.
+    tokens: Vec<u16>,
+}
+
+impl EndTokens {
+    /// Renders with `renderer` and encodes with `encoder`.
+    pub(crate) fn new(renderer: Renderer, encoder: Encoder) -> Self {
+        Self {
+            renderer,
+            encoder,
+            frames: Vec::new(),
+            tokens: Vec::new(),
+        }
+    }
+
+    /// The tokens of the frames seen at `ends`, `N` per pose in their order.
+    pub(crate) fn encode<const N: usize>(
+        &mut self,
+        world: &World,
+        ends: &[Pose],
+    ) -> Result<&[u16]> {
+        let fb = self.renderer.config().frame_bytes();
+        self.frames.resize(ends.len() * fb, 0);
+        for (&end, frame) in ends.iter().zip(self.frames.chunks_exact_mut(fb)) {
+            self.renderer.render_into(world, end, frame)?;
+        }
+        self.tokens.resize(ends.len() * N, 0);
+        self.encoder
+            .encode(&self.frames, ends.len(), &mut self.tokens)
+            .map_err(SimError::from)?;
+        Ok(&self.tokens)
+    }
+}
+
+/// The latent cost against `codes` of each frame of `tokens` (`N` per frame), into `costs`.
+pub(crate) fn token_costs<const N: usize>(
+    codes: &GoalCodes<N>,
+    tokens: &[u16],
+    costs: &mut [f32],
+) -> Result<()> {
+    for (c, t) in costs.iter_mut().zip(tokens.chunks_exact(N)) {
+        let mut frame = [0u16; N];
+        frame.copy_from_slice(t);
+        *c = codes.frame_cost(&frame).map_err(SimError::from)?;
+    }
+    Ok(())
+}
+
 /// Scores final poses against the goal.
 struct Scorer<const N: usize> {
     kind: CostKind,
     latent: plan8_core::LatentCost,
-    renderer: Renderer,
-    encoder: Encoder,
+    /// The renderer and encoder, and a whole iteration's final frames and their tokens.
+    end: EndTokens,
     fsq: Fsq,
     goal: Pose,
     view: GoalView<N>,
     frame: Vec<u8>,
-    /// Final frames of a whole iteration (token cost), batch × frame bytes.
-    frames: Vec<u8>,
-    /// Their tokens.
-    tokens: Vec<u16>,
     /// The learned cost (`CostKind::Learned` only) and one frame's embedding.
     learned: Option<LearnedCost>,
     embedding: Vec<f32>,
@@ -159,7 +232,8 @@ impl<const N: usize> Scorer<N> {
     /// The tokens of the frame in `self.frame`.
     fn encode_frame(&mut self) -> Result<[u16; N]> {
         let mut t = [0u16; N];
-        self.encoder
+        self.end
+            .encoder
             .encode(&self.frame, 1, &mut t)
             .map_err(SimError::from)?;
         Ok(t)
@@ -169,9 +243,11 @@ impl<const N: usize> Scorer<N> {
         self.goal = goal;
         self.view = match self.kind {
             CostKind::Pose => GoalView::None,
-            CostKind::Pixels => GoalView::Frame(self.renderer.render(world, goal)?),
+            CostKind::Pixels => GoalView::Frame(self.end.renderer.render(world, goal)?),
             CostKind::Tokens => {
-                self.renderer.render_into(world, goal, &mut self.frame)?;
+                self.end
+                    .renderer
+                    .render_into(world, goal, &mut self.frame)?;
                 let tokens = TokenFrame::new(self.encode_frame()?);
                 self.goal_tokens = tokens.tokens.to_vec();
                 GoalView::Codes(
@@ -180,7 +256,9 @@ impl<const N: usize> Scorer<N> {
                 )
             }
             CostKind::Learned => {
-                self.renderer.render_into(world, goal, &mut self.frame)?;
+                self.end
+                    .renderer
+                    .render_into(world, goal, &mut self.frame)?;
                 let tokens = self.encode_frame()?;
                 let learned = self.learned.as_mut().ok_or_else(no_learned_cost)?;
                 let mut e = vec![0.0; learned.dim()];
@@ -206,41 +284,24 @@ impl<const N: usize> Scorer<N> {
                     return Err(no_goal());
                 };
                 for (c, &end) in costs.iter_mut().zip(ends) {
-                    *c = self.renderer.render(world, end)?.mean_abs_diff(goal)? as f32;
+                    *c = self.end.renderer.render(world, end)?.mean_abs_diff(goal)? as f32;
                 }
             }
             CostKind::Tokens | CostKind::Learned => {
-                let fb = self.frame.len();
-                self.frames.resize(ends.len() * fb, 0);
-                for (i, &end) in ends.iter().enumerate() {
-                    self.renderer.render_into(
-                        world,
-                        end,
-                        &mut self.frames[i * fb..(i + 1) * fb],
-                    )?;
-                }
-                self.tokens.resize(ends.len() * N, 0);
-                self.encoder
-                    .encode(&self.frames, ends.len(), &mut self.tokens)
-                    .map_err(SimError::from)?;
-                let frames = costs.iter_mut().zip(self.tokens.chunks_exact(N));
+                let tokens = self.end.encode::<N>(world, ends)?;
                 match (&self.view, self.learned.as_mut()) {
                     (GoalView::Codes(codes), _) => {
-                        for (c, t) in frames {
-                            let mut frame = [0u16; N];
-                            frame.copy_from_slice(t);
-                            *c = codes.frame_cost(&frame).map_err(SimError::from)?;
-                        }
+                        token_costs(codes, tokens, costs)?;
                         if let Some(log) = self.record.as_mut() {
                             self.distances.clear();
                             self.distances
                                 .extend(ends.iter().map(|&end| pose_cost(end, self.goal)));
-                            log.push(&self.goal_tokens, &self.tokens, &self.distances)?;
+                            log.push(&self.goal_tokens, tokens, &self.distances)?;
                         }
                     }
                     (GoalView::Embedding(goal), Some(learned)) => {
                         self.embedding.resize(goal.len(), 0.0);
-                        for (c, t) in frames {
+                        for (c, t) in costs.iter_mut().zip(tokens.chunks_exact(N)) {
                             learned
                                 .embed(t, &mut self.embedding)
                                 .map_err(SimError::Model)?;
@@ -294,13 +355,10 @@ impl<const N: usize> OraclePlanner<N> {
                 kind,
                 latent: cem.cost,
                 frame: vec![0; renderer.config().frame_bytes()],
-                renderer,
-                encoder,
+                end: EndTokens::new(renderer, encoder),
                 fsq: info.fsq,
                 goal: Pose::new(0.0, 0.0, 0.0),
                 view: GoalView::None,
-                frames: Vec::new(),
-                tokens: Vec::new(),
                 learned,
                 embedding: Vec::new(),
                 goal_tokens: Vec::new(),
@@ -343,14 +401,7 @@ impl<const N: usize> LocalPlanner for OraclePlanner<N> {
         let plan = self
             .cem
             .plan_with_batch_cost(seed, |candidates, horizon, costs| {
-                ends.clear();
-                for acts in candidates {
-                    let mut robot = Robot::new(world, pose)?;
-                    for a in &acts[..horizon] {
-                        robot.step(world, *a);
-                    }
-                    ends.push(robot.pose());
-                }
+                execute(world, pose, candidates, horizon, &mut ends)?;
                 scorer.costs_of(world, &ends, costs)
             })?;
         Ok(plan.actions().to_vec())

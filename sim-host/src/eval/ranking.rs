@@ -29,9 +29,8 @@ use serde::Serialize;
 
 use crate::camera::LocalPlanner;
 use crate::error::{Result, SimError};
-use crate::eval::oracle::pose_cost;
+use crate::eval::oracle::{EndTokens, execute, pose_cost, token_costs};
 use crate::render::Renderer;
-use crate::robot::Robot;
 use crate::world::{Pose, World};
 
 /// One iteration of one plan, as audited.
@@ -245,12 +244,10 @@ fn audit_iteration(
 
 /// What the audit needs to score candidates' true outcomes.
 struct Exact<const N: usize> {
-    renderer: Renderer,
-    encoder: Encoder,
+    /// The renderer (the camera's frames too) and the candidates' encoder.
+    end: EndTokens,
     goal: Pose,
     goal_codes: Option<GoalCodes<N>>,
-    frames: Vec<u8>,
-    tokens: Vec<u16>,
     ends: Vec<Pose>,
     token_costs: Vec<f32>,
     pose_costs: Vec<f32>,
@@ -269,34 +266,20 @@ impl<const N: usize> Exact<N> {
             .goal_codes
             .as_ref()
             .ok_or_else(|| SimError::InvalidConfig("the ranking audit has no goal".into()))?;
-        self.ends.clear();
-        for j in 0..it.len() {
-            let acts = it
-                .actions(j)
-                .ok_or_else(|| SimError::InvalidConfig("a candidate out of range".into()))?;
-            let mut robot = Robot::new(world, pose)?;
-            for a in &acts[..it.horizon()] {
-                robot.step(world, *a);
-            }
-            self.ends.push(robot.pose());
+        // `actions(j)` is `Some` for every `j < len()`: a `None` ends the batch short.
+        execute(
+            world,
+            pose,
+            (0..it.len()).map_while(|j| it.actions(j)),
+            it.horizon(),
+            &mut self.ends,
+        )?;
+        if self.ends.len() != it.len() {
+            return Err(SimError::InvalidConfig("a candidate out of range".into()));
         }
-        let fb = self.renderer.config().frame_bytes();
-        self.frames.resize(self.ends.len() * fb, 0);
-        for (i, &end) in self.ends.iter().enumerate() {
-            self.renderer
-                .render_into(world, end, &mut self.frames[i * fb..(i + 1) * fb])?;
-        }
-        self.tokens.resize(self.ends.len() * N, 0);
-        self.encoder
-            .encode(&self.frames, self.ends.len(), &mut self.tokens)
-            .map_err(SimError::from)?;
-        self.token_costs.clear();
-        for t in self.tokens.chunks_exact(N) {
-            let mut frame = [0u16; N];
-            frame.copy_from_slice(t);
-            self.token_costs
-                .push(codes.frame_cost(&frame).map_err(SimError::from)?);
-        }
+        let tokens = self.end.encode::<N>(world, &self.ends)?;
+        self.token_costs.resize(self.ends.len(), 0.0);
+        token_costs(codes, tokens, &mut self.token_costs)?;
         self.pose_costs.clear();
         self.pose_costs
             .extend(self.ends.iter().map(|&end| pose_cost(end, self.goal)));
@@ -370,12 +353,9 @@ impl<const N: usize> RankingAudit<N> {
             frame: vec![0; renderer.config().frame_bytes()],
             goal_tokens: TokenFrame::new([0; N]),
             exact: Exact {
-                renderer,
-                encoder: scorer_encoder,
+                end: EndTokens::new(renderer, scorer_encoder),
                 goal: Pose::new(0.0, 0.0, 0.0),
                 goal_codes: None,
-                frames: Vec::new(),
-                tokens: Vec::new(),
                 ends: Vec::new(),
                 token_costs: Vec::new(),
                 pose_costs: Vec::new(),
@@ -396,6 +376,7 @@ impl<const N: usize> RankingAudit<N> {
     /// The tokens the camera would send for `pose`.
     fn camera_tokens(&mut self, world: &World, pose: Pose) -> Result<[u16; N]> {
         self.exact
+            .end
             .renderer
             .render_into(world, pose, &mut self.frame)?;
         let mut t = [0u16; N];
