@@ -377,6 +377,9 @@ pub struct Camera<T: FrameTokenizer> {
     session: CameraSession,
     ticks: u32,
     goal_id: u16,
+    /// Whether an observation has been numbered since the last handshake (the planner then
+    /// drops one numbered behind it), so that sequence numbers may only move forward.
+    numbered: bool,
     tokens: Vec<u16>,
     /// The last rendered frame (RGB), for pictures.
     pub last_frame: Vec<u8>,
@@ -388,21 +391,41 @@ pub const PAIRED_EPISODE_TICKS: u32 = 1024;
 /// Sequence numbers reserved per episode by [`Camera::start_episode_at`] (resends reuse theirs).
 pub const PAIRED_EPISODE_SEQS: u16 = 1024;
 
+/// The paired index of episode `episode` of world `world_seed` when every world has
+/// `episodes_per_world` (for [`Camera::start_episode_at`]): a function of the world and the
+/// episode alone, consecutive over consecutive worlds, so that a world's episodes get the same
+/// plan seeds in every run that holds them.
+pub fn paired_episode_index(world_seed: u64, episodes_per_world: u32, episode: u32) -> u32 {
+    (world_seed as u32)
+        .wrapping_mul(episodes_per_world)
+        .wrapping_add(episode)
+}
+
 impl<T: FrameTokenizer> Camera<T> {
-    /// Moves the tick counter and the observation sequence number to the base of episode
-    /// `index` ([`PAIRED_EPISODE_TICKS`] and [`PAIRED_EPISODE_SEQS`] per episode), so that the
-    /// plan seeds of the episode that follows depend on its index (and goal id) alone, not on
-    /// how many ticks the earlier episodes took: two runs that part in one episode (a stop on
-    /// a faulty link, an earlier success) stay paired in the ones after it. Sequence numbers
-    /// wrap every 64 episodes; the goal id in every seed keeps those apart. The sequence
-    /// number only ever moves forward (the planner drops an observation older than its
-    /// newest): should the last episode have used more than its share, the base moves on by
-    /// whole shares, and that episode's successors are no longer paired.
+    /// Moves the tick counter, the observation sequence number and the goal id to the base
+    /// of episode `index` ([`PAIRED_EPISODE_TICKS`] and [`PAIRED_EPISODE_SEQS`] per episode;
+    /// the episode's goal id is `index + 1`), so that the plan seeds of the episode that
+    /// follows depend on its index alone, not on how many ticks or episodes came before it:
+    /// two runs that part in one episode (a stop on a faulty link, an earlier success) stay
+    /// paired in the ones after it, and an evaluation that numbers episodes by their world
+    /// ([`paired_episode_index`]) plans a world's episodes alike whichever worlds it ran
+    /// first. Sequence numbers wrap every 64 episodes; the goal id in every seed keeps those
+    /// apart. Before the session's first observation the sequence number is set outright (a
+    /// handshake resets the planner's numbering); after it, it only moves forward (the planner
+    /// drops an observation older than its newest): should the last episode have used more
+    /// than its share, the base moves on by whole shares, and that episode's successors are
+    /// no longer paired.
     pub fn start_episode_at(&mut self, index: u32) {
         self.ticks = index.wrapping_mul(PAIRED_EPISODE_TICKS);
+        // Each episode takes the next goal id first (`index + 1`), unless that is the goal id
+        // now: the planner would take the goal for the one it holds.
+        let before = index as u16;
+        if before.wrapping_add(1) != self.goal_id {
+            self.goal_id = before;
+        }
         let mut seq = (index as u16).wrapping_mul(PAIRED_EPISODE_SEQS);
         let now = self.session.seq();
-        while (seq.wrapping_sub(now) as i16) < 0 {
+        while self.numbered && (seq.wrapping_sub(now) as i16) < 0 {
             seq = seq.wrapping_add(PAIRED_EPISODE_SEQS);
         }
         self.session.skip_seq(seq.wrapping_sub(now));
@@ -434,6 +457,7 @@ impl<T: FrameTokenizer> Camera<T> {
             session: CameraSession::new(cfg),
             ticks: 0,
             goal_id: 0,
+            numbered: false,
             tokens: Vec::new(),
             last_frame: Vec::new(),
         }
@@ -522,6 +546,7 @@ impl<T: FrameTokenizer> Camera<T> {
 
     /// Greets the planner until it greets back; a refusal is an error naming its reason.
     pub fn handshake(&mut self) -> Result<()> {
+        self.numbered = false;
         self.session
             .greet(self.link.now_ms())
             .map_err(SimError::from)?;
@@ -559,6 +584,7 @@ impl<T: FrameTokenizer> Camera<T> {
         // between a clean and a faulty link.
         self.ticks = self.ticks.wrapping_add(1);
         let ts = self.ticks.wrapping_mul(250);
+        self.numbered = true;
         // Latency is wall time; the protocol's timers run on the link's clock (simulated in
         // lockstep evaluations).
         let sent_at = Instant::now();
@@ -627,6 +653,7 @@ impl<T: FrameTokenizer> Camera<T> {
         planner.set_goal(&self.world, spec.goal)?;
         let robot = Robot::new(&self.world, spec.start)?;
         // The history observations of `run_episode`.
+        self.numbered = true;
         self.session.skip_seq(3);
         self.ticks = self.ticks.wrapping_add(3);
         let execute = self.opts.execute.max(1);

@@ -442,6 +442,40 @@ fn paired_seeds_keep_an_episodes_plan_seeds_whatever_the_episode_before_took() {
 }
 
 #[test]
+fn a_worlds_episodes_do_not_depend_on_the_worlds_run_before_it() {
+    let mut cfg = eval_config(
+        "none",
+        "by-world",
+        Duration::from_secs(5),
+        Duration::from_secs(5),
+    );
+    cfg.episodes_per_world = 2;
+    // World 4's two episodes: after world 3's, and alone.
+    let run = |cfg: &mut EvalConfig, worlds: std::ops::RangeInclusive<u64>| {
+        cfg.world_seeds = worlds;
+        run_eval(cfg, |_, _, _| {}).unwrap().outcomes
+    };
+    let after = run(&mut cfg, 3..=4);
+    let alone = run(&mut cfg, 4..=4);
+    assert_eq!(after.len(), 4);
+    assert_eq!(
+        after[2..],
+        alone[..],
+        "paired: world 4 plans alike in both runs"
+    );
+    // Chained seeds carry the ticks of world 3's episodes over: the same episodes differ,
+    // so the comparison above can see a difference.
+    cfg.paired_seeds = false;
+    let after = run(&mut cfg, 3..=4);
+    let alone = run(&mut cfg, 4..=4);
+    assert_ne!(
+        after[2..],
+        alone[..],
+        "chained: world 4 plans otherwise after world 3"
+    );
+}
+
+#[test]
 fn the_ranking_audit_plans_as_the_lockstep_node_and_audits_every_iteration() {
     let mut cfg = eval_config(
         "none",

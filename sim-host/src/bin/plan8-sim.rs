@@ -266,10 +266,12 @@ struct EvalArgs {
     audit_candidates: Option<PathBuf>,
     /// Carry every episode's tick and sequence numbers (which the plan seeds mix in) over from
     /// where the previous episode ended, as runs before session 15 did. Without it (the
-    /// default) they start at a base set by the episode's index, so that two runs that part in
-    /// one episode (a stop on a faulty link, a success one step earlier, another cost) plan
-    /// the later episodes with the same seeds: a paired comparison. The two give every episode
-    /// after the first other seeds, so their figures are not comparable episode by episode.
+    /// default) they and the goal id start at a base set by the episode's world and its index
+    /// in the world, so that two runs that part in one episode (a stop on a faulty link, a
+    /// success one step earlier, another cost) plan the later episodes with the same seeds (a
+    /// paired comparison), and a world's episodes are the same in every run that holds them
+    /// (`--world-seeds 0-9` and `0-4` then `5-9` alike; on a clean link). The two give every
+    /// episode other seeds, so their figures are not comparable episode by episode.
     #[arg(long)]
     chained_seeds: bool,
     /// Print the summary as JSON on the last line.

@@ -30,7 +30,7 @@ use serde::Serialize;
 
 use crate::camera::{
     Camera, CameraLink, CameraTransport, EpisodeOutcome, FrameOracle, LocalPlanner, LoopOptions,
-    OsTransport,
+    OsTransport, paired_episode_index,
 };
 use crate::episode::EpisodeSpec;
 use crate::error::{Result, SimError};
@@ -90,9 +90,11 @@ pub struct EvalConfig {
     /// With the ranking audit: the file to write every iteration's candidates to (JSON
     /// lines); `None`: none.
     pub audit_candidates: Option<PathBuf>,
-    /// Start every episode's ticks and sequence numbers at a base set by its index
-    /// ([`crate::camera::Camera::start_episode_at`]), so that runs which part in one episode
-    /// stay paired in the others.
+    /// Start every episode's ticks, sequence numbers and goal id at a base set by its world
+    /// and its index in the world ([`crate::camera::Camera::start_episode_at`],
+    /// [`crate::camera::paired_episode_index`]), so that runs which part in one episode stay
+    /// paired in the others, and a world's episodes plan alike in every run that holds them
+    /// (on a clean link: a faulty link's random stream still runs across the episodes).
     pub paired_seeds: bool,
     /// What computes the world model (model dynamics).
     pub runtime: plan8_onnx::Runtime,
@@ -199,7 +201,7 @@ pub struct EvalSummary {
     pub cost: &'static str,
     /// `lockstep` or `realtime`.
     pub timing: &'static str,
-    /// Whether every episode's plan seeds started from a base set by its index
+    /// Whether every episode's plan seeds started from a base set by its world and index
     /// (the default; `--chained-seeds` carries them over from the previous episode instead).
     pub paired_seeds: bool,
     /// Every episode, in order.
@@ -569,7 +571,7 @@ pub fn run_eval(
         for e in 0..cfg.episodes_per_world {
             let spec = EpisodeSpec::new(camera.world(), e, cfg.goal_steps)?;
             if cfg.paired_seeds {
-                camera.start_episode_at(outcomes.len() as u32);
+                camera.start_episode_at(paired_episode_index(seed, cfg.episodes_per_world, e));
             }
             let out = match local.as_mut() {
                 Some(p) => camera.run_episode_local(spec, p.as_mut(), |_, _, _| {})?,
