@@ -54,6 +54,14 @@ enum Command {
         after_help = "Examples:\n  plan8-sim eval --world-seeds 900000-900009 --episodes-per-world 3 --goal-steps 8 --json\n  plan8-sim eval --world-seeds 0-9 --link-faults drop=0.01,flip=0.001 --json\n\nWith --json the last line of stdout is one JSON object. Seeds from 1000000 up are the final held-out evaluation's; use them only for that."
     )]
     Eval(EvalArgs),
+    /// Paired comparison of closed-loop evaluations: the episodes that two sets of `eval
+    /// --json` reports both hold (matched by world seed and index in the world), each side's
+    /// successes with a 95 % Wilson interval, and an exact two-sided sign test on the episodes
+    /// only one side reaches.
+    #[command(
+        after_help = "Example:\n  plan8-sim eval --world-seeds 900000-900024 --json > a1.txt\n  plan8-sim eval --world-seeds 900025-900049 --json > a2.txt\n  plan8-sim eval --world-seeds 900000-900049 --rollouts 6 --json > b.txt\n  plan8-sim compare a1.txt a2.txt --against b.txt\n\nEach report is its file's last non-empty line (eval --json prints its summary before it). With paired seeds (eval's default) a world's episodes plan with the same seeds in every run that holds them, so the sides may split their worlds into other runs."
+    )]
+    Compare(CompareArgs),
     /// The demo: starts the planner (plan8-planner) as a second process joined to this camera
     /// process by a pty pair at 115200 baud, runs closed-loop episodes in one world with the
     /// shipped models, prints progress and a summary, and draws plan8-demo.png.
@@ -182,6 +190,20 @@ struct DemoArgs {
     /// Where to write the picture.
     #[arg(long, default_value = "plan8-demo.png")]
     out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+struct CompareArgs {
+    /// Side A: files of `plan8-sim eval --json` output (the report is each file's last
+    /// non-empty line).
+    #[arg(required = true, value_name = "A_REPORT")]
+    reports: Vec<PathBuf>,
+    /// Side B: the files to compare side A with.
+    #[arg(long, required = true, num_args = 1.., value_name = "B_REPORT")]
+    against: Vec<PathBuf>,
+    /// Print the comparison as JSON on the last line too.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -585,6 +607,7 @@ fn main() -> ExitCode {
         Command::Dataset(a) => cmd_dataset(&a),
         Command::View(a) => cmd_view(&a),
         Command::Eval(a) => cmd_eval(&a),
+        Command::Compare(a) => cmd_compare(&a),
         Command::BenchPlan(a) => cmd_bench(&a),
         Command::NwmEval(a) => cmd_nwm_eval(&a),
         Command::Demo(a) => cmd_demo(&a),
@@ -1000,6 +1023,16 @@ fn cmd_nwm_eval(a: &NwmEvalArgs) -> Result<()> {
     println!("{r}");
     if a.json {
         println!("{}", plan8_sim_host::eval::report::json_line(&r)?);
+    }
+    Ok(())
+}
+
+fn cmd_compare(a: &CompareArgs) -> Result<()> {
+    use plan8_sim_host::eval::compare::{Side, compare};
+    let c = compare(&Side::read(&a.reports)?, &Side::read(&a.against)?)?;
+    println!("{}", c.text());
+    if a.json {
+        println!("{}", plan8_sim_host::eval::report::json_line(&c)?);
     }
     Ok(())
 }

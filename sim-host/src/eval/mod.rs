@@ -8,12 +8,14 @@
 //! - [`nwm`] and [`split`]: the paper's open-loop NWM protocol (history 4, horizon 8) on
 //!   exploration trajectories of unseen worlds.
 //! - [`stats`]: ATE, RPE and closed-loop success.
+//! - [`compare`]: two sets of closed-loop reports episode by episode (`plan8-sim compare`).
 //! - [`bench`](mod@bench): per-plan latency on the shipped models, split by stage.
 //! - [`report`]: how each of them prints (text and JSON).
 
 pub mod bench;
 pub mod candidates;
 pub mod closed_loop;
+pub mod compare;
 pub mod learned_cost;
 pub mod lockstep;
 pub mod nwm;
