@@ -77,14 +77,21 @@ pub fn decomposition_table(summaries: &[EvalSummary]) -> String {
 impl fmt::Display for EvalSummary {
     /// The success line, and for the deployed planner the link's line.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (low, high) = crate::eval::compare::wilson_interval(
+            self.successes,
+            self.episodes,
+            crate::eval::compare::Z95,
+        );
         write!(
             f,
-            "{} dynamics, {} cost: success {}/{} ({:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
+            "{} dynamics, {} cost: success {}/{} ({:.0} %, 95 % interval {:.0}–{:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
             self.dynamics,
             self.cost,
             self.successes,
             self.episodes,
             self.success_rate * 100.0,
+            low * 100.0,
+            high * 100.0,
             self.mean_final_position_error_m,
             self.mean_final_yaw_error_rad,
             self.plan_latency_ms.median,
