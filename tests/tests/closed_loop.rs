@@ -84,6 +84,7 @@ fn eval_config(
         audit_ranking: false,
         audit_candidates: None,
         paired_seeds: true,
+        seed_salt: 0,
         rollout: None,
         runtime: plan8_onnx::Runtime::Auto,
     }
@@ -463,8 +464,15 @@ fn a_worlds_episodes_do_not_depend_on_the_worlds_run_before_it() {
         alone[..],
         "paired: world 4 plans alike in both runs"
     );
+    // Another salt plans the same episodes with other seeds, as independent of world 3.
+    cfg.seed_salt = 1;
+    let salted_after = run(&mut cfg, 3..=4);
+    let salted_alone = run(&mut cfg, 4..=4);
+    assert_eq!(salted_after[2..], salted_alone[..], "salted: world 4 alike");
+    assert_ne!(salted_alone, alone, "another salt, other seeds");
     // Chained seeds carry the ticks of world 3's episodes over: the same episodes differ,
     // so the comparison above can see a difference.
+    cfg.seed_salt = 0;
     cfg.paired_seeds = false;
     let after = run(&mut cfg, 3..=4);
     let alone = run(&mut cfg, 4..=4);

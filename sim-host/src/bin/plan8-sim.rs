@@ -296,6 +296,11 @@ struct EvalArgs {
     /// episode other seeds, so their figures are not comparable episode by episode.
     #[arg(long)]
     chained_seeds: bool,
+    /// Plan the same episodes with other seeds: every episode's paired seed base moves by this
+    /// salt (0: the default seeds). Runs with other salts say how much of a figure is the
+    /// planner's luck; `plan8-sim compare` then counts the episodes that change.
+    #[arg(long, default_value_t = 0, conflicts_with = "chained_seeds")]
+    seed_salt: u32,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -1084,6 +1089,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         audit_ranking: a.audit_ranking,
         audit_candidates: a.audit_candidates.clone(),
         paired_seeds: !a.chained_seeds,
+        seed_salt: a.seed_salt,
         runtime: a.runtime,
         rollout: a.search.rollout,
     };

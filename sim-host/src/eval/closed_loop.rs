@@ -41,6 +41,11 @@ use crate::link::{LinkConfig, LinkSim};
 use crate::render::{CameraConfig, Renderer};
 use crate::world::World;
 
+/// How far one unit of [`EvalConfig::seed_salt`] moves an episode's paired index: odd, so
+/// that the tick base (1,024 ticks an index, mod 2^32), the sequence-number base (mod 64
+/// indices) and the goal id (mod 2^16) all move.
+pub const SEED_SALT_STRIDE: u32 = 1_000_003;
+
 /// What to evaluate.
 #[derive(Clone, Debug)]
 pub struct EvalConfig {
@@ -96,6 +101,10 @@ pub struct EvalConfig {
     /// paired in the others, and a world's episodes plan alike in every run that holds them
     /// (on a clean link: a faulty link's random stream still runs across the episodes).
     pub paired_seeds: bool,
+    /// Other plan seeds for the same episodes (paired seeds only): every episode's paired
+    /// index moves by `seed_salt ×` [`SEED_SALT_STRIDE`]; 0, the default seeds. Two runs with
+    /// other salts measure how much of a figure is the planner's luck.
+    pub seed_salt: u32,
     /// What computes the world model (model dynamics).
     pub runtime: plan8_onnx::Runtime,
 }
@@ -204,6 +213,8 @@ pub struct EvalSummary {
     /// Whether every episode's plan seeds started from a base set by its world and index
     /// (the default; `--chained-seeds` carries them over from the previous episode instead).
     pub paired_seeds: bool,
+    /// The seed salt (`--seed-salt`; 0, the default seeds).
+    pub seed_salt: u32,
     /// Every episode, in order.
     pub outcomes: Vec<EpisodeRecord>,
     /// The ranking audit (`--audit-ranking`), else absent.
@@ -571,7 +582,10 @@ pub fn run_eval(
         for e in 0..cfg.episodes_per_world {
             let spec = EpisodeSpec::new(camera.world(), e, cfg.goal_steps)?;
             if cfg.paired_seeds {
-                camera.start_episode_at(paired_episode_index(seed, cfg.episodes_per_world, e));
+                let salt = cfg.seed_salt.wrapping_mul(SEED_SALT_STRIDE);
+                camera.start_episode_at(
+                    paired_episode_index(seed, cfg.episodes_per_world, e).wrapping_add(salt),
+                );
             }
             let out = match local.as_mut() {
                 Some(p) => camera.run_episode_local(spec, p.as_mut(), |_, _, _| {})?,
@@ -657,6 +671,7 @@ pub fn run_eval(
             _ => "lockstep",
         },
         paired_seeds: cfg.paired_seeds,
+        seed_salt: cfg.seed_salt,
         outcomes: outcomes
             .iter()
             .map(|o| EpisodeRecord {

@@ -24,6 +24,9 @@ struct Report {
     goal_steps: u32,
     tokens: usize,
     paired_seeds: bool,
+    /// Absent from reports older than `--seed-salt`: 0.
+    #[serde(default)]
+    seed_salt: u32,
     outcomes: Vec<Outcome>,
 }
 
@@ -44,6 +47,8 @@ pub struct Side {
     pub tokens: usize,
     /// Whether every report planned on paired seeds.
     pub paired_seeds: bool,
+    /// The reports' seed salt (the same in every report of the side).
+    pub seed_salt: u32,
     /// Success of each episode, by (world seed, index in the world).
     pub episodes: BTreeMap<(u64, u32), bool>,
 }
@@ -60,6 +65,7 @@ impl Side {
                 goal_steps: report.goal_steps,
                 tokens: report.tokens,
                 paired_seeds: true,
+                seed_salt: report.seed_salt,
                 episodes: BTreeMap::new(),
             });
             if (report.goal_steps, report.tokens) != (s.goal_steps, s.tokens) {
@@ -70,6 +76,14 @@ impl Side {
                     report.tokens,
                     s.goal_steps,
                     s.tokens
+                )));
+            }
+            if report.seed_salt != s.seed_salt {
+                return Err(SimError::InvalidConfig(format!(
+                    "{}: seed salt {}, but the reports before it have {}",
+                    path.display(),
+                    report.seed_salt,
+                    s.seed_salt
                 )));
             }
             s.paired_seeds &= report.paired_seeds;
@@ -145,8 +159,8 @@ pub struct Comparison {
     pub only_in_b: usize,
     /// Goal distance in steps.
     pub goal_steps: u32,
-    /// Whether both sides planned on paired seeds (else their plan seeds differ by episode
-    /// and only the tasks are shared).
+    /// Whether both sides planned on paired seeds with the same salt (else their plan seeds
+    /// differ by episode and only the tasks are shared).
     pub paired_seeds: bool,
     /// Side A's successes on the shared episodes.
     pub a: Rate,
@@ -190,7 +204,7 @@ pub fn compare(a: &Side, b: &Side) -> Result<Comparison> {
         only_in_a: a.episodes.len() - n,
         only_in_b: b.episodes.len() - n,
         goal_steps: a.goal_steps,
-        paired_seeds: a.paired_seeds && b.paired_seeds,
+        paired_seeds: a.paired_seeds && b.paired_seeds && a.seed_salt == b.seed_salt,
         a: Rate::new(sa, n),
         b: Rate::new(sb, n),
         a_only_reached: ao,
@@ -219,7 +233,7 @@ impl Comparison {
             if self.paired_seeds {
                 ", paired seeds)"
             } else {
-                "; chained seeds on one side: the same tasks, other plan seeds)"
+                "; other plan seeds on the two sides (chained or another salt): the same tasks only)"
             }
         );
         if self.only_in_a + self.only_in_b > 0 {
@@ -284,6 +298,7 @@ mod tests {
             goal_steps,
             tokens: 8,
             paired_seeds: true,
+            seed_salt: 0,
             episodes: episodes.iter().copied().collect(),
         }
     }
