@@ -242,13 +242,17 @@ impl Comparison {
                 self.only_in_a, self.only_in_b
             );
         }
+        let p = if self.p_value < 0.001 {
+            format!("< 0.001 ({:.1e})", self.p_value)
+        } else {
+            format!("= {:.3}", self.p_value)
+        };
         s += &format!(
-            "\nA: {}\nB: {}\nonly A reaches {}, only B {}: sign test p = {:.3} (exact, two-sided)",
+            "\nA: {}\nB: {}\nonly A reaches {}, only B {}: sign test p {p} (exact, two-sided)",
             rate(&self.a),
             rate(&self.b),
             self.a_only_reached,
             self.b_only_reached,
-            self.p_value
         );
         s
     }
