@@ -25,8 +25,8 @@
 //!   `plan8_core::camera::CameraSession` over a link; [`link`]: the fault-injecting link.
 //! - [`eval`]: closed-loop evaluation of camera and planner (lockstep, real time, or oracle
 //!   dynamics for the decomposition, or an audit of how the world model ranks each plan's
-//!   candidates against their true outcomes), the paper's open-loop NWM protocol, ATE / RPE / success,
-//!   the per-plan benchmark, and how each prints.
+//!   candidates against their true outcomes), paired comparison of evaluations, the paper's
+//!   open-loop NWM protocol, ATE / RPE / success, the per-plan benchmark, and how each prints.
 //! - [`raster`] and [`view`]: a small raster library, and the top-down maps drawn with it.
 //! - [`demo`]: the demo's two processes on a pty pair.
 //!
