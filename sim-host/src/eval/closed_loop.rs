@@ -32,7 +32,7 @@ use crate::camera::{
     Camera, CameraLink, CameraTransport, EpisodeOutcome, FrameOracle, LocalPlanner, LoopOptions,
     OsTransport, paired_episode_index,
 };
-use crate::episode::EpisodeSpec;
+use crate::episode::{EpisodeSpec, position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
 use crate::eval::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
 use crate::eval::oracle::{CostKind, Dynamics, OraclePlanner};
@@ -124,6 +124,51 @@ pub struct EpisodeRecord {
     pub position_error_m: f32,
     /// Final heading error, radians.
     pub yaw_error_rad: f32,
+    /// The task: the goal's distance from the start, metres.
+    pub start_distance_m: f32,
+    /// The task: the goal's heading difference from the start's, radians (0 to π).
+    pub start_yaw_error_rad: f32,
+}
+
+/// Upper ends of the start heading differences by which [`EvalSummary::by_start_heading`]
+/// splits the episodes (radians; the last bucket is open).
+pub const START_HEADING_SPLITS: [f32; 2] = [0.75, 1.5];
+
+/// The episodes whose goal heading differs from the start's by `from_rad` up to `to_rad`.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct HeadingBucket {
+    /// Lower end of the heading difference, radians (inclusive).
+    pub from_rad: f32,
+    /// Upper end, radians (exclusive); π for the last bucket.
+    pub to_rad: f32,
+    /// Episodes in the bucket.
+    pub episodes: usize,
+    /// Of them, reached.
+    pub successes: usize,
+}
+
+/// The episodes of `records` split by their start heading difference at
+/// [`START_HEADING_SPLITS`].
+pub fn by_start_heading(records: &[EpisodeRecord]) -> Vec<HeadingBucket> {
+    let mut ends = vec![0.0];
+    ends.extend(START_HEADING_SPLITS);
+    ends.push(std::f32::consts::PI);
+    ends.windows(2)
+        .enumerate()
+        .map(|(i, w)| {
+            let last = i + 2 == ends.len();
+            let inside = |r: &&EpisodeRecord| {
+                r.start_yaw_error_rad >= w[0] && (last || r.start_yaw_error_rad < w[1])
+            };
+            let group: Vec<_> = records.iter().filter(inside).collect();
+            HeadingBucket {
+                from_rad: w[0],
+                to_rad: w[1],
+                episodes: group.len(),
+                successes: group.iter().filter(|r| r.success).count(),
+            }
+        })
+        .collect()
 }
 
 /// Median and 95th percentile.
@@ -217,6 +262,10 @@ pub struct EvalSummary {
     pub seed_salt: u32,
     /// Every episode, in order.
     pub outcomes: Vec<EpisodeRecord>,
+    /// Successes split by how far the goal's heading differs from the start's
+    /// ([`by_start_heading`]): what the camera cannot see at the start is what the planner
+    /// misses most.
+    pub by_start_heading: Vec<HeadingBucket>,
     /// The ranking audit (`--audit-ranking`), else absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ranking: Option<RankingSummary>,
@@ -605,6 +654,19 @@ pub fn run_eval(
         .map(|rows| RankingSummary::of(rows, &reached));
     let cam_stats = camera.stats();
     drop(camera); // closes the pipes: a realtime planner sees end of file and returns
+    let records: Vec<EpisodeRecord> = outcomes
+        .iter()
+        .map(|o| EpisodeRecord {
+            world_seed: o.spec.world_seed,
+            index: o.spec.index,
+            success: o.success,
+            steps: o.steps,
+            position_error_m: o.position_error_m,
+            yaw_error_rad: o.yaw_error_rad,
+            start_distance_m: position_error_m(o.spec.start, o.spec.goal),
+            start_yaw_error_rad: yaw_error_rad(o.spec.start, o.spec.goal),
+        })
+        .collect();
     let reply: Vec<f64> = outcomes
         .iter()
         .flat_map(|o| o.reply_ms.iter().copied())
@@ -672,17 +734,8 @@ pub fn run_eval(
         },
         paired_seeds: cfg.paired_seeds,
         seed_salt: cfg.seed_salt,
-        outcomes: outcomes
-            .iter()
-            .map(|o| EpisodeRecord {
-                world_seed: o.spec.world_seed,
-                index: o.spec.index,
-                success: o.success,
-                steps: o.steps,
-                position_error_m: o.position_error_m,
-                yaw_error_rad: o.yaw_error_rad,
-            })
-            .collect(),
+        by_start_heading: by_start_heading(&records),
+        outcomes: records,
         ranking,
         wall_s: t0.elapsed().as_secs_f64(),
     })
@@ -702,4 +755,39 @@ pub fn parse_seed_range(s: &str) -> Result<RangeInclusive<u64>> {
         return Err(bad("the first seed is larger than the last"));
     }
     Ok(a..=b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(start_yaw_error_rad: f32, success: bool) -> EpisodeRecord {
+        EpisodeRecord {
+            world_seed: 1,
+            index: 0,
+            success,
+            steps: 3,
+            position_error_m: 0.1,
+            yaw_error_rad: 0.1,
+            start_distance_m: 1.0,
+            start_yaw_error_rad,
+        }
+    }
+
+    #[test]
+    fn episodes_split_by_start_heading_into_half_open_buckets_with_pi_in_the_last() {
+        let records = [
+            record(0.0, true),
+            record(0.74, false),
+            record(0.75, true),
+            record(1.49, true),
+            record(1.5, false),
+            record(std::f32::consts::PI, true),
+        ];
+        let b = by_start_heading(&records);
+        let counts: Vec<_> = b.iter().map(|b| (b.episodes, b.successes)).collect();
+        assert_eq!(counts, [(2, 1), (2, 2), (2, 1)]);
+        assert_eq!((b[0].from_rad, b[2].to_rad), (0.0, std::f32::consts::PI));
+        assert!(by_start_heading(&[]).iter().all(|b| b.episodes == 0));
+    }
 }

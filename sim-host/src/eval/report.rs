@@ -98,6 +98,21 @@ impl fmt::Display for EvalSummary {
             self.plan_latency_ms.p95,
             self.reply_latency_ms.median
         )?;
+        let buckets: Vec<String> = self
+            .by_start_heading
+            .iter()
+            .map(|b| {
+                format!(
+                    "{:.2}–{:.2} rad {}/{}",
+                    b.from_rad, b.to_rad, b.successes, b.episodes
+                )
+            })
+            .collect();
+        write!(
+            f,
+            "\nreached by the goal's heading difference from the start: {}",
+            buckets.join(", ")
+        )?;
         if let Some(r) = &self.ranking {
             write!(f, "\n{r}")?;
         } else if self.dynamics == Dynamics::Model.name() {
