@@ -8,7 +8,7 @@
 //! they choose otherwise; the sign test asks whether the episodes only one of them reaches
 //! split more unevenly than a fair coin would.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -47,16 +47,22 @@ pub struct Side {
     pub tokens: usize,
     /// Whether every report planned on paired seeds.
     pub paired_seeds: bool,
-    /// The reports' seed salt (the same in every report of the side).
-    pub seed_salt: u32,
-    /// Success of each episode, by (world seed, index in the world).
-    pub episodes: BTreeMap<(u64, u32), bool>,
+    /// Success of each episode, by (world seed, index in the world, seed salt): a side may
+    /// hold the same episodes on several salts.
+    pub episodes: BTreeMap<(u64, u32, u32), bool>,
+}
+
+impl Side {
+    /// The seed salts of the side's reports.
+    pub fn salts(&self) -> BTreeSet<u32> {
+        self.episodes.keys().map(|k| k.2).collect()
+    }
 }
 
 impl Side {
     /// Reads the reports at `paths` (each a file whose last non-empty line is an `eval --json`
-    /// object): an error names a file that cannot be read or parsed, an episode that two
-    /// reports both hold, or reports of other goal distances or token counts.
+    /// object): an error names a file that cannot be read or parsed, an episode on a salt
+    /// that two reports both hold, or reports of other goal distances or token counts.
     pub fn read(paths: &[PathBuf]) -> Result<Self> {
         let mut side: Option<Side> = None;
         for path in paths {
@@ -65,7 +71,6 @@ impl Side {
                 goal_steps: report.goal_steps,
                 tokens: report.tokens,
                 paired_seeds: true,
-                seed_salt: report.seed_salt,
                 episodes: BTreeMap::new(),
             });
             if (report.goal_steps, report.tokens) != (s.goal_steps, s.tokens) {
@@ -78,25 +83,18 @@ impl Side {
                     s.tokens
                 )));
             }
-            if report.seed_salt != s.seed_salt {
-                return Err(SimError::InvalidConfig(format!(
-                    "{}: seed salt {}, but the reports before it have {}",
-                    path.display(),
-                    report.seed_salt,
-                    s.seed_salt
-                )));
-            }
             s.paired_seeds &= report.paired_seeds;
             for o in report.outcomes {
                 if s.episodes
-                    .insert((o.world_seed, o.index), o.success)
+                    .insert((o.world_seed, o.index, report.seed_salt), o.success)
                     .is_some()
                 {
                     return Err(SimError::InvalidConfig(format!(
-                        "{}: episode {} of world {} is in an earlier report of the same side too",
+                        "{}: episode {} of world {} (seed salt {}) is in an earlier report of the same side too",
                         path.display(),
                         o.index,
-                        o.world_seed
+                        o.world_seed,
+                        report.seed_salt
                     )));
                 }
             }
@@ -159,9 +157,12 @@ pub struct Comparison {
     pub only_in_b: usize,
     /// Goal distance in steps.
     pub goal_steps: u32,
-    /// Whether both sides planned on paired seeds with the same salt (else their plan seeds
+    /// Whether both sides planned on paired seeds with the same salts (else their plan seeds
     /// differ by episode and only the tasks are shared).
     pub paired_seeds: bool,
+    /// Whether episodes were matched on their salt too (a side holds several salts), else on
+    /// world seed and index alone (one salt each, maybe other ones: the luck of the seeds).
+    pub matched_on_salt: bool,
     /// Side A's successes on the shared episodes.
     pub a: Rate,
     /// Side B's.
@@ -175,7 +176,9 @@ pub struct Comparison {
 }
 
 /// Compares `a` and `b` on the episodes both hold: an error if they share none or their goals
-/// lie at other distances or on other token counts.
+/// lie at other distances or on other token counts. When each side holds one salt, episodes
+/// match on world seed and index (so two salts of one planner show its luck); when a side
+/// holds several, on the salt too (several seedings of two planners, pooled and paired).
 pub fn compare(a: &Side, b: &Side) -> Result<Comparison> {
     if (a.goal_steps, a.tokens) != (b.goal_steps, b.tokens) {
         return Err(SimError::InvalidConfig(format!(
@@ -183,9 +186,13 @@ pub fn compare(a: &Side, b: &Side) -> Result<Comparison> {
             a.goal_steps, a.tokens, b.goal_steps, b.tokens
         )));
     }
+    let (sa_salts, sb_salts) = (a.salts(), b.salts());
+    let on_salt = sa_salts.len() > 1 || sb_salts.len() > 1;
+    let key = |k: &(u64, u32, u32)| if on_salt { *k } else { (k.0, k.1, 0) };
+    let b_by: BTreeMap<_, bool> = b.episodes.iter().map(|(k, &v)| (key(k), v)).collect();
     let (mut sa, mut sb, mut ao, mut bo, mut n) = (0, 0, 0, 0, 0);
-    for (key, &ra) in &a.episodes {
-        let Some(&rb) = b.episodes.get(key) else {
+    for (k, &ra) in &a.episodes {
+        let Some(&rb) = b_by.get(&key(k)) else {
             continue;
         };
         n += 1;
@@ -196,7 +203,8 @@ pub fn compare(a: &Side, b: &Side) -> Result<Comparison> {
     }
     if n == 0 {
         return Err(SimError::InvalidConfig(
-            "the two sides share no episode (world seed and index)".into(),
+            "the two sides share no episode (world seed and index, and salt when a side holds several)"
+                .into(),
         ));
     }
     Ok(Comparison {
@@ -204,7 +212,8 @@ pub fn compare(a: &Side, b: &Side) -> Result<Comparison> {
         only_in_a: a.episodes.len() - n,
         only_in_b: b.episodes.len() - n,
         goal_steps: a.goal_steps,
-        paired_seeds: a.paired_seeds && b.paired_seeds && a.seed_salt == b.seed_salt,
+        paired_seeds: a.paired_seeds && b.paired_seeds && (on_salt || sa_salts == sb_salts),
+        matched_on_salt: on_salt,
         a: Rate::new(sa, n),
         b: Rate::new(sb, n),
         a_only_reached: ao,
@@ -230,7 +239,9 @@ impl Comparison {
             "{} episodes in both (goals {} steps away{}",
             self.episodes,
             self.goal_steps,
-            if self.paired_seeds {
+            if self.paired_seeds && self.matched_on_salt {
+                ", paired seeds, matched on their salts too)"
+            } else if self.paired_seeds {
                 ", paired seeds)"
             } else {
                 "; other plan seeds on the two sides (chained or another salt): the same tasks only)"
@@ -298,12 +309,18 @@ mod tests {
     use super::*;
 
     fn side(goal_steps: u32, episodes: &[((u64, u32), bool)]) -> Side {
+        salted(goal_steps, 0, episodes)
+    }
+
+    fn salted(goal_steps: u32, salt: u32, episodes: &[((u64, u32), bool)]) -> Side {
         Side {
             goal_steps,
             tokens: 8,
             paired_seeds: true,
-            seed_salt: 0,
-            episodes: episodes.iter().copied().collect(),
+            episodes: episodes
+                .iter()
+                .map(|&((w, i), r)| ((w, i, salt), r))
+                .collect(),
         }
     }
 
@@ -375,6 +392,30 @@ mod tests {
     }
 
     #[test]
+    fn one_salt_a_side_matches_on_the_episode_several_on_the_salt_too() {
+        // One planner on salts 0 and 1: the same episodes, other seeds.
+        let s0 = salted(8, 0, &[((1, 0), true), ((1, 1), false)]);
+        let s1 = salted(8, 1, &[((1, 0), false), ((1, 1), false)]);
+        let c = compare(&s0, &s1).unwrap();
+        assert_eq!((c.episodes, c.a_only_reached), (2, 1));
+        assert!(!c.paired_seeds && !c.matched_on_salt);
+        assert!(c.text().contains("other plan seeds"), "{}", c.text());
+        // Two planners, each on both salts: pooled, every episode against its own salt.
+        let mut a = s0.clone();
+        a.episodes.extend(s1.episodes.clone());
+        let mut b = salted(8, 0, &[((1, 0), true), ((1, 1), true)]);
+        b.episodes
+            .extend(salted(8, 1, &[((1, 0), false), ((1, 1), false)]).episodes);
+        let c = compare(&a, &b).unwrap();
+        assert_eq!((c.episodes, c.a.successes, c.b.successes), (4, 1, 2));
+        assert_eq!((c.a_only_reached, c.b_only_reached), (0, 1));
+        assert!(c.paired_seeds && c.matched_on_salt);
+        // A salt only one side holds is left out.
+        let c = compare(&a, &salted(8, 1, &[((1, 0), true)])).unwrap();
+        assert_eq!((c.episodes, c.only_in_a), (1, 3));
+    }
+
+    #[test]
     fn other_goals_or_no_shared_episode_are_refused() {
         let a = side(8, &[((1, 0), true)]);
         let e = compare(&a, &side(16, &[((1, 0), true)])).unwrap_err();
@@ -402,6 +443,13 @@ mod tests {
         let two = write("two.json", &line(2, 8));
         let side = Side::read(&[one.clone(), two]).unwrap();
         assert_eq!(side.episodes.len(), 2);
+        // The same episode on another salt is another seeding, not a duplicate.
+        let salted = write(
+            "salted.json",
+            &line(1, 8).replace("\"outcomes\"", "\"seed_salt\":1,\"outcomes\""),
+        );
+        let side = Side::read(&[one.clone(), salted]).unwrap();
+        assert_eq!(side.salts().into_iter().collect::<Vec<_>>(), [0, 1]);
         let e = Side::read(&[one.clone(), one.clone()]).unwrap_err();
         assert!(e.to_string().contains("earlier report"), "{e}");
         let far = write("far.json", &line(3, 16));
