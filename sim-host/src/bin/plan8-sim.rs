@@ -59,7 +59,7 @@ enum Command {
     /// successes with a 95 % Wilson interval, and an exact two-sided sign test on the episodes
     /// only one side reaches.
     #[command(
-        after_help = "Example:\n  plan8-sim eval --world-seeds 900000-900024 --json > a1.txt\n  plan8-sim eval --world-seeds 900025-900049 --json > a2.txt\n  plan8-sim eval --world-seeds 900000-900049 --rollouts 6 --json > b.txt\n  plan8-sim compare a1.txt a2.txt --against b.txt\n\nEach report is its file's last non-empty line (eval --json prints its summary before it). With paired seeds (eval's default) a world's episodes plan with the same seeds in every run that holds them, so the sides may split their worlds into other runs."
+        after_help = "Example:\n  plan8-sim eval --world-seeds 900000-900024 --json > a1.txt\n  plan8-sim eval --world-seeds 900025-900049 --json > a2.txt\n  plan8-sim eval --world-seeds 900000-900049 --rollouts 6 --json > b.txt\n  plan8-sim compare a1.txt a2.txt --against b.txt\n\nEach report is its file's last non-empty line (eval --json prints its summary before it). With paired seeds (eval's default) a world's episodes plan with the same seeds in every run that holds them, so the sides may split their worlds into other runs. With one seed salt a side, episodes match on world and index (two salts of one planner: its luck); when a side holds several salts (eval --seed-salt), every episode matches on its salt too and the seedings pool."
     )]
     Compare(CompareArgs),
     /// The demo: starts the planner (plan8-planner) as a second process joined to this camera
