@@ -301,6 +301,11 @@ struct EvalArgs {
     /// planner's luck; `plan8-sim compare` then counts the episodes that change.
     #[arg(long, default_value_t = 0, conflicts_with = "chained_seeds")]
     seed_salt: u32,
+    /// Actions of each plan the robot carries out before the camera observes and the planner
+    /// plans again (1: model-predictive control). A plan holds as many actions as the
+    /// horizon's steps; a larger value carries out the whole plan.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=8))]
+    execute: u16,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -1077,7 +1082,10 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         },
         pace: a.pace,
         link_seed: 0x5eed,
-        loop_options: plan8_sim_host::camera::LoopOptions::default(),
+        loop_options: plan8_sim_host::camera::LoopOptions {
+            execute: usize::from(a.execute),
+            ..Default::default()
+        },
         cem,
         dynamics: a.dynamics,
         cost: a.cost,

@@ -260,6 +260,8 @@ pub struct EvalSummary {
     pub paired_seeds: bool,
     /// The seed salt (`--seed-salt`; 0, the default seeds).
     pub seed_salt: u32,
+    /// Actions of each plan carried out before the next observation (`--execute`; 1, MPC).
+    pub execute: usize,
     /// Every episode, in order.
     pub outcomes: Vec<EpisodeRecord>,
     /// Successes split by how far the goal's heading differs from the start's
@@ -734,6 +736,7 @@ pub fn run_eval(
         },
         paired_seeds: cfg.paired_seeds,
         seed_salt: cfg.seed_salt,
+        execute: cfg.loop_options.execute,
         by_start_heading: by_start_heading(&records),
         outcomes: records,
         ranking,
