@@ -178,12 +178,7 @@ impl<const POP: usize, const H: usize> Iteration<'_, POP, H> {
     /// Candidate `j`'s actions (the first [`Iteration::horizon`] are meaningful); `None`
     /// past the population.
     pub fn actions(&self, j: usize) -> Option<[Action; H]> {
-        let p = self.planner.params.get(j).filter(|_| j < self.len())?;
-        let mut out = [Action::STOP; H];
-        for (t, a) in out.iter_mut().enumerate().take(self.horizon()) {
-            *a = self.planner.action_at(p, t);
-        }
-        Some(out)
+        (j < self.len()).then(|| self.planner.candidate_actions(j))
     }
 
     /// Every candidate's cost (the mean over its rollouts), in candidate order.
@@ -231,6 +226,15 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
     /// Bytes of planner state (candidates, costs, order), excluding rollout buffers.
     pub const fn footprint_bytes() -> usize {
         core::mem::size_of::<Self>()
+    }
+
+    /// Candidate `j`'s actions: the first `horizon` from its parameters, the rest `STOP`.
+    fn candidate_actions(&self, j: usize) -> [Action; H] {
+        let mut out = [Action::STOP; H];
+        for (t, a) in out.iter_mut().enumerate().take(self.config.horizon) {
+            *a = self.action_at(&self.params[j], t);
+        }
+        out
     }
 
     /// The action of step `t` of candidate parameters `p`.
@@ -453,9 +457,7 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         for _ in 0..cfg.iterations {
             self.sample_candidates(&mut rng, &mean, &std, plen, bounds);
             for (j, acts) in actions.iter_mut().enumerate().take(pop) {
-                for (t, a) in acts.iter_mut().enumerate().take(cfg.horizon) {
-                    *a = self.action_at(&self.params[j], t);
-                }
+                *acts = self.candidate_actions(j);
             }
             cost(&actions[..pop], cfg.horizon, &mut self.costs[..pop])?;
             self.rank_and_refit(&mut mean, &mut std, plen);
@@ -560,10 +562,7 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
     ) -> Plan<H> {
         let cfg = self.config;
         let best = usize::from(self.order[0]);
-        let mut actions = [Action::STOP; H];
-        for (t, a) in actions.iter_mut().enumerate().take(cfg.horizon) {
-            *a = self.action_at(&self.params[best], t);
-        }
+        let actions = self.candidate_actions(best);
         let elite_costs = self.order[..cfg.elites]
             .iter()
             .map(|&e| self.costs[usize::from(e)]);

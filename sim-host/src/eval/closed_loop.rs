@@ -649,11 +649,6 @@ pub fn run_eval(
     if let Some(p) = local.as_mut() {
         p.finish()?;
     }
-    let reached: Vec<bool> = outcomes.iter().map(|o| o.success).collect();
-    let ranking = local
-        .as_ref()
-        .and_then(|p| p.ranking())
-        .map(|rows| RankingSummary::of(rows, &reached));
     let cam_stats = camera.stats();
     drop(camera); // closes the pipes: a realtime planner sees end of file and returns
     let records: Vec<EpisodeRecord> = outcomes
@@ -669,6 +664,11 @@ pub fn run_eval(
             start_yaw_error_rad: yaw_error_rad(o.spec.start, o.spec.goal),
         })
         .collect();
+    let reached: Vec<bool> = records.iter().map(|r| r.success).collect();
+    let ranking = local
+        .as_ref()
+        .and_then(|p| p.ranking())
+        .map(|rows| RankingSummary::of(rows, &reached));
     let reply: Vec<f64> = outcomes
         .iter()
         .flat_map(|o| o.reply_ms.iter().copied())
