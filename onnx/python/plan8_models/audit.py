@@ -30,6 +30,8 @@ import sys
 
 import numpy as np
 
+from .metric import wrap
+
 #: The closed-loop search's initial spread of a whole plan's displacement (dx m, dy m, dyaw rad)
 #: times its horizon of 2 steps: the scale of the action-space distances for smoothing.
 ACTION_SCALE = np.array([3.0, 2.0, 3.0])
@@ -68,7 +70,7 @@ def ends(start, jump):
 def pose_errors(poses, goal):
     """Distance (m) and absolute heading error (rad) of `poses` to `goal`."""
     d = np.hypot(poses[:, 0] - goal[0], poses[:, 1] - goal[1])
-    yaw = np.abs((poses[:, 2] - goal[2] + np.pi) % (2 * np.pi) - np.pi)
+    yaw = np.abs(wrap(poses[:, 2] - goal[2]))
     return d, yaw
 
 
