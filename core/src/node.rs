@@ -36,6 +36,12 @@
 //!    every k-th observation, or to the newest one that superseded such an observation before
 //!    its answer; the others only enter the history.
 //!
+//!    With a scan configured ([`NodeConfig::scan`], [`crate::scan`]), a goal's first
+//!    observation that is far from the goal starts one: until it ends, each observation owed
+//!    an answer gets `Planned` with one in-place turn (the plan's cost field carries the
+//!    observation's cost against the goal) instead of a plan, and when it ends the history
+//!    restarts from the frame it ended on. A new goal id restarts the scan.
+//!
 //!    An observation whose sequence number equals the newest one's is a retransmission (the
 //!    camera lost the reply) or a duplicate on the link: it does not enter the history again,
 //!    its age counts anew from this arrival (the camera stood still while it waited), and the
@@ -78,6 +84,7 @@ use crate::cem::{CemConfig, CemConfigError, CemPlanner};
 use crate::frame::{HistoryWindow, TokenFrame};
 use crate::fsq::Fsq;
 use crate::maskgit::RolloutScratch;
+use crate::scan::{Scan, ScanConfig, ScanStep};
 use crate::wire::{
     self, ActionReply, Fault, FaultCode, FrameDecoder, Goal, Heartbeat, Hello, MAX_FRAME_LEN,
     MAX_PLAN_STEPS, Message, Observation, PROTOCOL_VERSION, PlanStatus, Role, Tokens,
@@ -131,12 +138,16 @@ pub struct NodeConfig {
     /// camera that executes one action per plan needs one; each more costs 12 bytes on the
     /// wire, and on a lossy link a longer frame is lost more often.
     pub reply_steps: u8,
+    /// Scan in place before planning when a goal's first observation is far from it
+    /// ([`crate::scan`]); `None`: always plan. While it scans, each observation is answered
+    /// `Planned` with one in-place turn and the observation's cost against the goal.
+    pub scan: Option<ScanConfig>,
 }
 
 impl NodeConfig {
     /// Defaults for a 4 Hz camera: plan on every observation, stale after 1 s, link down after
     /// 3 s without a valid frame, heartbeat every 500 ms, greet every 500 ms, the whole plan in
-    /// replies.
+    /// replies, no scan.
     pub fn new(fsq: Fsq, tokenizer_id: u64) -> Self {
         Self {
             fsq,
@@ -147,6 +158,7 @@ impl NodeConfig {
             heartbeat_every_ms: 500,
             hello_every_ms: 500,
             reply_steps: 0,
+            scan: None,
         }
     }
 }
@@ -188,6 +200,8 @@ pub enum NodeSetupError {
         /// Configured horizon.
         found: usize,
     },
+    /// The scan's configuration cannot scan ([`ScanConfig::is_valid`]).
+    InvalidScan,
 }
 
 impl core::fmt::Display for NodeSetupError {
@@ -210,6 +224,11 @@ impl core::fmt::Display for NodeSetupError {
                     "horizon {found} is longer than an Action message carries ({MAX_PLAN_STEPS})"
                 )
             }
+            NodeSetupError::InvalidScan => write!(
+                f,
+                "scan refused: its costs and step must be finite and the step must turn by \
+                 more than 0 and less than half a turn"
+            ),
         }
     }
 }
@@ -287,6 +306,7 @@ pub struct PlannerNode<
     last_heartbeat_us: u64,
     obs_count: u32,
     stats: NodeStats,
+    scan: Option<Scan>,
 }
 
 impl<
@@ -331,6 +351,9 @@ where
         if cem.horizon > MAX_PLAN_STEPS {
             return Err(NodeSetupError::HorizonTooLong { found: cem.horizon });
         }
+        if cfg.scan.is_some_and(|c| !c.is_valid()) {
+            return Err(NodeSetupError::InvalidScan);
+        }
         let planner = CemPlanner::new(cem, cfg.fsq).map_err(NodeSetupError::Cem)?;
         let now = clock.now_us();
         Ok(Self {
@@ -350,6 +373,7 @@ where
             last_heartbeat_us: now,
             obs_count: 0,
             stats: NodeStats::default(),
+            scan: cfg.scan.map(Scan::new),
         })
     }
 
@@ -617,6 +641,9 @@ where
         if self.goal.map(|(id, _)| id) != Some(g.goal_id) {
             crate::log_info!("goal {} set", g.goal_id);
             self.planner.reset();
+            if let Some(scan) = self.scan.as_mut() {
+                scan.reset();
+            }
         }
         self.goal = Some((g.goal_id, frame));
         bump(&mut self.stats.goals);
@@ -734,6 +761,9 @@ where
         if self.is_stale(n.arrived_us, t0) {
             return self.stale_stop(out, n.seq);
         }
+        if let Some(turn) = self.scan_step(&goal) {
+            return self.turn_in_place(out, n.seq, goal_id, turn);
+        }
         let seed = plan_seed(goal_id, n.seq, n.timestamp_ms);
         let result = self.planner.plan(
             &mut self.model,
@@ -777,6 +807,61 @@ where
             // The model failed (shapes and tokens were checked before): stop safely.
             Err(_) => self.stop(out, n.seq, PlanStatus::PlannerError),
         }
+    }
+
+    /// Asks the scan, if there is one, what to do at the newest frame: `Some(turn)` (and its
+    /// cost) to turn in place instead of planning; `None` to plan, after restarting the history
+    /// from the newest frame when the scan has just ended.
+    fn scan_step(&mut self, goal: &TokenFrame<N>) -> Option<(f32, f32)> {
+        let scan = self.scan.as_mut()?;
+        let newest = *self.history.latest()?;
+        // Both frames' tokens were checked against the FSQ on arrival.
+        let cost = self
+            .planner
+            .config()
+            .cost
+            .frame_distance(&self.cfg.fsq, &newest, &goal.tokens)
+            .unwrap_or(f32::NAN);
+        match scan.step(cost) {
+            ScanStep::Turn(turn) => Some((turn, cost)),
+            ScanStep::Plan { restart_history } => {
+                if restart_history {
+                    crate::log_info!("scan ended: planning from cost {}", cost);
+                    self.history = HistoryWindow::filled_with(newest);
+                    self.planner.reset();
+                }
+                None
+            }
+        }
+    }
+
+    /// Answers observation `seq` with one in-place turn of the scan (`turn`: radians, and the
+    /// observation's cost against the goal), within the planner's action bounds.
+    fn turn_in_place<Wr: Write>(
+        &mut self,
+        out: &mut Wr,
+        seq: u16,
+        goal_id: u16,
+        (turn, cost): (f32, f32),
+    ) -> Result<(), NodeError<Wr::Error>> {
+        let action = self
+            .planner
+            .config()
+            .bounds
+            .clamp(crate::action::Action::new(0.0, 0.0, turn));
+        let mut actions = heapless::Vec::new();
+        let _ = actions.push(action);
+        let reply = ActionReply {
+            answers_seq: seq,
+            goal_id,
+            status: PlanStatus::Planned,
+            cost,
+            actions,
+        };
+        if let Some(n) = self.newest.as_mut() {
+            n.stale_armed = false;
+        }
+        self.reply(out, reply)
     }
 
     /// Makes the answer still to be made ([`PlannerNode::plan_pending`]), then runs the timers:

@@ -457,3 +457,105 @@ fn stale_stops_and_faults_are_counted() {
         "{s:?}"
     );
 }
+
+/// The one action of a scan's turn: (answered seq, yaw in radians, cost in the reply).
+fn turn(m: &[Message]) -> (u16, f32, f32) {
+    match m {
+        [Message::Action(a)] if a.status == PlanStatus::Planned && a.actions.len() == 1 => {
+            let t = a.actions[0];
+            assert_eq!((t.dx_m, t.dy_m), (0.0, 0.0), "a scan turns in place: {t:?}");
+            (a.answers_seq, t.dyaw_rad, a.cost)
+        }
+        other => panic!("expected one turn in place, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_far_goal_is_scanned_for_by_turns_in_place_and_planned_for_from_the_best_view() {
+    use plan8_core::LatentCost;
+    use plan8_core::scan::ScanConfig;
+    let fsq = Fsq::default_levels();
+    let (near, far) = ([5u16; 8], [40_000u16; 8]);
+    let far_cost = LatentCost::L1.frame_distance(&fsq, &far, &near).unwrap();
+    assert!(far_cost > 1.0, "{far_cost}");
+    let (mut n, _) = ready(node_with(|c| {
+        c.scan = Some(ScanConfig {
+            trigger_cost: 1.0,
+            found_cost: 0.5,
+            step_rad: 0.5,
+        })
+    }));
+    set_goal(&mut n, 1, near);
+    for s in 1..=3 {
+        assert_eq!(
+            action(&exchange(&mut n, &obs(s, far))).1,
+            PlanStatus::HistoryFilling
+        );
+    }
+    // The first view is far: turn. Then again; then the goal's view (cost 0): keep turning
+    // until the view gets worse, turn back one step to it, and plan from there.
+    assert_eq!(turn(&exchange(&mut n, &obs(4, far))), (4, 0.5, far_cost));
+    assert_eq!(turn(&exchange(&mut n, &obs(5, far))), (5, 0.5, far_cost));
+    assert_eq!(turn(&exchange(&mut n, &obs(6, near))), (6, 0.5, 0.0));
+    // A retransmission gets the same turn back, and the scan does not move on.
+    assert_eq!(turn(&exchange(&mut n, &obs(6, near))), (6, 0.5, 0.0));
+    assert_eq!(n.stats().replays, 1);
+    assert_eq!(turn(&exchange(&mut n, &obs(7, far))), (7, -0.5, far_cost));
+    assert_eq!(n.stats().plans, 0, "a scan's turns are not plans");
+    assert_eq!(
+        action(&exchange(&mut n, &obs(8, near))),
+        (8, PlanStatus::Planned, 8)
+    );
+    assert_eq!(n.stats().plans, 1);
+    // Planned on from then on, whatever the view.
+    assert_eq!(
+        action(&exchange(&mut n, &obs(9, far))),
+        (9, PlanStatus::Planned, 8)
+    );
+    // A new goal is judged anew; the same goal resent is not.
+    set_goal(&mut n, 1, near);
+    assert_eq!(action(&exchange(&mut n, &obs(10, far))).2, 8);
+    set_goal(&mut n, 2, near);
+    assert_eq!(turn(&exchange(&mut n, &obs(11, far))), (11, 0.5, far_cost));
+}
+
+#[test]
+fn a_near_goal_is_planned_for_at_once_and_a_scan_that_cannot_turn_is_refused() {
+    use plan8_core::scan::ScanConfig;
+    let (mut n, _) = ready(node_with(|c| c.scan = Some(ScanConfig::closed_loop())));
+    set_goal(&mut n, 1, [5; 8]);
+    for s in 1..=3 {
+        exchange(&mut n, &obs(s, [5; 8]));
+    }
+    assert_eq!(
+        action(&exchange(&mut n, &obs(4, [5; 8]))),
+        (4, PlanStatus::Planned, 8)
+    );
+    let fsq = Fsq::default_levels();
+    let mut cfg = NodeConfig::new(fsq, TOKENIZER);
+    cfg.scan = Some(ScanConfig {
+        step_rad: 0.0,
+        ..ScanConfig::closed_loop()
+    });
+    let refused = plan8_firmware_host::node::PlannerNode::<
+        _,
+        _,
+        _,
+        8,
+        4,
+        { plan8_tests::profiles::TEST_BATCH },
+        39,
+        { plan8_tests::profiles::TEST_POPULATION },
+        8,
+    >::new(
+        cfg,
+        CemConfig::nwm(8),
+        plan8_tests::profiles::analytic::<{ plan8_tests::profiles::TEST_BATCH }>(fsq),
+        RolloutScratch::<8, 4, { plan8_tests::profiles::TEST_BATCH }, 39>::boxed(),
+        plan8_tests::ManualClock(Rc::new(Cell::new(0))),
+    );
+    assert!(matches!(
+        refused.err(),
+        Some(plan8_core::node::NodeSetupError::InvalidScan)
+    ));
+}

@@ -1,0 +1,337 @@
+//! Scanning in place for a goal that the camera cannot see.
+//!
+//! The latent cost ranks candidates by what their final frames show, so it can only steer
+//! towards a goal whose view some candidate reaches. With the closed-loop search's 2-step
+//! horizon none turns more than about 1 rad, and when the goal's heading differs from the
+//! start's by 1.5 rad or more, every image cost fails about half the time (docs/results.md,
+//! session 25: pixels and exact tokens alike reach 28 of 48 such episodes on oracle dynamics).
+//!
+//! A [`Scan`] decides, from the cost of each real observation against the goal (no world
+//! model), whether to plan or to turn in place first. At a goal's first observation it starts a
+//! scan when that cost is above [`ScanConfig::trigger_cost`]. While scanning the robot turns
+//! [`ScanConfig::step_rad`] a tick and remembers the heading of the lowest cost it saw. Once
+//! that lowest cost is at or below [`ScanConfig::found_cost`] and the view got worse again
+//! (past a local minimum), or after a full turn, it turns back to that heading and planning
+//! starts there, from a history that holds only the current frame (as at an episode's start,
+//! where the robot stood still). Headings are counted from the commanded turns: a robot that
+//! turns in place as told ends where the scan thinks it is.
+//!
+//! The planner node ([`crate::node`]) runs one when its configuration asks for it; it has no
+//! clock, no buffers and no I/O, so a host's evaluation can drive the same state machine.
+
+use core::f32::consts::PI;
+
+/// When to scan and how.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ScanConfig {
+    /// A goal's first observation whose latent cost against the goal is above this starts a
+    /// scan (the cost is the planner's: mean over tokens of the normalised code distance).
+    pub trigger_cost: f32,
+    /// A view at or below this cost is good enough: once one was seen and the cost rose again,
+    /// the scan turns back to it instead of completing the full turn.
+    pub found_cost: f32,
+    /// Rotation per tick while scanning, radians (positive: counter-clockwise); within the
+    /// robot's bounds (0.5 rad per step for plan8's robot).
+    pub step_rad: f32,
+}
+
+/// Headings closer than this to the remembered one count as reached, radians.
+const RETURN_TOLERANCE_RAD: f32 = 0.05;
+
+impl ScanConfig {
+    /// The closed-loop planner's scan (docs/experiments/scan-in-place): start above a cost of
+    /// 3.0, stop at a view of 0.9 or less, turn 0.5 rad a tick. The thresholds were chosen on
+    /// worlds 900000–900049 with the shipped 8-token code.
+    pub const fn closed_loop() -> Self {
+        Self {
+            trigger_cost: 3.0,
+            found_cost: 0.9,
+            step_rad: 0.5,
+        }
+    }
+
+    /// True when every value is finite and the step turns (is not 0) by less than half a turn.
+    pub fn is_valid(&self) -> bool {
+        self.trigger_cost.is_finite()
+            && self.found_cost.is_finite()
+            && self.step_rad.is_finite()
+            && self.step_rad != 0.0
+            && self.step_rad.abs() < PI
+    }
+}
+
+/// What a scan says to do at an observation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum ScanStep {
+    /// Turn in place by this many radians this tick, instead of planning.
+    Turn(f32),
+    /// Plan. `restart_history`: the scan has just ended, and the frames of the turn should
+    /// leave the history (keep only the current one, as at an episode's start).
+    Plan {
+        /// The scan ended at this observation.
+        restart_history: bool,
+    },
+}
+
+/// Where a scan stands.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    /// No observation of this goal judged yet.
+    Start,
+    /// Turning and watching: turned so far, the lowest cost seen, the turn where it was seen.
+    Searching { turned: f32, best: f32, at: f32 },
+    /// Turning back to `at`.
+    Returning { turned: f32, at: f32 },
+    /// Planning (no scan was needed, or it ended).
+    Done,
+}
+
+/// The scan of one goal (see the module docs). [`Scan::reset`] at every new goal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scan {
+    cfg: ScanConfig,
+    phase: Phase,
+}
+
+impl Scan {
+    /// A scan that waits for a goal's first observation.
+    pub const fn new(cfg: ScanConfig) -> Self {
+        Self {
+            cfg,
+            phase: Phase::Start,
+        }
+    }
+
+    /// Its configuration.
+    pub fn config(&self) -> &ScanConfig {
+        &self.cfg
+    }
+
+    /// Forgets the goal: the next observation is judged as a goal's first.
+    pub fn reset(&mut self) {
+        self.phase = Phase::Start;
+    }
+
+    /// True while the scan turns the robot (it has started and not ended).
+    pub fn is_scanning(&self) -> bool {
+        matches!(
+            self.phase,
+            Phase::Searching { .. } | Phase::Returning { .. }
+        )
+    }
+
+    /// What to do at an observation whose latent cost against the goal is `cost`; call once per
+    /// control tick, and carry out a [`ScanStep::Turn`] before the next observation. A cost that
+    /// is not finite never starts a scan and never counts as the best view.
+    pub fn step(&mut self, cost: f32) -> ScanStep {
+        if self.phase == Phase::Start {
+            self.phase = if cost.is_finite() && cost > self.cfg.trigger_cost {
+                Phase::Searching {
+                    turned: 0.0,
+                    best: cost,
+                    at: 0.0,
+                }
+            } else {
+                Phase::Done
+            };
+        }
+        if let Phase::Searching {
+            turned,
+            mut best,
+            mut at,
+        } = self.phase
+        {
+            if cost < best {
+                best = cost;
+                at = turned;
+            }
+            let past_a_good_view = best <= self.cfg.found_cost && cost > best;
+            let step = self.cfg.step_rad;
+            if !past_a_good_view && (turned + step).abs() < 2.0 * PI {
+                self.phase = Phase::Searching {
+                    turned: turned + step,
+                    best,
+                    at,
+                };
+                return ScanStep::Turn(step);
+            }
+            self.phase = Phase::Returning { turned, at };
+        }
+        if let Phase::Returning { turned, at } = self.phase {
+            let left = wrap(at - turned);
+            if libm::fabsf(left) < RETURN_TOLERANCE_RAD {
+                self.phase = Phase::Done;
+                return ScanStep::Plan {
+                    restart_history: true,
+                };
+            }
+            // Not `f32::clamp`, which panics on a NaN bound (a step `is_valid` refuses).
+            let limit = libm::fabsf(self.cfg.step_rad);
+            let turn = if left > limit {
+                limit
+            } else if left < -limit {
+                -limit
+            } else {
+                left
+            };
+            self.phase = Phase::Returning {
+                turned: turned + turn,
+                at,
+            };
+            return ScanStep::Turn(turn);
+        }
+        ScanStep::Plan {
+            restart_history: false,
+        }
+    }
+}
+
+/// `a` wrapped into `[-π, π)`.
+fn wrap(a: f32) -> f32 {
+    let two_pi = 2.0 * PI;
+    let r = libm::fmodf(a + PI, two_pi);
+    (if r < 0.0 { r + two_pi } else { r }) - PI
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(scan: &mut Scan, costs: &[f32]) -> std::vec::Vec<ScanStep> {
+        costs.iter().map(|&c| scan.step(c)).collect()
+    }
+
+    #[test]
+    fn a_goal_in_view_is_planned_for_at_once() {
+        let mut s = Scan::new(ScanConfig::closed_loop());
+        assert_eq!(
+            run(&mut s, &[2.0, 5.0]),
+            [ScanStep::Plan {
+                restart_history: false
+            }; 2]
+        );
+        assert!(!s.is_scanning());
+    }
+
+    #[test]
+    fn a_scan_stops_past_a_good_view_and_turns_back_to_it() {
+        let mut s = Scan::new(ScanConfig::closed_loop());
+        // Start badly, find 0.5 two turns on, see it get worse: back one step, then plan.
+        let steps = run(&mut s, &[4.0, 3.5, 0.5, 1.5, 0.6]);
+        assert_eq!(
+            steps,
+            [
+                ScanStep::Turn(0.5),
+                ScanStep::Turn(0.5),
+                ScanStep::Turn(0.5),
+                ScanStep::Turn(-0.5),
+                ScanStep::Plan {
+                    restart_history: true
+                },
+            ]
+        );
+        assert!(!s.is_scanning());
+        // Ended: plans from now on, and a new goal is judged anew.
+        assert_eq!(
+            s.step(9.0),
+            ScanStep::Plan {
+                restart_history: false
+            }
+        );
+        s.reset();
+        assert_eq!(s.step(9.0), ScanStep::Turn(0.5));
+        assert!(s.is_scanning());
+    }
+
+    #[test]
+    fn without_a_good_view_it_turns_once_round_and_back_to_the_best() {
+        let mut s = Scan::new(ScanConfig::closed_loop());
+        // The best view (1.2, above found_cost) is at 1.0 rad; every other one is 4.
+        let mut costs = [4.0f32; 13];
+        costs[2] = 1.2;
+        let mut turned = 0.0f32;
+        let mut ticks = 0;
+        let mut cost_here = costs[0];
+        loop {
+            match s.step(cost_here) {
+                ScanStep::Turn(t) => {
+                    assert!(t.abs() <= 0.5 + 1e-6);
+                    turned += t;
+                }
+                ScanStep::Plan { restart_history } => {
+                    assert!(restart_history);
+                    break;
+                }
+            }
+            ticks += 1;
+            assert!(ticks < 40, "the scan never ended");
+            let k = (wrap(turned).rem_euclid(2.0 * PI) / 0.5).round() as usize % 13;
+            cost_here = costs[k];
+        }
+        // Twelve turns of 0.5 rad (to 6 rad), then the short way on to 1 rad (2π + 1): 1.28 rad
+        // in three turns.
+        assert_eq!(ticks, 12 + 3);
+        assert!((wrap(turned - 1.0)).abs() < 1e-4, "ended at {turned}");
+    }
+
+    #[test]
+    fn costs_that_are_not_finite_neither_start_a_scan_nor_count_as_views() {
+        let mut s = Scan::new(ScanConfig::closed_loop());
+        assert_eq!(
+            s.step(f32::NAN),
+            ScanStep::Plan {
+                restart_history: false
+            }
+        );
+        let mut s = Scan::new(ScanConfig::closed_loop());
+        assert_eq!(s.step(5.0), ScanStep::Turn(0.5));
+        assert_eq!(s.step(f32::NAN), ScanStep::Turn(0.5));
+        assert_eq!(s.step(f32::INFINITY), ScanStep::Turn(0.5));
+        assert!(s.is_scanning());
+    }
+
+    #[test]
+    fn configurations_that_cannot_scan_are_invalid() {
+        assert!(ScanConfig::closed_loop().is_valid());
+        for bad in [
+            ScanConfig {
+                step_rad: 0.0,
+                ..ScanConfig::closed_loop()
+            },
+            ScanConfig {
+                step_rad: 4.0,
+                ..ScanConfig::closed_loop()
+            },
+            ScanConfig {
+                trigger_cost: f32::NAN,
+                ..ScanConfig::closed_loop()
+            },
+        ] {
+            assert!(!bad.is_valid(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn a_scan_that_cannot_turn_never_panics() {
+        for step_rad in [f32::NAN, f32::INFINITY, 0.0] {
+            let mut s = Scan::new(ScanConfig {
+                step_rad,
+                ..ScanConfig::closed_loop()
+            });
+            for _ in 0..40 {
+                let _ = s.step(5.0);
+            }
+        }
+    }
+
+    #[test]
+    fn wrap_keeps_angles_in_range() {
+        for a in [-7.0f32, -PI, -0.1, 0.0, 3.0, PI, 9.5] {
+            let w = wrap(a);
+            assert!((-PI..PI).contains(&w), "{a} -> {w}");
+            assert!(libm::fabsf(libm::sinf(w) - libm::sinf(a)) < 1e-4);
+        }
+    }
+}
