@@ -14,10 +14,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use plan8_core::camera::{CameraConfig, CameraEvent, CameraSession};
+use plan8_core::scan::{Scan, ScanConfig, ScanStep};
 use plan8_core::wire::{
     self, ActionReply, FrameDecoder, MAX_FRAME_LEN, Message, PlanStatus, Tokens,
 };
-use plan8_core::{Action, Fsq, TokenFrame};
+use plan8_core::{Action, ActionBounds, Fsq, LatentCost, TokenFrame};
 use plan8_firmware_host::link::{Incoming, Link};
 use plan8_firmware_host::node::plan_seed;
 
@@ -331,6 +332,14 @@ pub struct LoopOptions {
     pub execute: usize,
     /// How long to keep greeting before giving up on the handshake.
     pub handshake_timeout: Duration,
+    /// A planner in this process ([`Camera::run_episode_local`]) scans in place first when a
+    /// goal's first view is far from it, as the planner node does with this configuration
+    /// ([`plan8_core::scan`]); `None`: no scan. The planner node over the link takes its scan
+    /// from its own configuration.
+    pub scan: Option<ScanConfig>,
+    /// The latent cost by which that scan judges the camera's views against the goal's (the
+    /// planner's).
+    pub scan_cost: LatentCost,
 }
 
 impl Default for LoopOptions {
@@ -340,6 +349,8 @@ impl Default for LoopOptions {
             retry_after: Duration::from_millis(600),
             execute: 1,
             handshake_timeout: Duration::from_secs(30),
+            scan: None,
+            scan_cost: LatentCost::L1,
         }
     }
 }
@@ -615,17 +626,20 @@ impl<T: FrameTokenizer> Camera<T> {
         spec: EpisodeSpec,
         on_step: impl FnMut(u32, Pose, Option<&ActionReply>),
     ) -> Result<EpisodeOutcome> {
+        let robot = Robot::new(&self.world, spec.start)?;
+        // The robot has stood still for the history window: observations without steps,
+        // before the goal is given, so that the planner's answers to them (which the robot
+        // does not carry out) belong to the goal before. A planner that scans in place for
+        // the new goal (`plan8_core::scan`) counts only the turns the robot makes.
+        for _ in 0..3 {
+            self.observe(robot.pose())?;
+        }
         self.goal_id = self.goal_id.wrapping_add(1);
         let goal_tokens = self.tokens_of(spec.goal)?;
         self.session
             .set_goal(self.goal_id, goal_tokens)
             .map_err(SimError::from)?;
         self.transmit()?;
-        let robot = Robot::new(&self.world, spec.start)?;
-        // The robot has stood still for the history window: observations without steps.
-        for _ in 0..3 {
-            self.observe(robot.pose())?;
-        }
         let execute = self.opts.execute.max(1);
         self.episode_loop(spec, robot, on_step, |cam, pose| {
             let (reply, ms) = cam.observe(pose)?;
@@ -642,7 +656,9 @@ impl<T: FrameTokenizer> Camera<T> {
     /// Runs one closed-loop episode with a planner in this process instead of the link (e.g.
     /// one on oracle dynamics): each control tick, `planner` plans from the true pose and its
     /// first `execute` actions are carried out. Sequence numbers, tick timestamps and goal ids
-    /// advance as in [`Camera::run_episode`], so the plan seeds of a tick are the same.
+    /// advance as in [`Camera::run_episode`], so the plan seeds of a tick are the same. With a
+    /// scan in the options, the camera's own tokens drive it as the planner node's do: a tick
+    /// it turns is not planned, and the planner restarts its history where it ends.
     pub fn run_episode_local(
         &mut self,
         spec: EpisodeSpec,
@@ -651,6 +667,10 @@ impl<T: FrameTokenizer> Camera<T> {
     ) -> Result<EpisodeOutcome> {
         self.goal_id = self.goal_id.wrapping_add(1);
         planner.set_goal(&self.world, spec.goal)?;
+        let mut scan = match self.opts.scan {
+            Some(c) => Some((Scan::new(c), self.tokens_of(spec.goal)?)),
+            None => None,
+        };
         let robot = Robot::new(&self.world, spec.start)?;
         // The history observations of `run_episode`.
         self.numbered = true;
@@ -662,6 +682,25 @@ impl<T: FrameTokenizer> Camera<T> {
             cam.ticks = cam.ticks.wrapping_add(1);
             let seed = plan_seed(cam.goal_id, cam.session.seq(), cam.ticks.wrapping_mul(250));
             let t = Instant::now();
+            if let Some((scan, goal)) = scan.as_mut() {
+                let now = cam.tokens_of(pose)?;
+                let cost = cam
+                    .opts
+                    .scan_cost
+                    .frame_distance(&cam.tokenizer.fsq(), now.as_slice(), goal.as_slice())
+                    .map_err(SimError::from)?;
+                match scan.step(cost) {
+                    ScanStep::Turn(turn) => {
+                        let ms = t.elapsed().as_secs_f64() * 1e3;
+                        let turn = ActionBounds::ROBOT.clamp(Action::new(0.0, 0.0, turn));
+                        return Ok((Some(vec![turn]), ms, None));
+                    }
+                    ScanStep::Plan {
+                        restart_history: true,
+                    } => planner.restart_history(&cam.world, pose)?,
+                    ScanStep::Plan { .. } => {}
+                }
+            }
             let actions = planner.plan(&cam.world, pose, seed)?;
             let ms = t.elapsed().as_secs_f64() * 1e3;
             Ok((Some(actions.into_iter().take(execute).collect()), ms, None))
@@ -726,6 +765,12 @@ pub trait LocalPlanner {
     fn set_goal(&mut self, world: &World, goal: Pose) -> Result<()>;
     /// The actions to take from `pose`, planned with `seed`.
     fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>>;
+    /// A scan in place ended at `pose` ([`plan8_core::scan`]): forget the frames of the turn,
+    /// as the planner node restarts its history from the frame the scan ended on. Nothing to
+    /// do for a planner without a history (the default).
+    fn restart_history(&mut self, _world: &World, _pose: Pose) -> Result<()> {
+        Ok(())
+    }
     /// Called once after the last episode: writes what the planner recorded, if anything.
     fn finish(&mut self) -> Result<()> {
         Ok(())

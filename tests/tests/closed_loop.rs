@@ -74,6 +74,8 @@ fn eval_config(
             retry_after,
             execute: 1,
             handshake_timeout: Duration::from_secs(20),
+            scan: None,
+            scan_cost: plan8_core::LatentCost::L1,
         },
         cem: CemConfig::closed_loop(8),
         dynamics: Dynamics::Model,
@@ -539,4 +541,39 @@ fn the_ranking_audit_plans_as_the_lockstep_node_and_audits_every_iteration() {
     lonely.audit_ranking = false;
     let e = run_eval(&lonely, |_, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("--audit-ranking"), "{e}");
+}
+
+#[test]
+fn a_scan_turns_alike_through_the_node_and_in_process_and_whatever_ran_before() {
+    let mut cfg = eval_config(
+        "none",
+        "scan",
+        Duration::from_secs(5),
+        Duration::from_secs(5),
+    );
+    cfg.episodes_per_world = 2;
+    cfg.world_seeds = 3..=4;
+    let plain = run_eval(&cfg, |_, _, _| {}).unwrap().outcomes;
+    // Every start view scans (its cost is above 0); any view is good enough, so each scan
+    // stops at the first local minimum of the cost and turns back to it.
+    cfg.loop_options.scan = Some(plan8_core::scan::ScanConfig {
+        trigger_cost: 0.0,
+        found_cost: 100.0,
+        step_rad: 0.5,
+    });
+    let scanned = run_eval(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!(scanned.scan, "trigger 0, found 100, step 0.5 rad");
+    assert_ne!(scanned.outcomes, plain, "the scans changed the episodes");
+    // The node's scan over the link and the camera's in this process make the same turns and
+    // restart the same histories: the ranking audit plans as the lockstep node.
+    cfg.audit_ranking = true;
+    let audited = run_eval(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!(audited.outcomes, scanned.outcomes);
+    // The answers to the camera's standing observations at an episode's start are not
+    // carried out, and the scan does not count them: world 4 scans alike after world 3's
+    // episodes and alone (it did not, while the goal came before those observations).
+    cfg.audit_ranking = false;
+    cfg.world_seeds = 4..=4;
+    let alone = run_eval(&cfg, |_, _, _| {}).unwrap().outcomes;
+    assert_eq!(scanned.outcomes[2..], alone[..]);
 }

@@ -306,6 +306,23 @@ struct EvalArgs {
     /// horizon's steps; a larger value carries out the whole plan.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=8))]
     execute: u16,
+    /// Scan in place before planning when a goal's first view is far from it (on, the
+    /// default since session 26, or off): the robot turns 0.5 rad a tick, watching the latent
+    /// cost of its real views against the goal's (no world model), turns back to the best one
+    /// and plans from there (`plan8_core::scan`). In every row: the planner node runs it over
+    /// the link, a planner in this process (oracle dynamics, the ranking audit) from the
+    /// camera's own tokens.
+    #[arg(long, default_value = "on", action = clap::ArgAction::Set,
+          value_parser = clap::builder::BoolishValueParser::new())]
+    scan: bool,
+    /// With --scan: a goal's first view whose latent cost against the goal is above this
+    /// starts a scan (default 3.0).
+    #[arg(long, value_name = "COST")]
+    scan_trigger: Option<f32>,
+    /// With --scan: a view at or below this cost is good enough; the scan turns back to it
+    /// once the views got worse again (default 0.9).
+    #[arg(long, value_name = "COST")]
+    scan_found: Option<f32>,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -336,7 +353,7 @@ struct SearchArgs {
     #[arg(long)]
     rollouts: Option<usize>,
     /// Warm start: each plan starts from the previous tick's refitted Gaussian (on or off).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::BoolishValueParser::new())]
     warm_start: Option<bool>,
     /// Floor under a warm-started spread, as a fraction of the initial spread (0 to 1; 1
     /// warm-starts the mean only).
@@ -1047,6 +1064,33 @@ fn cmd_compare(a: &CompareArgs) -> Result<()> {
     Ok(())
 }
 
+/// The scan `eval` asks for, or `None`; refuses thresholds without `--scan` and a scan that
+/// cannot scan.
+fn scan_config(a: &EvalArgs) -> Result<Option<plan8_core::scan::ScanConfig>> {
+    let tuned = a.scan_trigger.is_some() || a.scan_found.is_some();
+    if !a.scan {
+        if tuned {
+            return Err(SimError::InvalidConfig(
+                "--scan-trigger and --scan-found need --scan on".into(),
+            ));
+        }
+        return Ok(None);
+    }
+    let d = plan8_core::scan::ScanConfig::closed_loop();
+    let c = plan8_core::scan::ScanConfig {
+        trigger_cost: a.scan_trigger.unwrap_or(d.trigger_cost),
+        found_cost: a.scan_found.unwrap_or(d.found_cost),
+        ..d
+    };
+    if !c.is_valid() {
+        return Err(SimError::InvalidConfig(format!(
+            "--scan-trigger and --scan-found must be finite numbers, got {} and {}",
+            c.trigger_cost, c.found_cost
+        )));
+    }
+    Ok(Some(c))
+}
+
 fn cmd_eval(a: &EvalArgs) -> Result<()> {
     use plan8_sim_host::eval::oracle::{CostKind, Dynamics};
     use plan8_sim_host::eval::report::{DECOMPOSITION, decomposition_table, json_line};
@@ -1084,6 +1128,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         link_seed: 0x5eed,
         loop_options: plan8_sim_host::camera::LoopOptions {
             execute: usize::from(a.execute),
+            scan: scan_config(a)?,
             ..Default::default()
         },
         cem,
@@ -1146,6 +1191,12 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
             },
             if a.chained_seeds { "chained" } else { "paired" }
         );
+        if let Some(scan) = cfg.loop_options.scan {
+            eprintln!(
+                "  scan in place first: {}",
+                plan8_sim_host::eval::closed_loop::scan_name(Some(scan))
+            );
+        }
         let note = plan8_sim_host::eval::closed_loop::ensemble_note(&cfg);
         if !note.is_empty() {
             eprintln!("  {}", note.trim_start_matches("; "));

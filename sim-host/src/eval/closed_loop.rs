@@ -262,6 +262,8 @@ pub struct EvalSummary {
     pub seed_salt: u32,
     /// Actions of each plan carried out before the next observation (`--execute`; 1, MPC).
     pub execute: usize,
+    /// The scan in place before planning (`--scan`): its thresholds, or `off`.
+    pub scan: String,
     /// Every episode, in order.
     pub outcomes: Vec<EpisodeRecord>,
     /// Successes split by how far the goal's heading differs from the start's
@@ -302,18 +304,22 @@ impl<W: Write> Write for RecordingWriter<W> {
     }
 }
 
-/// The planner node of the evaluation on `clock`, for a camera that executes `reply_steps`
-/// actions of each plan.
+/// What the evaluation's planner node is told: the actions of each plan the camera executes,
+/// and the scan it runs ([`plan8_core::node::NodeConfig::scan`]).
+type NodeOptions = (usize, Option<plan8_core::scan::ScanConfig>);
+
+/// The planner node of the evaluation on `clock`, with `NodeOptions`.
 fn host_node<const N: usize, C: plan8_firmware_host::Clock>(
     wm: Ensemble,
     cem: CemConfig,
-    reply_steps: usize,
+    (reply_steps, scan): NodeOptions,
     clock: C,
 ) -> Result<HostNode<Ensemble, C, N, WIDE_POPULATION>> {
     let info = wm.info();
     let mut cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
     // The camera executes this many actions of each plan: send no more.
     cfg.reply_steps = u8::try_from(reply_steps.max(1)).unwrap_or(0);
+    cfg.scan = scan;
     Ok(HostNode::new(
         cfg,
         cem,
@@ -327,10 +333,10 @@ fn host_node<const N: usize, C: plan8_firmware_host::Clock>(
 fn lockstep_node<const N: usize>(
     wm: Ensemble,
     cem: CemConfig,
-    reply_steps: usize,
+    node_opts: NodeOptions,
     clock: SimClock,
 ) -> Result<Box<dyn LockstepNode>> {
-    Ok(Box::new(host_node::<N, _>(wm, cem, reply_steps, clock)?))
+    Ok(Box::new(host_node::<N, _>(wm, cem, node_opts, clock)?))
 }
 
 /// An oracle-dynamics planner for `N`-token frames, with the search and cost of `cfg`.
@@ -373,9 +379,9 @@ fn planner_thread<const N: usize>(
     wm: Ensemble,
     link: Link,
     cem: CemConfig,
-    reply_steps: usize,
+    node_opts: NodeOptions,
 ) -> Result<std::thread::JoinHandle<Vec<f64>>> {
-    let mut node = host_node::<N, _>(wm, cem, reply_steps, StdClock::new())?;
+    let mut node = host_node::<N, _>(wm, cem, node_opts, StdClock::new())?;
     Ok(std::thread::spawn(move || {
         let mut link = Some(link);
         let mut times = Vec::new();
@@ -474,7 +480,7 @@ pub fn run_eval(
                 .into(),
         ));
     }
-    let reply_steps = cfg.loop_options.execute;
+    let node_opts = (cfg.loop_options.execute, cfg.loop_options.scan);
     // The search as run: the rollout is resolved once the world model is loaded.
     let mut cem = cfg.cem;
     let oracle: FrameOracle = Arc::new(Mutex::new(HashSet::new()));
@@ -565,8 +571,8 @@ pub fn run_eval(
                         }),
                     );
                     let handle = match info.tokens {
-                        8 => planner_thread::<8>(wm, planner_link, cem, reply_steps)?,
-                        16 => planner_thread::<16>(wm, planner_link, cem, reply_steps)?,
+                        8 => planner_thread::<8>(wm, planner_link, cem, node_opts)?,
+                        16 => planner_thread::<16>(wm, planner_link, cem, node_opts)?,
                         n => return Err(token_count_err(n)),
                     };
                     let link = camera_link(Box::new(OsTransport::new(Link::from_parts(
@@ -577,8 +583,8 @@ pub fn run_eval(
                 } else {
                     let clock = SimClock::new();
                     let node = match info.tokens {
-                        8 => lockstep_node::<8>(wm, cem, reply_steps, clock.clone())?,
-                        16 => lockstep_node::<16>(wm, cem, reply_steps, clock.clone())?,
+                        8 => lockstep_node::<8>(wm, cem, node_opts, clock.clone())?,
+                        16 => lockstep_node::<16>(wm, cem, node_opts, clock.clone())?,
                         n => return Err(token_count_err(n)),
                     };
                     let times = PlanTimes::default();
@@ -623,7 +629,11 @@ pub fn run_eval(
         renderer,
         encoder,
         cam_link,
-        cfg.loop_options,
+        LoopOptions {
+            // A scan in this process judges views by the planner's cost.
+            scan_cost: cfg.cem.cost,
+            ..cfg.loop_options
+        },
     );
     if local.is_none() {
         camera.handshake()?;
@@ -737,11 +747,23 @@ pub fn run_eval(
         paired_seeds: cfg.paired_seeds,
         seed_salt: cfg.seed_salt,
         execute: cfg.loop_options.execute,
+        scan: scan_name(cfg.loop_options.scan),
         by_start_heading: by_start_heading(&records),
         outcomes: records,
         ranking,
         wall_s: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// How a report names a scan: `trigger T, found F, step S rad`, or `off`.
+pub fn scan_name(scan: Option<plan8_core::scan::ScanConfig>) -> String {
+    match scan {
+        Some(c) => format!(
+            "trigger {}, found {}, step {} rad",
+            c.trigger_cost, c.found_cost, c.step_rad
+        ),
+        None => "off".into(),
+    }
 }
 
 /// Parses `A-B` (inclusive) into a seed range, refusing reversed ranges.

@@ -406,6 +406,14 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
         Ok(())
     }
 
+    fn restart_history(&mut self, _world: &World, _pose: Pose) -> Result<()> {
+        // The next plan fills the history with its frame, as the node's restart does; the
+        // node forgets its warm start there too.
+        self.history.clear();
+        self.cem.reset();
+        Ok(())
+    }
+
     fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>> {
         let now = self.camera_tokens(world, pose)?;
         if self.history.is_empty() {
