@@ -82,6 +82,14 @@ struct Args {
     /// on a lossy link.
     #[arg(long, default_value_t = 1)]
     reply_steps: u8,
+    /// Scan in place before planning when a goal's first view is far from it (on or off): the
+    /// robot turns 0.5 rad a tick, watching the latent cost of its views against the goal's,
+    /// turns back to the best one and plans from there (`plan8_core::scan`, the thresholds of
+    /// `ScanConfig::closed_loop`). It counts the turns it sends as made: the camera must
+    /// carry out every reply it gets.
+    #[arg(long, default_value = "on", action = clap::ArgAction::Set,
+          value_parser = clap::builder::BoolishValueParser::new())]
+    scan: bool,
     /// Exit after this many seconds (0 = run until killed).
     #[arg(long, default_value_t = 0)]
     run_seconds: u64,
@@ -152,6 +160,7 @@ fn main() {
     cfg.stale_after_ms = args.stale_ms;
     cfg.link_timeout_ms = args.link_timeout_ms;
     cfg.reply_steps = args.reply_steps;
+    cfg.scan = args.scan.then(plan8_core::scan::ScanConfig::closed_loop);
     match (info.tokens, wm.head()) {
         (8, HeadKind::Factorized) => run::<8, HOST_BATCH, FACTORIZED_WIDTH>(&args, cfg, wm),
         (16, HeadKind::Factorized) => run::<16, HOST_BATCH, FACTORIZED_WIDTH>(&args, cfg, wm),
