@@ -5,8 +5,10 @@
 //! with any tokens, sequence numbers and times, in any order. Between pieces the clock moves
 //! (by the piece's first byte, in units of 50 ms) and the timers run. When the input's first
 //! byte is odd, a matching Hello and a Goal go first, so that the fuzzer starts in the ready
-//! state and reaches observations and plans at once. The node must never panic and never fail
-//! to write its replies; every reply it writes must decode.
+//! state and reaches observations and plans at once; when its second bit is set, the node scans
+//! in place for far goals (`plan8_core::scan`, a low trigger so that most goals start a scan).
+//! The node must never panic and never fail to write its replies; every reply it writes must
+//! decode.
 #![no_main]
 
 use std::cell::Cell;
@@ -14,6 +16,7 @@ use std::rc::Rc;
 
 use libfuzzer_sys::fuzz_target;
 use plan8_core::analytic::AnalyticWorldModel;
+use plan8_core::scan::ScanConfig;
 use plan8_core::wire::{FRAME_CRC, FrameDecoder, Goal, MAX_FRAME_LEN, Message, Tokens, encode};
 use plan8_core::{CemConfig, Fsq, TokenFrame};
 use plan8_firmware_host::NodeConfig;
@@ -35,7 +38,14 @@ fuzz_target!(|data: &[u8]| {
         horizon: 2,
         ..CemConfig::closed_loop(8)
     };
-    let mut node: Node = tiny_node(NodeConfig::new(fsq, TOKENIZER), cem, &time);
+    let mut cfg = NodeConfig::new(fsq, TOKENIZER);
+    if data.first().is_some_and(|b| b & 2 == 2) {
+        cfg.scan = Some(ScanConfig {
+            trigger_cost: 0.5,
+            ..ScanConfig::closed_loop()
+        });
+    }
+    let mut node: Node = tiny_node(cfg, cem, &time);
     let mut out = Vec::new();
     node.start(&mut out).expect("writes to a Vec");
     if data.first().is_some_and(|b| b & 1 == 1) {
