@@ -388,6 +388,12 @@ impl<const N: usize> LocalPlanner for OraclePlanner<N> {
         self.scorer.set_goal(world, goal)
     }
 
+    fn restart_history(&mut self, _world: &World, _pose: Pose) -> Result<()> {
+        // No history on oracle dynamics; the warm start is forgotten, as the node forgets it.
+        self.cem.reset();
+        Ok(())
+    }
+
     fn finish(&mut self) -> Result<()> {
         match &self.scorer.record {
             Some(log) => log.write(),
