@@ -22,6 +22,9 @@ pipeline; each runs in minutes on the 2-core machine):
   python -m plan8_models.diagnose ranking [--encoders A.onnx,B.onnx]
                                                     # how well each encoder's latent L1 (and
                                                     # raw pixels) ranks frames by pose distance
+  python -m plan8_models.diagnose history-use [--world-model RUN/world_model_8tok.pt]
+                                                    # how much the world model's predictions
+                                                    # use the frames before the newest one
 
 All read the shipped ONNX files (default onnx/models) and the simulator datasets of the
 full preset (made on first use, training seeds only for training, held-out for scores).
@@ -329,6 +332,37 @@ def resampler(backbone, steps, idm_weight, mode_mix=None, margin=0.0, rounding=T
         f"within 0.1 of a boundary; {len(np.unique(ids_ho))} distinct held-out tokens")
 
 
+def history_use(models, world_model, log=print):
+    """Greedy whole-token and digit accuracy 1 and 2 steps ahead (the closed loop's horizon) on
+    the held-out worlds, with each window's real history and with its history replaced by copies
+    of the newest frame (what the closed loop gives at an episode's start, where the robot stood
+    still): the difference is what the world model takes from the older frames."""
+    from .train_world_model import jump_windows
+    from .world_model import WorldModel, WorldModelConfig
+    ck = torch.load(str(world_model), map_location="cpu", weights_only=False)
+    cfg = WorldModelConfig(**ck["config"])
+    wm = WorldModel(cfg).eval()
+    wm.load_state_dict(ck["state_dict"])
+    enc = Path(models) / f"encoder_{cfg.tokens}tok.onnx"
+    ho = simdata.load(simdata.make_dataset(PRESETS["full"].heldout))
+    ids = latents_to_ids(run_encoder(str(enc), ho.frames), cfg.levels)
+    log(f"world model {world_model} on the tokens of {enc}, held-out worlds")
+    log("steps ahead | history | whole tokens | digits | windows")
+    for ahead in (1, 2):
+        hist, act, tgt = jump_windows(ids, ho, cfg.history, ahead)
+        static = np.repeat(hist[:, -1:], cfg.history, axis=1)
+        for name, h in (("real", hist), ("newest frame repeated", static)):
+            pred = []
+            with torch.inference_mode():
+                for i in range(0, len(tgt), 1024):
+                    hb = torch.from_numpy(np.ascontiguousarray(h[i:i + 1024]))
+                    t = torch.full((len(hb), cfg.tokens), cfg.mask_id)
+                    pred.append(argmax_ids(wm(hb, torch.from_numpy(act[i:i + 1024]), t), cfg).numpy())
+            pred = np.concatenate(pred)
+            digits = (fsq.indices_to_digits(pred) == fsq.indices_to_digits(tgt)).mean()
+            log(f"{ahead} | {name} | {100 * (pred == tgt).mean():.2f} % | {100 * digits:.2f} % | {len(tgt)}")
+
+
 def ranking(encoders, log=print):
     """The planning-cost proxy (plan8_models.metric.ranking_report) on the held-out worlds of the
     full preset: raw pixels, then each encoder's latent L1 on its FSQ codes."""
@@ -354,10 +388,12 @@ def ranking(encoders, log=print):
 def main(argv=None):
     ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
     ap.add_argument("what", choices=["idm-bound", "idm-bottleneck", "int8-sensitivity", "int8-margins",
-                                     "resampler", "ranking"])
+                                     "resampler", "ranking", "history-use"])
     ap.add_argument("--encoders", help="ranking: comma-separated encoder ONNX files (default: the shipped 8- and "
                     "16-token f32 encoders)")
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
+    ap.add_argument("--world-model", help="history-use: the world model's .pt checkpoint (default: "
+                    "world_model_8tok.pt in --models)")
     ap.add_argument("--tokens", type=int, default=8, choices=[8, 16],
                     help="int8-sensitivity, int8-margins: tokens per frame")
     ap.add_argument("--model", default="encoder", choices=["encoder", "world-model"],
@@ -414,6 +450,11 @@ def main(argv=None):
         if missing:
             raise SystemExit(f"ranking: no such encoder file: {', '.join(missing)}")
         ranking(encs, log)
+    elif args.what == "history-use":
+        pt = Path(args.world_model or Path(args.models) / "world_model_8tok.pt")
+        if not pt.is_file():
+            raise SystemExit(f"history-use: no such world-model checkpoint: {pt}")
+        history_use(Path(args.models), pt, log)
     elif args.what == "int8-margins":
         int8_margins(Path(args.models), args.tokens, log)
     else:

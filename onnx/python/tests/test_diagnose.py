@@ -68,3 +68,20 @@ def test_int8_margins_bins_cover_every_item_and_add_up(monkeypatch):
         assert abs(share - 100) < 0.3, lines
         weighted = sum(float(s) * float(a) for s, a in bins if a != "-") / 100
         assert abs(weighted - overall) < 0.3, lines
+
+
+def test_history_use_scores_real_and_repeated_histories_one_and_two_steps_ahead(monkeypatch):
+    """On the shipped 8-token pair and the smoke preset's held-out worlds: four rows (1 and 2
+    steps ahead, each with the real history and with the newest frame repeated), on the same
+    windows, every accuracy a percentage."""
+    monkeypatch.setitem(diagnose.PRESETS, "full", diagnose.PRESETS["smoke"])
+    models = diagnose.simdata.repo_root() / "onnx" / "models"
+    lines = []
+    diagnose.history_use(models, models / "world_model_8tok.pt", log=lines.append)
+    rows = [re.fullmatch(r"(\d) \| (.+) \| ([0-9.]+) % \| ([0-9.]+) % \| (\d+)", s) for s in lines[2:]]
+    assert all(rows) and len(rows) == 4, lines
+    assert [(r[1], r[2]) for r in rows] == [("1", "real"), ("1", "newest frame repeated"),
+                                            ("2", "real"), ("2", "newest frame repeated")]
+    assert rows[0][5] == rows[1][5] and rows[2][5] == rows[3][5] and int(rows[0][5]) > 0
+    for r in rows:
+        assert 0 <= float(r[3]) <= float(r[4]) <= 100, r[0]
