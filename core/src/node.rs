@@ -814,6 +814,9 @@ where
     /// from the newest frame when the scan has just ended.
     fn scan_step(&mut self, goal: &TokenFrame<N>) -> Option<(f32, f32)> {
         let scan = self.scan.as_mut()?;
+        if scan.is_done() {
+            return None;
+        }
         let newest = *self.history.latest()?;
         // Both frames' tokens were checked against the FSQ on arrival.
         let cost = self

@@ -104,22 +104,17 @@ impl Scan {
         }
     }
 
-    /// Its configuration.
-    pub fn config(&self) -> &ScanConfig {
-        &self.cfg
-    }
-
     /// Forgets the goal: the next observation is judged as a goal's first.
     pub fn reset(&mut self) {
         self.phase = Phase::Start;
     }
 
-    /// True while the scan turns the robot (it has started and not ended).
-    pub fn is_scanning(&self) -> bool {
-        matches!(
-            self.phase,
-            Phase::Searching { .. } | Phase::Returning { .. }
-        )
+    /// True once the goal needs no more scanning (its first observation was in view, or the
+    /// scan ended): every later [`Scan::step`] says plan, with no restart, whatever the cost,
+    /// so a caller may skip computing it. False before the goal's first observation and while
+    /// the scan turns.
+    pub fn is_done(&self) -> bool {
+        self.phase == Phase::Done
     }
 
     /// What to do at an observation whose latent cost against the goal is `cost`; call once per
@@ -212,7 +207,7 @@ mod tests {
                 restart_history: false
             }; 2]
         );
-        assert!(!s.is_scanning());
+        assert!(s.is_done());
     }
 
     #[test]
@@ -232,7 +227,7 @@ mod tests {
                 },
             ]
         );
-        assert!(!s.is_scanning());
+        assert!(s.is_done());
         // Ended: plans from now on, and a new goal is judged anew.
         assert_eq!(
             s.step(9.0),
@@ -241,8 +236,9 @@ mod tests {
             }
         );
         s.reset();
+        assert!(!s.is_done());
         assert_eq!(s.step(9.0), ScanStep::Turn(0.5));
-        assert!(s.is_scanning());
+        assert!(!s.is_done());
     }
 
     #[test]
@@ -289,7 +285,7 @@ mod tests {
         assert_eq!(s.step(5.0), ScanStep::Turn(0.5));
         assert_eq!(s.step(f32::NAN), ScanStep::Turn(0.5));
         assert_eq!(s.step(f32::INFINITY), ScanStep::Turn(0.5));
-        assert!(s.is_scanning());
+        assert!(!s.is_done());
     }
 
     #[test]
