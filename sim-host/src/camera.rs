@@ -682,7 +682,8 @@ impl<T: FrameTokenizer> Camera<T> {
             cam.ticks = cam.ticks.wrapping_add(1);
             let seed = plan_seed(cam.goal_id, cam.session.seq(), cam.ticks.wrapping_mul(250));
             let t = Instant::now();
-            if let Some((scan, goal)) = scan.as_mut() {
+            // Once the scan is done, its steps say plan whatever the cost: no frame to encode.
+            if let Some((scan, goal)) = scan.as_mut().filter(|(s, _)| !s.is_done()) {
                 let now = cam.tokens_of(pose)?;
                 let cost = cam
                     .opts
