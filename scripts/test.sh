@@ -27,7 +27,10 @@ cd "$(dirname "$0")/.."
 ROOT=$PWD
 CACHE=${PLAN8_CACHE:-$HOME/.cache/plan8}
 mkdir -p "$CACHE"
-step() { printf '\n==> %s\n' "$*"; }
+# Each step's header says how long the run has taken so far, so that a slow stage (a cold
+# cache's builds, say) can be told from the others in CI's log.
+T0=$(date +%s)
+step() { printf '\n==> [%d s] %s\n' "$(( $(date +%s) - T0 ))" "$*"; }
 
 # --- installs --------------------------------------------------------------------------------
 APT_PACKAGES=(rustc-web rust-web-src cargo-web rust-web-clippy gcc-arm-none-eabi binutils-arm-none-eabi
@@ -150,3 +153,4 @@ if [ -z "$(fp "$a64_plan")" ] || [ "$(fp "$host_plan")" != "$(fp "$a64_plan")" ]
   exit 1
 fi
 echo "all targets agree"
+echo "all tests passed in $(( $(date +%s) - T0 )) s"
