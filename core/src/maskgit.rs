@@ -229,6 +229,13 @@ impl MaskGitSampler {
                 return Err(SampleError::ShapeMismatch { expected, found });
             }
         }
+        // A goal in the oldest slot leaves at least one slot for the observed frames.
+        if model.goal_in_history() && TAU < 2 {
+            return Err(SampleError::ShapeMismatch {
+                expected: 2,
+                found: TAU,
+            });
+        }
         Ok(())
     }
 

@@ -53,6 +53,14 @@ pub trait WorldModel {
     /// The classifier head.
     fn head(&self) -> HeadKind;
 
+    /// Whether the oldest history slot holds the goal's tokens instead of a past frame (a
+    /// goal-conditioned model, trained with goal views there): the planner then writes its
+    /// goal into slot 0 of every row and slides only slots `1..τ`. Needs `τ ≥ 2`. The default
+    /// is a plain history.
+    fn goal_in_history(&self) -> bool {
+        false
+    }
+
     /// Sets the conditioning for the following [`WorldModel::predict`] calls: `history` is
     /// `B × τ × N` tokens and `actions` has `B` entries, which fixes the batch size `B`.
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error>;
@@ -88,6 +96,9 @@ impl<T: WorldModel + ?Sized> WorldModel for &mut T {
     }
     fn head(&self) -> HeadKind {
         (**self).head()
+    }
+    fn goal_in_history(&self) -> bool {
+        (**self).goal_in_history()
     }
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error> {
         (**self).set_context(history, actions)
@@ -146,6 +157,9 @@ impl<M: WorldModel, O: Observer> WorldModel for Observed<M, O> {
     }
     fn head(&self) -> HeadKind {
         self.inner.head()
+    }
+    fn goal_in_history(&self) -> bool {
+        self.inner.goal_in_history()
     }
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error> {
         self.observer.before_context();

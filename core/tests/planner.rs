@@ -483,3 +483,94 @@ fn an_observed_plan_shows_every_iteration_and_plans_as_plan() {
     let a = seen[0].2;
     assert!(a[..7].iter().all(|s| s.dyaw_rad == 0.0));
 }
+
+/// The analytic model, declared goal-conditioned (or not), recording every history row it is
+/// given: what a goal-conditioned ONNX model would be shown.
+struct GoalSlotSpy {
+    inner: Model<240>,
+    goal_in_history: bool,
+    rows: Vec<[[u16; 8]; 4]>,
+}
+
+impl WorldModel for GoalSlotSpy {
+    type Error = <Model<240> as WorldModel>::Error;
+    fn tokens(&self) -> usize {
+        self.inner.tokens()
+    }
+    fn history_len(&self) -> usize {
+        self.inner.history_len()
+    }
+    fn head(&self) -> HeadKind {
+        self.inner.head()
+    }
+    fn goal_in_history(&self) -> bool {
+        self.goal_in_history
+    }
+    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error> {
+        for row in history.chunks_exact(32) {
+            let mut r = [[0; 8]; 4];
+            for (f, frame) in r.iter_mut().zip(row.chunks_exact(8)) {
+                f.copy_from_slice(frame);
+            }
+            self.rows.push(r);
+        }
+        self.inner.set_context(history, actions)
+    }
+    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
+        self.inner.predict(targets, logits)
+    }
+}
+
+#[test]
+fn a_goal_conditioned_model_sees_the_goal_in_the_oldest_slot_of_every_row() {
+    let fsq = Fsq::default_levels();
+    let analytic: Model<240> = AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0);
+    let goal = line_goal(&analytic, 1.0, 0.2, 0.1);
+    // Four different observed frames, so that a slot shows where each came from.
+    let mut history = HistoryWindow::<8, 4>::new();
+    let mut frame = start();
+    let mut observed = Vec::new();
+    for _ in 0..4 {
+        frame = analytic.step_greedy(&frame, Action::new(0.2, 0.0, 0.0));
+        history.push(frame);
+        observed.push(frame);
+    }
+    assert!(observed.iter().all(|f| *f != goal.tokens));
+    let cfg = CemConfig {
+        population: 8,
+        elites: 2,
+        rollouts: 1,
+        horizon: 3,
+        rollout: Rollout::Steps,
+        maskgit: greedy_unmasked(),
+        ..CemConfig::nwm(8)
+    };
+    let mut scratch = HostScratch::<8>::boxed();
+    let mut plans = Vec::new();
+    for goal_in_history in [false, true] {
+        let mut spy = GoalSlotSpy {
+            inner: AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
+            goal_in_history,
+            rows: Vec::new(),
+        };
+        let plan = NwmPlanner::new(cfg, fsq)
+            .unwrap()
+            .plan(&mut spy, &history, &goal, &mut scratch, 3)
+            .unwrap();
+        // 3 steps × 4 MaskGIT calls, each setting the context of the 8 candidates' rows.
+        assert_eq!(spy.rows.len(), 3 * 4 * 8);
+        for (k, row) in spy.rows.iter().enumerate() {
+            let step = k / (4 * 8);
+            if goal_in_history {
+                // The goal stays in slot 0 while the predicted frames slide through 1..4.
+                assert_eq!(row[0], goal.tokens, "row {k}");
+                assert_eq!(row[1..4 - step], observed[1 + step..], "row {k}");
+            } else {
+                assert_eq!(row[..4 - step], observed[step..], "row {k}");
+            }
+        }
+        plans.push(plan);
+    }
+    // The analytic model reads only the newest frame: the plans agree.
+    assert_eq!(plans[0].actions(), plans[1].actions());
+}

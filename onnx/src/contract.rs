@@ -53,6 +53,9 @@ pub struct ModelInfo {
     /// predicts the frame up to that many steps ahead from their composed displacement (the
     /// planner's `Rollout::Jump`). `None`: a one-step model (and every encoder).
     pub jump_steps: Option<usize>,
+    /// A goal-conditioned world model (`plan8.goal_in_history` = `1`, optional, `0` if absent):
+    /// its oldest history slot holds the goal's tokens (`plan8_core::WorldModel::goal_in_history`).
+    pub goal_in_history: bool,
     /// Tokenizer id.
     pub tokenizer_id: u64,
     /// `f32` or `int8`.
@@ -230,6 +233,7 @@ impl ModelInfo {
             history: None,
             head: None,
             jump_steps: None,
+            goal_in_history: false,
             tokenizer_id,
             precision,
         };
@@ -265,6 +269,20 @@ impl ModelInfo {
                         "plan8.jump_steps",
                         "the longest jump in steps, e.g. 8",
                     )?);
+                }
+                if let Some(v) = m.get("plan8.goal_in_history") {
+                    info.goal_in_history = match v.trim() {
+                        "1" => true,
+                        "0" => false,
+                        other => {
+                            return Err(meta_err(
+                                path,
+                                "plan8.goal_in_history",
+                                "`1` (the oldest history slot holds the goal) or `0`",
+                                format!("`{other}`"),
+                            ));
+                        }
+                    };
                 }
                 info.head = Some(
                     match get(&m, path, "plan8.head", "`factorized` or `joint`")? {

@@ -37,7 +37,8 @@ struct MemberScratch {
 
 impl Ensemble {
     /// The ensemble of `members` (at least one), which must read the same tokens: the same
-    /// tokens per frame, history, head, FSQ levels, tokenizer id, jump steps and precision.
+    /// tokens per frame, history, head, FSQ levels, tokenizer id, jump steps, goal slot and
+    /// precision.
     pub fn new(members: Vec<OnnxWorldModel>) -> Result<Self> {
         let Some(first) = members.first() else {
             return Err(ModelError::Run {
@@ -67,6 +68,10 @@ impl Ensemble {
                 ),
                 ("plan8.tokenizer_id", format!("{:016x}", i.tokenizer_id)),
                 ("plan8.jump_steps", opt(i.jump_steps)),
+                (
+                    "plan8.goal_in_history",
+                    u8::from(i.goal_in_history).to_string(),
+                ),
                 ("plan8.precision", i.precision.clone()),
             ]
         };
@@ -168,6 +173,10 @@ impl WorldModel for Ensemble {
 
     fn head(&self) -> HeadKind {
         self.members[0].head()
+    }
+
+    fn goal_in_history(&self) -> bool {
+        self.members[0].goal_in_history()
     }
 
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<()> {

@@ -444,6 +444,10 @@ impl WorldModel for OnnxWorldModel {
         self.info.head.unwrap_or(HeadKind::Factorized)
     }
 
+    fn goal_in_history(&self) -> bool {
+        self.info.goal_in_history
+    }
+
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<()> {
         let (n, tau, b) = (self.info.tokens, self.history_len(), actions.len());
         let (lanes, chunks) = match &mut self.engine {

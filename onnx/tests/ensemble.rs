@@ -163,21 +163,19 @@ fn bad_batches_and_disagreeing_members_are_errors() {
         e => panic!("expected a metadata error, got {e}"),
     }
 
-    let mut jump = proto(1.0);
-    set_meta(&mut jump, "plan8.jump_steps", "8");
-    let err = Ensemble::new(vec![a(), load("j.onnx", &jump)])
-        .err()
-        .unwrap();
-    assert!(
-        matches!(
-            err,
-            ModelError::Metadata {
-                key: "plan8.jump_steps",
-                ..
-            }
-        ),
-        "{err}"
-    );
+    // A member that jumps, or reads the goal in its history, where the first does not.
+    for (key, value, file) in [
+        ("plan8.jump_steps", "8", "j.onnx"),
+        ("plan8.goal_in_history", "1", "g.onnx"),
+    ] {
+        let mut other = proto(1.0);
+        set_meta(&mut other, key, value);
+        let err = Ensemble::new(vec![a(), load(file, &other)]).err().unwrap();
+        assert!(
+            matches!(err, ModelError::Metadata { key: k, .. } if k == key),
+            "{err}"
+        );
+    }
 
     let mut ensemble = Ensemble::new(vec![a(), a()]).unwrap();
     let (history, actions, targets) = batch(4);

@@ -138,6 +138,32 @@ fn broken_models_are_refused_with_errors_that_name_file_key_or_tensor() {
 }
 
 #[test]
+fn a_goal_conditioned_world_model_says_so_in_its_metadata() {
+    use plan8_core::WorldModel;
+    let plain =
+        OnnxWorldModel::load(&write("wm-plain.onnx", &to_bytes(&world_model_proto()))).unwrap();
+    assert!(!plain.info().goal_in_history && !plain.goal_in_history());
+    let mut m = world_model_proto();
+    for (value, expect) in [("1", true), ("0", false)] {
+        set_meta(&mut m, "plan8.goal_in_history", value);
+        let wm =
+            OnnxWorldModel::load(&write(&format!("wm-goal-{value}.onnx"), &to_bytes(&m))).unwrap();
+        assert_eq!(
+            (wm.info().goal_in_history, wm.goal_in_history()),
+            (expect, expect)
+        );
+    }
+    for bad in ["yes", "2", "10"] {
+        set_meta(&mut m, "plan8.goal_in_history", bad);
+        let e = load_err(&format!("wm-goal-bad{}.onnx", bad.len()), &m);
+        assert!(
+            e.contains("plan8.goal_in_history") && e.contains(".onnx"),
+            "{e}"
+        );
+    }
+}
+
+#[test]
 fn the_rollout_follows_the_jumps_a_world_model_was_trained_for() {
     use plan8_core::Rollout;
     let one_step = write("wm-one-step.onnx", &to_bytes(&world_model_proto()));

@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 
 use plan8_sim_host::dataset::{
-    DatasetConfig, FORMAT_NAME, FORMAT_VERSION, read_manifest, read_trajectory, record_trajectory,
-    write_dataset,
+    DatasetConfig, FORMAT_NAME, FORMAT_VERSION, read_manifest, read_trajectory, record_goal_views,
+    record_trajectory, write_dataset,
 };
 use plan8_sim_host::eval::split::{EvalSplit, EvalSplitConfig, split_from_dataset};
 use plan8_sim_host::{CameraConfig, Renderer, World};
@@ -60,6 +60,7 @@ fn written_dataset_reads_back_identically_and_has_numpy_headers() {
         camera: CameraConfig::with_resolution(32, 24),
         threads: 2,
         mode_mix: Default::default(),
+        goal_view_steps: 0,
     };
     let mut calls = std::sync::atomic::AtomicU64::new(0);
     let manifest = write_dataset(&config, &dir, &|n| {
@@ -134,4 +135,73 @@ fn reading_a_folder_without_a_manifest_names_the_missing_file() {
     let err = read_manifest(&dir).unwrap_err().to_string();
     assert!(err.contains("manifest.json"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn goal_views_are_the_renders_of_their_poses_and_leave_the_trajectory_as_it_was() {
+    let config = |goal_view_steps| DatasetConfig {
+        seeds: 11..12,
+        trajectories_per_world: 1,
+        frames_per_trajectory: 24,
+        camera: CameraConfig::with_resolution(16, 12),
+        threads: 1,
+        mode_mix: Default::default(),
+        goal_view_steps,
+    };
+    let (plain, with) = (scratch_dir("no-goal-views"), scratch_dir("goal-views"));
+    let m0 = write_dataset(&config(0), &plain, &|_| {}).unwrap();
+    let m6 = write_dataset(&config(6), &with, &|_| {}).unwrap();
+    assert_eq!((m0.goal_view_steps, m6.goal_view_steps), (None, Some(6)));
+    let entry = &m6.trajectories[0];
+    let (f0, f6) = (plain.join(&entry.path), with.join(&entry.path));
+    for name in ["frames.npy", "poses.npy", "actions.npy"] {
+        assert_eq!(
+            std::fs::read(f0.join(name)).unwrap(),
+            std::fs::read(f6.join(name)).unwrap(),
+            "{name}"
+        );
+    }
+    assert!(!f0.join("goal_frames.npy").exists());
+
+    let bytes = |name: &str| {
+        let b = std::fs::read(f6.join(name)).unwrap();
+        let (descr, _, shape, offset) = npy_header(&b);
+        (descr, shape, b[offset..].to_vec())
+    };
+    let (descr, shape, frames) = bytes("goal_frames.npy");
+    assert_eq!((descr.as_str(), shape), ("|u1", vec![24, 12, 16, 3]));
+    let (descr, shape, poses) = bytes("goal_poses.npy");
+    assert_eq!((descr.as_str(), shape), ("<f4", vec![24, 3]));
+    let (descr, shape, steps) = bytes("goal_steps.npy");
+    assert_eq!((descr.as_str(), shape), ("<u4", vec![24]));
+    let steps: Vec<u32> = steps
+        .chunks_exact(4)
+        .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    assert!(steps.iter().all(|s| (1..=6).contains(s)), "{steps:?}");
+    assert!(steps.iter().any(|&s| s != steps[0]), "{steps:?}");
+
+    // Each view is the camera image at its pose, and the views are record_goal_views'.
+    let world = World::generate(11);
+    let mut renderer = Renderer::new(config(6).camera).unwrap();
+    let traj = record_trajectory(&world, &mut renderer, 0, 24).unwrap();
+    let views = record_goal_views(&world, &mut renderer, &traj, 6).unwrap();
+    assert_eq!(views.frames, frames);
+    assert_eq!(views.steps, steps);
+    let poses: Vec<f32> = poses
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    let n = renderer.config().frame_bytes();
+    let mut image = vec![0; n];
+    let mut moved = 0;
+    for (i, (pose, from)) in views.poses.iter().zip(&traj.poses).enumerate() {
+        assert_eq!(pose.to_array()[..], poses[3 * i..3 * i + 3]);
+        renderer.render_into(&world, *pose, &mut image).unwrap();
+        assert_eq!(image, frames[i * n..(i + 1) * n], "view {i}");
+        moved += usize::from(pose != from);
+    }
+    // The views' explorers drive away from where they start.
+    assert!(moved > 12, "{moved} of 24 views left their pose");
+    assert!(record_goal_views(&world, &mut renderer, &traj, 0).is_err());
 }

@@ -75,6 +75,7 @@ fn same_config_writes_byte_identical_datasets_with_any_thread_count() {
         camera: CameraConfig::with_resolution(32, 32),
         threads,
         mode_mix: Default::default(),
+        goal_view_steps: 0,
     };
     let (d1, d2) = (scratch_dir("det-a"), scratch_dir("det-b"));
     write_dataset(&config(1), &d1, &|_| {}).unwrap();

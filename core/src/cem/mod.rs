@@ -280,7 +280,9 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
     }
 
     /// Plans from `history` (must be full) towards `goal`, using `scratch` for rollouts in
-    /// batches of `B`. The same inputs and `seed` give the same plan on every target.
+    /// batches of `B`. The same inputs and `seed` give the same plan on every target. For a
+    /// goal-conditioned model ([`WorldModel::goal_in_history`]) the goal's tokens take the place
+    /// of the oldest history frame.
     pub fn plan<M, const N: usize, const TAU: usize, const B: usize, const W: usize>(
         &mut self,
         model: &mut M,
@@ -331,6 +333,9 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         }
         let goal_codes =
             GoalCodes::new(&self.fsq, self.config.cost, &goal.tokens).map_err(PlanError::Token)?;
+        // A goal-conditioned model reads the goal in the oldest history slot (see
+        // `WorldModel::goal_in_history`); `check_model` made sure there are two slots or more.
+        let goal_in_history = model.goal_in_history();
         let cfg = self.config;
         let plen = cfg.params_len();
         let bounds = self.param_bounds();
@@ -350,6 +355,9 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                     let g = start + i;
                     for (slot, f) in scratch.history[i].iter_mut().zip(history.frames()) {
                         *slot = *f;
+                    }
+                    if goal_in_history {
+                        scratch.history[i][0] = goal.tokens;
                     }
                     scratch.rngs[i] = Rng::new(stream_seed(seed, it, g));
                 }
@@ -381,9 +389,11 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
                         break;
                     }
                     calls += self.sampler.sample(model, scratch, b)?;
+                    // The goal slot (slot 0 of a goal-conditioned model) stays put.
+                    let keep = usize::from(goal_in_history);
                     for i in 0..b {
                         let h = &mut scratch.history[i];
-                        h.copy_within(1.., 0);
+                        h.copy_within(keep + 1.., keep);
                         h[TAU - 1] = scratch.targets[i];
                     }
                     if cfg.scored_frames == ScoredFrames::Closest {

@@ -59,12 +59,14 @@ class DataSpec:
     trajectories_per_world: int
     frames_per_trajectory: int
     mode_mix: str | None = None   # plan8-sim dataset --mode-mix; None: the default mix
+    goal_view_steps: int = 0      # plan8-sim dataset --goal-view-steps; 0: no goal views
 
     def name(self):
         mix = "" if self.mode_mix is None else "_mix" + "-".join(
             kv.split("=")[1] for kv in self.mode_mix.split(","))
+        goal = f"_g{self.goal_view_steps}" if self.goal_view_steps else ""
         return (f"s{self.seed_start}-{self.seed_end}_t{self.trajectories_per_world}"
-                f"_f{self.frames_per_trajectory}{mix}")
+                f"_f{self.frames_per_trajectory}{mix}{goal}")
 
 
 def make_dataset(spec: DataSpec, root=None):
@@ -80,6 +82,7 @@ def make_dataset(spec: DataSpec, root=None):
                     "--trajectories-per-world", str(spec.trajectories_per_world),
                     "--frames-per-trajectory", str(spec.frames_per_trajectory),
                     *(["--mode-mix", spec.mode_mix] if spec.mode_mix else []),
+                    *(["--goal-view-steps", str(spec.goal_view_steps)] if spec.goal_view_steps else []),
                     "--threads", "2", "--out", str(out)], check=True, stdout=subprocess.DEVNULL)
     return out
 
@@ -93,6 +96,10 @@ class Trajectories:
     actions: np.ndarray  # (F, 3) float32, last row of each trajectory zero
     start: np.ndarray    # (K,) int64
     length: np.ndarray   # (K,) int64
+    # With goal views (plan8-sim dataset --goal-view-steps K): goal_frames[j] is the view an
+    # explorer of its own reached 1..K steps from pose j (goal_poses[j] where), else None.
+    goal_frames: np.ndarray | None = None   # (F, H, W, 3) uint8
+    goal_poses: np.ndarray | None = None    # (F, 3) float32
 
     def windows(self, span):
         """Indices f such that frames f..f+span-1 lie in one trajectory."""
@@ -103,11 +110,16 @@ def load(folder):
     folder = Path(folder)
     m = json.loads((folder / "manifest.json").read_text())
     frames, poses, actions, start, length = [], [], [], [], []
+    goal = bool(m.get("goal_view_steps"))
+    goal_frames, goal_poses = [], []
     n = 0
     for t in m["trajectories"]:
         p = Path(t["path"])
         p = p if p.is_absolute() else folder / p
         f = np.load(p / "frames.npy")
+        if goal:
+            goal_frames.append(np.load(p / "goal_frames.npy"))
+            goal_poses.append(np.load(p / "goal_poses.npy"))
         a = np.load(p / "actions.npy")
         frames.append(f)
         poses.append(np.load(p / "poses.npy"))
@@ -116,4 +128,6 @@ def load(folder):
         length.append(len(f))
         n += len(f)
     return Trajectories(np.concatenate(frames), np.concatenate(poses), np.concatenate(actions),
-                        np.array(start), np.array(length))
+                        np.array(start), np.array(length),
+                        np.concatenate(goal_frames) if goal else None,
+                        np.concatenate(goal_poses) if goal else None)

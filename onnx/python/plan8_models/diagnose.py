@@ -341,6 +341,9 @@ def history_use(models, world_model, log=print):
     from .world_model import WorldModel, WorldModelConfig
     ck = torch.load(str(world_model), map_location="cpu", weights_only=False)
     cfg = WorldModelConfig(**ck["config"])
+    if cfg.goal_in_history:
+        raise SystemExit(f"{world_model}: a goal-conditioned world model (its oldest history slot is the "
+                         "goal's); history-use measures plain histories")
     wm = WorldModel(cfg).eval()
     wm.load_state_dict(ck["state_dict"])
     enc = Path(models) / f"encoder_{cfg.tokens}tok.onnx"

@@ -106,6 +106,8 @@ def export_world_model(wm, path, tok_id):
             "plan8.tokenizer_id": tok_id, "plan8.precision": "f32", "plan8.dt_s": str(cfg.dt_s)}
     if cfg.jump_steps:
         meta["plan8.jump_steps"] = str(cfg.jump_steps)
+    if getattr(cfg, "goal_in_history", False):
+        meta["plan8.goal_in_history"] = "1"
     m = _finish(path, meta, {"logits": ["B", cfg.tokens, cfg.width]})
     if cfg.head != "factorized":
         return m  # the native runtime computes factorized heads only

@@ -58,9 +58,19 @@ class OrtBackend:
         so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
         self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
         self.meta = self.session.get_modelmeta().custom_metadata_map
+        refuse_goal_conditioned(path, self.meta.get("plan8.goal_in_history") == "1")
 
     def __call__(self, history, action, targets):
         return self.session.run(["logits"], {"history": history, "action": action, "targets": targets})[0]
+
+
+def refuse_goal_conditioned(path, goal_in_history):
+    """This reference planner feeds a plain history: a goal-conditioned world model
+    (train_world_model --goal-view, plan8.goal_in_history) would plan on a past frame where it
+    expects the goal, so it is refused (plan8-sim eval --models plans with one)."""
+    if goal_in_history:
+        raise ValueError(f"{path}: a goal-conditioned world model (plan8.goal_in_history); the Python "
+                         "reference planner does not put the goal in the history: plan with plan8-sim eval")
 
 
 class TorchBackend:
@@ -70,6 +80,7 @@ class TorchBackend:
         torch.set_num_threads(threads)
         ck = torch.load(str(path), map_location="cpu", weights_only=False)
         cfg = WorldModelConfig(**ck["config"])
+        refuse_goal_conditioned(path, cfg.goal_in_history)
         self.model = WorldModel(cfg).eval()
         self.model.load_state_dict(ck["state_dict"])
         self.torch = torch

@@ -46,28 +46,38 @@ def compose(steps):
     return np.stack([x, y, yaw], 1).astype(np.float32)
 
 
-def jump_windows(ids, data, tau, k):
+def jump_windows(ids, data, tau, k, goal_ids=None):
     """Like `windows`, for the frame `k` steps past the newest history frame: the action is the
-    commanded actions of those `k` steps composed (`compose`)."""
+    commanded actions of those `k` steps composed (`compose`). With `goal_ids` (the tokens of
+    the dataset's goal views, `data.goal_frames`), the oldest history slot holds the goal view
+    taken from the newest history frame's pose instead of a past frame (a model with
+    `goal_in_history`): the view's explorer is not the trajectory's, so it says nothing of where
+    the trajectory, and so the target, went."""
     f = data.windows(tau + k)
     hist = np.stack([ids[f + j] for j in range(tau)], 1)
+    if goal_ids is not None:
+        hist[:, 0] = goal_ids[f + tau - 1]
     act = compose(np.stack([data.actions[f + tau - 1 + j] for j in range(k)], 1))
     return hist, act, ids[f + tau - 1 + k]
 
 
-def training_windows(ids, data, tau, jump_steps):
+def training_windows(ids, data, tau, jump_steps, goal_ids=None):
     """The windows a model trains on: one step (`jump_steps` 0), or every jump of 1..K steps."""
     if not jump_steps:
-        return windows(ids, data, tau)
-    parts = [jump_windows(ids, data, tau, k) for k in range(1, jump_steps + 1)]
+        return jump_windows(ids, data, tau, 1, goal_ids)
+    parts = [jump_windows(ids, data, tau, k, goal_ids) for k in range(1, jump_steps + 1)]
     return tuple(np.concatenate(p) for p in zip(*parts))
 
 
-def train(cfg: WorldModelConfig, tc: WorldModelTrainConfig, ids, data, log=print):
+def train(cfg: WorldModelConfig, tc: WorldModelTrainConfig, ids, data, log=print, goal_ids=None):
+    """Trains a world model on the windows of `ids` (the tokens of `data`'s frames); a model
+    with `cfg.goal_in_history` needs `goal_ids`, the tokens of the data's goal views."""
+    if cfg.goal_in_history and goal_ids is None:
+        raise ValueError("a world model with goal_in_history trains on goal views: pass goal_ids")
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
-    hist, act, tgt = (torch.from_numpy(x) for x in training_windows(ids, data, cfg.history,
-                                                                    cfg.jump_steps))
+    hist, act, tgt = (torch.from_numpy(x) for x in training_windows(
+        ids, data, cfg.history, cfg.jump_steps, goal_ids if cfg.goal_in_history else None))
     wm = WorldModel(cfg)
     opt = torch.optim.AdamW(wm.parameters(), lr=tc.lr, betas=(0.9, 0.95), weight_decay=0.01)
     t0 = time.time()
@@ -94,12 +104,17 @@ def train(cfg: WorldModelConfig, tc: WorldModelTrainConfig, ids, data, log=print
 
 
 @torch.no_grad()
-def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=1024, ahead=None):
+def next_frame_accuracy(wm, ids, data, history_mask_ratio=0.0, seed=0, batch=1024, ahead=None,
+                        goal_ids=None):
     """Greedy one-shot prediction of the whole frame `ahead` steps past the newest history frame
     (all targets masked) vs the truth: accuracy per FSQ dimension and per whole token, plus the
-    copy-last-frame baseline. `ahead` defaults to 1, and to K for a jump model (`jump_steps` K)."""
+    copy-last-frame baseline. `ahead` defaults to 1, and to K for a jump model (`jump_steps` K).
+    A model with `goal_in_history` is given `goal_ids` (the goal views' tokens) as it trained."""
     cfg = wm.cfg
-    hist, act, tgt = jump_windows(ids, data, cfg.history, ahead or cfg.jump_steps or 1)
+    if cfg.goal_in_history and goal_ids is None:
+        raise ValueError("a world model with goal_in_history is scored with goal views: pass goal_ids")
+    hist, act, tgt = jump_windows(ids, data, cfg.history, ahead or cfg.jump_steps or 1,
+                                  goal_ids if cfg.goal_in_history else None)
     g = torch.Generator().manual_seed(seed)
     k = int(np.floor(history_mask_ratio * cfg.tokens))
     pred = []
@@ -214,6 +229,11 @@ def main(argv=None):
                          "one, the target the frame that many steps ahead, so that the planner's jump "
                          "rollout scores a K-step candidate in one prediction; 0: a one-step model "
                          "(default: the preset's, 8 for full)")
+    ap.add_argument("--goal-view", type=int, metavar="K", default=0,
+                    help="train a goal-conditioned model: the oldest history slot holds the tokens of a goal "
+                         "view (the camera image an explorer of its own reached 1..K steps from the newest "
+                         "history frame; plan8-sim dataset --goal-view-steps K) and the planner puts its "
+                         "goal's tokens there (plan8.goal_in_history); 0: a plain history (default)")
     ap.add_argument("--seed", type=int, default=0,
                     help="seed of the initialisation, the batch order and the history masks (default 0, "
                          "the shipped models'); another seed trains another member of an ensemble")
@@ -231,6 +251,8 @@ def main(argv=None):
         if min(d, heads, depth) < 1 or d % heads:
             raise SystemExit(f"--size {args.size}: every value must be at least 1 and HEADS must divide D")
         size = dict(d=d, heads=heads, depth=depth)
+    if not 0 <= args.goal_view <= 1000:
+        raise SystemExit(f"--goal-view must be in 0..=1000, got {args.goal_view}")
     if args.jump_steps is not None and args.jump_steps < 0:
         raise SystemExit(f"--jump-steps must be 0 or more, got {args.jump_steps}")
     if not args.ordinal_weight >= 0:
@@ -265,23 +287,31 @@ def main(argv=None):
         preset.train, seed_start=train_worlds[0], seed_end=train_worlds[1])
     if args.mode_mix:
         train_spec = replace(train_spec, mode_mix=args.mode_mix)
+    heldout_spec = preset.heldout
+    if args.goal_view:
+        train_spec = replace(train_spec, goal_view_steps=args.goal_view)
+        heldout_spec = replace(heldout_spec, goal_view_steps=args.goal_view)
     tr = simdata.load(simdata.make_dataset(train_spec))
-    ho = simdata.load(simdata.make_dataset(preset.heldout))
+    ho = simdata.load(simdata.make_dataset(heldout_spec))
     ids_tr, ids_ho = (latents_to_ids(run_encoder(args.encoder, d.frames), levels) for d in (tr, ho))
+    goal_tr = goal_ho = None
+    if args.goal_view:
+        goal_tr, goal_ho = (latents_to_ids(run_encoder(args.encoder, d.goal_frames), levels) for d in (tr, ho))
     jump = {} if args.jump_steps is None else {"jump_steps": args.jump_steps}
-    cfg = WorldModelConfig(tokens=N, levels=levels, **{**preset.wm_cfg, **size, **jump})
+    cfg = WorldModelConfig(tokens=N, levels=levels, goal_in_history=bool(args.goal_view),
+                           **{**preset.wm_cfg, **size, **jump})
     tc = WorldModelTrainConfig(**{**asdict(preset.wm), **({"steps": args.steps} if args.steps else {}),
                                   "change_weight": args.change_weight, "seed": args.seed,
                                   "ordinal_weight": args.ordinal_weight})
-    wm, stats = train(cfg, tc, ids_tr, tr, log=lambda s: print(s, flush=True))
+    wm, stats = train(cfg, tc, ids_tr, tr, log=lambda s: print(s, flush=True), goal_ids=goal_tr)
     export.export_world_model(wm, out / f"world_model_{N}tok.onnx", tok_id)
     torch.save({"config": asdict(cfg), "state_dict": wm.state_dict(), "tokenizer_id": tok_id},
                out / f"world_model_{N}tok.pt")
-    acc = next_frame_accuracy(wm, ids_ho, ho)
+    acc = next_frame_accuracy(wm, ids_ho, ho, goal_ids=goal_ho)
     ahead = cfg.jump_steps or 1
     (out / f"world_model_{N}tok_train.json").write_text(json.dumps(
         {"encoder_tokenizer_id": tok_id, "preset": args.preset, "train_data": asdict(train_spec),
-         "config": asdict(cfg), "train": asdict(tc),
+         "config": asdict(cfg), "train": asdict(tc), "heldout_data": asdict(heldout_spec),
          **stats, "heldout_next_frame_accuracy": acc,
          "heldout_accuracy_steps_ahead": ahead}, indent=1) + "\n")
     print(f"wrote world_model_{N}tok.onnx and .pt to {out}: whole-token accuracy {ahead} step(s) ahead "

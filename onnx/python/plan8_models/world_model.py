@@ -44,6 +44,9 @@ class WorldModelConfig:
     # and the frame that many steps ahead, so that a planner can score a K-step candidate in
     # one prediction (exported as plan8.jump_steps).
     jump_steps: int = 0
+    # True: the oldest history slot holds the goal image's tokens, not a past frame (trained on
+    # goal views, exported as plan8.goal_in_history = 1); the planner puts its goal there.
+    goal_in_history: bool = False
 
     @property
     def mask_id(self):

@@ -29,3 +29,9 @@ def test_seed_ranges_are_the_ones_the_simulator_is_built_from():
     assert data.HELDOUT_SEEDS == tuple(s["dev"])
     assert data.RESERVED_FROM == s["held_out_from"]
     assert data.TRAIN_SEEDS[1] <= data.HELDOUT_SEEDS[0] < data.HELDOUT_SEEDS[1] <= data.RESERVED_FROM
+
+
+def test_a_spec_with_goal_views_gets_its_own_name():
+    assert DataSpec(0, 500, 2, 64, goal_view_steps=12).name() == "s0-500_t2_f64_g12"
+    assert DataSpec(0, 500, 2, 64, "cruise=45,turn=20,stop=5,strafe=25,reverse=5",
+                    12).name() == "s0-500_t2_f64_mix45-20-5-25-5_g12"

@@ -179,3 +179,12 @@ def test_int8_forms_have_their_operators_keep_the_contract_and_refuse_unknown_fo
         assert lg.shape == (5, 8, 39) and np.isfinite(lg).all()
     with pytest.raises(ValueError, match="unknown int8 form"):
         export.quantize_int8(f32, tmp_path / "x.onnx", calib, form="fp4")
+
+
+def test_a_goal_conditioned_world_model_says_so_in_its_metadata(tmp_path):
+    from plan8_models.world_model import WorldModel, WorldModelConfig
+
+    wm = WorldModel(WorldModelConfig(d=8, depth=1, heads=2, goal_in_history=True))
+    meta = export.metadata(export.export_world_model(wm, tmp_path / "wm_goal.onnx", "0123456789abcdef"))
+    assert meta["plan8.goal_in_history"] == "1"
+    assert set(meta) - {export.REFERENCE_KEY} == WM_KEYS | {"plan8.goal_in_history"}

@@ -52,3 +52,28 @@ def test_training_windows_of_a_jump_model_hold_every_jump_up_to_k():
     np.testing.assert_allclose(act[:, 0], 0.1 * ahead, atol=1e-6)
     # A one-step model trains on one-step windows only.
     assert len(twm.training_windows(ids, data, tau=2, jump_steps=0)[2]) == 6
+
+
+def test_a_goal_conditioned_models_windows_hold_the_newest_frames_goal_view_in_the_oldest_slot():
+    ids, data = _two_trajectories()
+    goal_ids = 100 + ids  # the goal view taken from frame i has tokens 100 + i
+    hist, act, tgt = twm.jump_windows(ids, data, tau=3, k=2, goal_ids=goal_ids)
+    plain = twm.jump_windows(ids, data, tau=3, k=2)
+    # Slot 0 is the view from the newest history frame; the rest, the action and the target
+    # are the plain window's.
+    np.testing.assert_array_equal(hist[:, 0, 0], 100 + plain[0][:, -1, 0])
+    np.testing.assert_array_equal(hist[:, 1:], plain[0][:, 1:])
+    np.testing.assert_array_equal(act, plain[1])
+    np.testing.assert_array_equal(tgt, plain[2])
+    windows = twm.training_windows(ids, data, tau=3, jump_steps=2, goal_ids=goal_ids)
+    np.testing.assert_array_equal(windows[0][:, 0, 0], 100 + windows[0][:, -1, 0])
+
+
+def test_a_goal_conditioned_model_refuses_to_train_or_score_without_goal_views():
+    import pytest
+    from plan8_models.world_model import WorldModelConfig
+
+    ids, data = _two_trajectories()
+    cfg = WorldModelConfig(d=8, heads=2, depth=1, goal_in_history=True)
+    with pytest.raises(ValueError, match="goal"):
+        twm.train(cfg, twm.WorldModelTrainConfig(steps=1, batch=2), ids, data, log=lambda s: None)

@@ -60,3 +60,20 @@ def test_joint_head_sampling_runs(tiny):
     out = planner.maskgit_sample(be, rng.integers(0, 64000, (2, 4, 8)).astype(np.int64),
                                  np.zeros((2, 3), np.float32), cfg, rng)
     assert out.shape == (2, 8) and (out < 64000).all()
+
+
+def test_the_reference_planner_refuses_a_goal_conditioned_world_model(tmp_path):
+    import pytest
+    import torch
+
+    from plan8_models import export
+    from plan8_models.planner import OrtBackend, TorchBackend
+    from plan8_models.world_model import WorldModel, WorldModelConfig
+
+    cfg = WorldModelConfig(d=8, depth=1, heads=2, goal_in_history=True)
+    wm = WorldModel(cfg)
+    export.export_world_model(wm, tmp_path / "goal.onnx", "0123456789abcdef")
+    torch.save({"config": cfg.__dict__, "state_dict": wm.state_dict()}, tmp_path / "goal.pt")
+    for backend, name in ((OrtBackend, "goal.onnx"), (TorchBackend, "goal.pt")):
+        with pytest.raises(ValueError, match="goal-conditioned"):
+            backend(tmp_path / name)

@@ -563,6 +563,12 @@ struct DatasetArgs {
     /// at once, mostly at the robot's bounds. Recorded in the manifest.
     #[arg(long, default_value_t = plan8_sim_host::explore::ModeMix::default())]
     mode_mix: plan8_sim_host::explore::ModeMix,
+    /// K > 0: also write each pose's goal view (goal_frames.npy, goal_poses.npy,
+    /// goal_steps.npy): the camera image after an explorer of its own, of the closed-loop
+    /// episodes' kind, drives 1..=K steps from that pose. For world models that are given the
+    /// goal image (train_world_model --goal-view). 0: none.
+    #[arg(long, default_value_t = 0)]
+    goal_view_steps: u32,
     /// Output folder (created; files of the same names are overwritten).
     #[arg(long)]
     out: PathBuf,
@@ -759,6 +765,7 @@ fn cmd_dataset(a: &DatasetArgs) -> Result<()> {
         camera: CameraConfig::with_resolution(a.camera.width, a.camera.height),
         threads: a.threads,
         mode_mix: a.mode_mix,
+        goal_view_steps: a.goal_view_steps,
     };
     config.validate()?;
     let bar = indicatif::ProgressBar::new(config.total_frames());

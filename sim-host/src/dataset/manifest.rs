@@ -111,6 +111,10 @@ pub struct Manifest {
     /// mix, including every one written before the mix could be chosen.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub explorer_mode_mix: Option<String>,
+    /// K when every trajectory has goal views 1..=K explorer steps from each pose
+    /// (`goal_frames.npy`, `goal_poses.npy`, `goal_steps.npy`); absent when none were recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_view_steps: Option<u32>,
 }
 
 /// Reads and checks `manifest.json` of a dataset folder.
@@ -175,5 +179,6 @@ pub(super) fn manifest_for(config: &DatasetConfig, trajectories: Vec<TrajectoryE
         total_frames: trajectories.iter().map(|t| u64::from(t.frames)).sum(),
         trajectories,
         explorer_mode_mix: (!config.mode_mix.is_default()).then(|| config.mode_mix.to_string()),
+        goal_view_steps: (config.goal_view_steps > 0).then_some(config.goal_view_steps),
     }
 }

@@ -11,6 +11,15 @@
 //! <dir>/trajectories/<id>/actions.npy      float32 (T-1, 3)      dx_m, dy_m, dyaw_rad
 //! ```
 //!
+//! With goal views (`goal_view_steps` K > 0, recorded in the manifest), each trajectory also has
+//! ([`record::GoalViews`]: from pose `i`, an explorer of its own drives 1..=K steps):
+//!
+//! ```text
+//! <dir>/trajectories/<id>/goal_frames.npy  uint8   (T, H, W, 3)  the view reached from pose i
+//! <dir>/trajectories/<id>/goal_poses.npy   float32 (T, 3)        where it was taken
+//! <dir>/trajectories/<id>/goal_steps.npy   uint32  (T,)          how many steps away
+//! ```
+//!
 //! `<id>` is `w<seed, 7 digits>_t<index, 3 digits>`, e.g. `w0000042_t001`. Frame `i` is the
 //! camera image at pose `i`; action `i` is the command executed between pose `i` and pose
 //! `i + 1` (0.25 s), in the robot frame at pose `i` (dx forward, dy left, dyaw counter-
@@ -41,10 +50,10 @@ use manifest::manifest_for;
 pub use manifest::{
     CameraInfo, Conventions, Manifest, Resolution, SeedRange, TrajectoryEntry, read_manifest,
 };
-pub use npy::{read_trajectory, read_trajectory_motion, write_trajectory};
+pub use npy::{read_trajectory, read_trajectory_motion, write_goal_views, write_trajectory};
 pub use record::{
-    Motion, Trajectory, record_motion, record_motion_with, record_trajectory,
-    record_trajectory_with,
+    GoalViews, Motion, Trajectory, record_goal_views, record_motion, record_motion_with,
+    record_trajectory, record_trajectory_with,
 };
 
 use crate::error::{Result, SimError};
@@ -74,6 +83,9 @@ pub struct DatasetConfig {
     pub threads: usize,
     /// How often the explorer picks each mode (the default records the shipped models' data).
     pub mode_mix: ModeMix,
+    /// K > 0: also record each pose's goal view, 1..=K explorer steps away
+    /// ([`record_goal_views`]); 0: none.
+    pub goal_view_steps: u32,
 }
 
 impl DatasetConfig {
@@ -101,6 +113,12 @@ impl DatasetConfig {
         }
         if self.threads == 0 {
             return bad("threads must be at least 1, got 0".to_string());
+        }
+        if self.goal_view_steps > 1000 {
+            return bad(format!(
+                "goal view steps must be in 0..=1000, got {}",
+                self.goal_view_steps
+            ));
         }
         Ok(())
     }
@@ -150,6 +168,11 @@ pub fn write_dataset(
                 let id = traj.id();
                 let path = format!("trajectories/{id}");
                 write_trajectory(&dir.join(&path), &traj)?;
+                if config.goal_view_steps > 0 {
+                    let views =
+                        record_goal_views(&world, &mut renderer, &traj, config.goal_view_steps)?;
+                    write_goal_views(&dir.join(&path), &traj, &views)?;
+                }
                 let entry = TrajectoryEntry {
                     id,
                     world_seed: seed,
@@ -219,6 +242,7 @@ mod tests {
             camera: CameraConfig::default(),
             threads: 1,
             mode_mix: ModeMix::default(),
+            goal_view_steps: 0,
         };
         assert!(matches!(c.validate(), Err(SimError::InvalidConfig(_))));
         c.seeds = 5..6;

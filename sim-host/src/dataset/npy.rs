@@ -6,7 +6,7 @@ use std::path::Path;
 use npyz::{WriteOptions, WriterBuilder};
 use plan8_core::Action;
 
-use super::Trajectory;
+use super::{GoalViews, Trajectory};
 use super::{Manifest, TrajectoryEntry};
 use crate::error::{Result, SimError};
 use crate::world::Pose;
@@ -51,6 +51,25 @@ pub fn write_trajectory(folder: &Path, traj: &Trajectory) -> Result<()> {
         &[traj.actions.len() as u64, 3],
         &f32_le_bytes(traj.actions.iter().flat_map(|a| a.to_array())),
     )
+}
+
+/// Writes a trajectory's goal views into `folder` (beside its other files): `goal_frames.npy`
+/// (T, H, W, 3) uint8, `goal_poses.npy` (T, 3) float32 and `goal_steps.npy` (T,) uint32.
+pub fn write_goal_views(folder: &Path, traj: &Trajectory, views: &GoalViews) -> Result<()> {
+    std::fs::create_dir_all(folder).map_err(|e| SimError::io(folder, e))?;
+    let t = views.poses.len() as u64;
+    write_npy::<u8>(
+        &folder.join("goal_frames.npy"),
+        &[t, u64::from(traj.height), u64::from(traj.width), 3],
+        &views.frames,
+    )?;
+    write_npy::<f32>(
+        &folder.join("goal_poses.npy"),
+        &[t, 3],
+        &f32_le_bytes(views.poses.iter().flat_map(|p| p.to_array())),
+    )?;
+    let steps: Vec<u8> = views.steps.iter().flat_map(|s| s.to_le_bytes()).collect();
+    write_npy::<u32>(&folder.join("goal_steps.npy"), &[t], &steps)
 }
 
 /// An array read back from a `.npy` file.

@@ -11,6 +11,8 @@ use crate::world::{Pose, World};
 
 /// Sub-stream of a world seed for trajectory start poses and explorers.
 const STREAM_TRAJECTORY: u64 = 0x7472_616a;
+/// Sub-stream of a world seed for the explorers of goal views.
+const STREAM_GOAL_VIEW: u64 = 0x676f_616c;
 
 /// One recorded trajectory in memory.
 #[derive(Clone, Debug, PartialEq)]
@@ -147,4 +149,61 @@ pub fn record_trajectory_with(
         actions: motion.actions,
         collisions: motion.collisions,
     })
+}
+
+/// The goal views of one trajectory: from each of its poses, an explorer of its own (the
+/// closed-loop episodes' kind, with the default mode mix) drives `1..=max_steps` steps (drawn
+/// uniformly) and the camera image there is rendered. Nothing in a view depends on the
+/// trajectory after that pose, so a world model given a view beside the history learns what a
+/// goal image can tell about the scene, not where the recorded trajectory went.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GoalViews {
+    /// `T` frames, HWC RGB, concatenated.
+    pub frames: Vec<u8>,
+    /// `T` poses, where each view was taken.
+    pub poses: Vec<Pose>,
+    /// `T` step counts: how far each view's explorer drove.
+    pub steps: Vec<u32>,
+}
+
+/// Records the [`GoalViews`] of `traj` (recorded in `world`), each at most `max_steps` steps
+/// away. Deterministic in the world seed, the trajectory index and the pose index.
+pub fn record_goal_views(
+    world: &World,
+    renderer: &mut Renderer,
+    traj: &Trajectory,
+    max_steps: u32,
+) -> Result<GoalViews> {
+    if max_steps == 0 {
+        return Err(SimError::InvalidConfig(
+            "goal views need at least 1 step, got 0".to_string(),
+        ));
+    }
+    let frame_bytes = renderer.config().frame_bytes();
+    let t = traj.poses.len();
+    let mut views = GoalViews {
+        frames: vec![0; frame_bytes * t],
+        poses: Vec::with_capacity(t),
+        steps: Vec::with_capacity(t),
+    };
+    for ((i, &from), out) in traj
+        .poses
+        .iter()
+        .enumerate()
+        .zip(views.frames.chunks_exact_mut(frame_bytes))
+    {
+        let stream = STREAM_GOAL_VIEW ^ mix64(u64::from(traj.index)) ^ mix64(!(i as u64));
+        let mut rng = SplitMix64::for_stream(world.seed(), stream);
+        let steps = 1 + (rng.next_u64() % u64::from(max_steps)) as u32;
+        let mut robot = Robot::new(world, from)?;
+        let mut explorer = Explorer::new(rng.next_u64());
+        for _ in 0..steps {
+            let a = explorer.next_action(world, robot.pose());
+            robot.step(world, a);
+        }
+        renderer.render_into(world, robot.pose(), out)?;
+        views.poses.push(robot.pose());
+        views.steps.push(steps);
+    }
+    Ok(views)
 }
