@@ -25,6 +25,10 @@ pipeline; each runs in minutes on the 2-core machine):
   python -m plan8_models.diagnose history-use [--world-model RUN/world_model_8tok.pt]
                                                     # how much the world model's predictions
                                                     # use the frames before the newest one
+  python -m plan8_models.diagnose goal-use --world-model A.pt,B.pt [--goal-view-steps 12]
+                                                    # how (goal-conditioned) world models
+                                                    # predict against goal views: error near
+                                                    # and far from the goal, cost bias
 
 All read the shipped ONNX files (default onnx/models) and the simulator datasets of the
 full preset (made on first use, training seeds only for training, held-out for scores).
@@ -388,15 +392,79 @@ def ranking(encoders, log=print):
         "pose distance ||dp|| + 0.5 m/rad |dyaw|)")
 
 
+def goal_use(encoder, world_models, goal_view_steps=12, log=print):
+    """How world models (.pt checkpoints on `encoder`'s tokens; plain or goal-conditioned) predict
+    the frame 2 and 8 steps ahead on the held-out worlds against each window's goal view (the
+    view an explorer of its own reached 1..`goal_view_steps` steps from the newest history
+    frame, plan8-sim dataset --goal-view-steps): the greedy frame's L1 to the truth in FSQ digits
+    per token, on the windows whose goal view lies within the closed loop's success tolerance of
+    the target pose (0.5 m, 0.35 rad) and on the others, beside copying the goal; then its
+    latent cost against the goal minus the true frame's (below 0: optimistic) and the Spearman
+    of the two over the windows. A goal-conditioned model gets the goal view in its oldest
+    slot, as it trained and as the planner gives it."""
+    from .train_world_model import jump_windows
+    from .world_model import WorldModel, WorldModelConfig
+    ho = simdata.load(simdata.make_dataset(replace(PRESETS["full"].heldout, goal_view_steps=goal_view_steps)))
+    models = []
+    for path in world_models:
+        ck = torch.load(str(path), map_location="cpu", weights_only=False)
+        cfg = WorldModelConfig(**{**ck["config"], "levels": tuple(ck["config"]["levels"])})
+        wm = WorldModel(cfg).eval()
+        wm.load_state_dict(ck["state_dict"])
+        models.append((Path(path), wm))
+    levels = models[0][1].cfg.levels
+    if any(wm.cfg.levels != levels or wm.cfg.history != models[0][1].cfg.history for _, wm in models):
+        raise SystemExit("goal-use: the world models must share their FSQ levels and history length")
+    ids = latents_to_ids(run_encoder(str(encoder), ho.frames), levels)
+    goal_ids = latents_to_ids(run_encoder(str(encoder), ho.goal_frames), levels)
+    step = 2.0 / (np.asarray(levels) - 1)
+    digits = lambda t: fsq.indices_to_digits(t, levels)  # noqa: E731
+    cost = lambda a, b: (np.abs(digits(a) - digits(b)) * step).sum(-1).mean(-1)  # noqa: E731
+    dist = lambda a, b: np.abs(digits(a) - digits(b)).sum(-1).mean(-1)  # noqa: E731
+
+    def spearman(a, b):
+        return float(np.corrcoef(np.argsort(np.argsort(a)), np.argsort(np.argsort(b)))[0, 1])
+    log(f"world models on the tokens of {encoder}; held-out worlds, goal views 1..{goal_view_steps} steps away")
+    log("steps ahead | world model | L1 to the truth (digits per token): goal near / far | copy the goal: near / far "
+        "| cost minus the true frame's | Spearman with the true cost | windows (near)")
+    tau = models[0][1].cfg.history
+    for ahead in (2, 8):
+        f = ho.windows(tau + ahead)
+        newest = f + tau - 1
+        goal, truth = goal_ids[newest], ids[newest + ahead]
+        tp, gp = ho.poses[newest + ahead], ho.goal_poses[newest]
+        dyaw = np.abs((tp[:, 2] - gp[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+        near = (np.linalg.norm(tp[:, :2] - gp[:, :2], axis=1) <= 0.5) & (dyaw <= 0.35)
+        true_cost = cost(truth, goal)
+        for path, wm in models:
+            hist, act, tgt = jump_windows(ids, ho, tau, ahead, goal_ids if wm.cfg.goal_in_history else None)
+            pred = []
+            with torch.inference_mode():
+                for i in range(0, len(tgt), 1024):
+                    t = torch.full((len(hist[i:i + 1024]), wm.cfg.tokens), wm.cfg.mask_id)
+                    pred.append(argmax_ids(wm(torch.from_numpy(hist[i:i + 1024]),
+                                              torch.from_numpy(act[i:i + 1024]), t), wm.cfg).numpy())
+            pred = np.concatenate(pred)
+            err, copy = dist(pred, tgt), dist(goal, tgt)
+            pc = cost(pred, goal)
+            kind = "goal in history" if wm.cfg.goal_in_history else "plain"
+            log(f"{ahead} | {path.parent.name}/{path.name} ({kind}) | {err[near].mean():.2f} / {err[~near].mean():.2f} "
+                f"| {copy[near].mean():.2f} / {copy[~near].mean():.2f} | {(pc - true_cost).mean():+.3f} "
+                f"| {spearman(pc, true_cost):.3f} | {len(tgt)} ({int(near.sum())})")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="diagnostics of the shipped models' shortfalls")
     ap.add_argument("what", choices=["idm-bound", "idm-bottleneck", "int8-sensitivity", "int8-margins",
-                                     "resampler", "ranking", "history-use"])
+                                     "resampler", "ranking", "history-use", "goal-use"])
     ap.add_argument("--encoders", help="ranking: comma-separated encoder ONNX files (default: the shipped 8- and "
                     "16-token f32 encoders)")
     ap.add_argument("--models", default=str(simdata.repo_root() / "onnx" / "models"))
-    ap.add_argument("--world-model", help="history-use: the world model's .pt checkpoint (default: "
-                    "world_model_8tok.pt in --models)")
+    ap.add_argument("--world-model", help="history-use: the world model's .pt checkpoint; goal-use: comma-separated "
+                    "checkpoints, plain or goal-conditioned (default: world_model_8tok.pt in --models)")
+    ap.add_argument("--goal-view-steps", type=int, default=12,
+                    help="goal-use: the goal views' explorers drive 1..K steps (default 12, as train_world_model "
+                    "--goal-view 12)")
     ap.add_argument("--tokens", type=int, default=8, choices=[8, 16],
                     help="int8-sensitivity, int8-margins: tokens per frame")
     ap.add_argument("--model", default="encoder", choices=["encoder", "world-model"],
@@ -458,6 +526,17 @@ def main(argv=None):
         if not pt.is_file():
             raise SystemExit(f"history-use: no such world-model checkpoint: {pt}")
         history_use(Path(args.models), pt, log)
+    elif args.what == "goal-use":
+        pts = [Path(p) for p in (args.world_model or str(Path(args.models) / "world_model_8tok.pt")).split(",")]
+        missing = [str(p) for p in pts if not p.is_file()]
+        if missing:
+            raise SystemExit(f"goal-use: no such world-model checkpoint: {', '.join(missing)}")
+        if not 1 <= args.goal_view_steps <= 1000:
+            raise SystemExit(f"goal-use: --goal-view-steps must be in 1..=1000, got {args.goal_view_steps}")
+        enc = Path(args.models) / f"encoder_{args.tokens}tok.onnx"
+        if not enc.is_file():
+            raise SystemExit(f"goal-use: no such encoder: {enc} (--models and --tokens name it)")
+        goal_use(enc, pts, args.goal_view_steps, log)
     elif args.what == "int8-margins":
         int8_margins(Path(args.models), args.tokens, log)
     else:

@@ -85,3 +85,27 @@ def test_history_use_scores_real_and_repeated_histories_one_and_two_steps_ahead(
     assert rows[0][5] == rows[1][5] and rows[2][5] == rows[3][5] and int(rows[0][5]) > 0
     for r in rows:
         assert 0 <= float(r[3]) <= float(r[4]) <= 100, r[0]
+
+
+def test_goal_use_scores_plain_and_goal_conditioned_models_on_the_same_windows(monkeypatch, tmp_path):
+    """On the shipped 8-token pair, a tiny untrained goal-conditioned model beside it, and the
+    smoke preset's held-out worlds with goal views: a row per model and horizon, the same
+    windows for both, the plain model's copy-the-goal columns equal to the goal model's."""
+    from plan8_models.world_model import WorldModel, WorldModelConfig
+
+    monkeypatch.setitem(diagnose.PRESETS, "full", diagnose.PRESETS["smoke"])
+    models = diagnose.simdata.repo_root() / "onnx" / "models"
+    cfg = WorldModelConfig(d=8, depth=1, heads=2, jump_steps=8, goal_in_history=True)
+    torch.save({"config": cfg.__dict__, "state_dict": WorldModel(cfg).state_dict()}, tmp_path / "goal.pt")
+    lines = []
+    diagnose.goal_use(models / "encoder_8tok.onnx", [models / "world_model_8tok.pt", tmp_path / "goal.pt"],
+                      goal_view_steps=6, log=lines.append)
+    num = r"([0-9.]+|nan)"
+    rows = [re.fullmatch(rf"(\d) \| (.+) \(([a-z ]+)\) \| {num} / {num} \| {num} / {num} \| ([-+][0-9.]+) "
+                         rf"\| ([-0-9.]+) \| (\d+) \((\d+)\)", s) for s in lines[2:]]
+    assert all(rows) and len(rows) == 4, lines
+    assert [(r[1], r[3]) for r in rows] == [("2", "plain"), ("2", "goal in history"),
+                                            ("8", "plain"), ("8", "goal in history")]
+    for a, b in ((rows[0].groups(), rows[1].groups()), (rows[2].groups(), rows[3].groups())):
+        # copy the goal (near / far) and the windows (all, near) are the data's, not the model's
+        assert a[5:7] == b[5:7] and a[9:11] == b[9:11] and int(a[9]) > 0, (a, b)
