@@ -44,6 +44,13 @@ step "smoke: a change-weighted world model on the ranking-loss checkpoint's toke
    --tokenizer "$OUT/tokenizer_8tok.pt" --change-weight 4 --steps 10 --out "$OUT/change-weighted" \
  && grep -q '"change_weight": 4.0' "$OUT/change-weighted/world_model_8tok_train.json" \
  && test -s "$OUT/change-weighted/encoder_8tok.onnx")
+step "smoke: a goal-conditioned world model (goal views in the oldest history slot)"
+(cd onnx/python && "$VENV/bin/python" -W ignore -m plan8_models.train_world_model --preset smoke \
+   --encoder "$OUT/encoder_8tok.onnx" --goal-view 6 --steps 10 --out "$OUT/goal-view" \
+ && grep -q '"goal_in_history": true' "$OUT/goal-view/world_model_8tok_train.json" \
+ && grep -q '"goal_view_steps": 6' "$OUT/goal-view/world_model_8tok_train.json" \
+ && "$VENV/bin/python" -c 'import sys, onnx; from plan8_models import export
+sys.exit(export.metadata(onnx.load(sys.argv[1])).get("plan8.goal_in_history") != "1")' "$OUT/goal-view/world_model_8tok.onnx")
 step "pytest"
 (cd onnx/python && "$VENV/bin/python" -m pytest -q -p no:warnings)
 step "pytest: the camera client (plan8_camera)"
