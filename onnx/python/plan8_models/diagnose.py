@@ -402,6 +402,8 @@ def goal_use(encoder, world_models, goal_view_steps=12, log=print):
     latent cost against the goal minus the true frame's (below 0: optimistic) and the Spearman
     of the two over the windows. A goal-conditioned model gets the goal view in its oldest
     slot, as it trained and as the planner gives it."""
+    from .metric import _spearman
+    from .planner import latent_l1
     from .train_world_model import jump_windows
     from .world_model import WorldModel, WorldModelConfig
     ho = simdata.load(simdata.make_dataset(replace(PRESETS["full"].heldout, goal_view_steps=goal_view_steps)))
@@ -417,13 +419,9 @@ def goal_use(encoder, world_models, goal_view_steps=12, log=print):
         raise SystemExit("goal-use: the world models must share their FSQ levels and history length")
     ids = latents_to_ids(run_encoder(str(encoder), ho.frames), levels)
     goal_ids = latents_to_ids(run_encoder(str(encoder), ho.goal_frames), levels)
-    step = 2.0 / (np.asarray(levels) - 1)
     digits = lambda t: fsq.indices_to_digits(t, levels)  # noqa: E731
-    cost = lambda a, b: (np.abs(digits(a) - digits(b)) * step).sum(-1).mean(-1)  # noqa: E731
+    cost = lambda a, b: latent_l1(a, b, levels)  # noqa: E731
     dist = lambda a, b: np.abs(digits(a) - digits(b)).sum(-1).mean(-1)  # noqa: E731
-
-    def spearman(a, b):
-        return float(np.corrcoef(np.argsort(np.argsort(a)), np.argsort(np.argsort(b)))[0, 1])
     log(f"world models on the tokens of {encoder}; held-out worlds, goal views 1..{goal_view_steps} steps away")
     log("steps ahead | world model | L1 to the truth (digits per token): goal near / far | copy the goal: near / far "
         "| cost minus the true frame's | Spearman with the true cost | windows (near)")
@@ -450,7 +448,7 @@ def goal_use(encoder, world_models, goal_view_steps=12, log=print):
             kind = "goal in history" if wm.cfg.goal_in_history else "plain"
             log(f"{ahead} | {path.parent.name}/{path.name} ({kind}) | {err[near].mean():.2f} / {err[~near].mean():.2f} "
                 f"| {copy[near].mean():.2f} / {copy[~near].mean():.2f} | {(pc - true_cost).mean():+.3f} "
-                f"| {spearman(pc, true_cost):.3f} | {len(tgt)} ({int(near.sum())})")
+                f"| {_spearman(pc, true_cost):.3f} | {len(tgt)} ({int(near.sum())})")
 
 
 def main(argv=None):
