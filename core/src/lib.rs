@@ -33,6 +33,7 @@ pub mod cost;
 pub mod exp;
 pub mod frame;
 pub mod fsq;
+pub mod locate;
 pub mod maskgit;
 pub mod node;
 pub mod profile;

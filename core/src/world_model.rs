@@ -61,6 +61,15 @@ pub trait WorldModel {
         false
     }
 
+    /// Where the goal lies from the newest frame `now`, `(dx_m, dy_m, dyaw_rad)` in the robot
+    /// frame, for a model that carries a goal locator ([`crate::locate`]): the planner centres
+    /// its first candidates on it when [`CemConfig::goal_prior`](crate::cem::CemConfig::goal_prior)
+    /// asks. `None` (the default): no locator, or none for these frames.
+    fn locate_goal(&self, now: &[u16], goal: &[u16]) -> Option<Action> {
+        let _ = (now, goal);
+        None
+    }
+
     /// Sets the conditioning for the following [`WorldModel::predict`] calls: `history` is
     /// `B × τ × N` tokens and `actions` has `B` entries, which fixes the batch size `B`.
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error>;
@@ -99,6 +108,9 @@ impl<T: WorldModel + ?Sized> WorldModel for &mut T {
     }
     fn goal_in_history(&self) -> bool {
         (**self).goal_in_history()
+    }
+    fn locate_goal(&self, now: &[u16], goal: &[u16]) -> Option<Action> {
+        (**self).locate_goal(now, goal)
     }
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error> {
         (**self).set_context(history, actions)
@@ -160,6 +172,9 @@ impl<M: WorldModel, O: Observer> WorldModel for Observed<M, O> {
     }
     fn goal_in_history(&self) -> bool {
         self.inner.goal_in_history()
+    }
+    fn locate_goal(&self, now: &[u16], goal: &[u16]) -> Option<Action> {
+        self.inner.locate_goal(now, goal)
     }
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error> {
         self.observer.before_context();

@@ -574,3 +574,133 @@ fn a_goal_conditioned_model_sees_the_goal_in_the_oldest_slot_of_every_row() {
     // The analytic model reads only the newest frame: the plans agree.
     assert_eq!(plans[0].actions(), plans[1].actions());
 }
+
+/// The analytic model with a goal locator that always answers `located` (or has none).
+struct Located {
+    inner: Model<240>,
+    located: Option<Action>,
+    asked: std::cell::Cell<usize>,
+}
+
+impl WorldModel for Located {
+    type Error = <Model<240> as WorldModel>::Error;
+    fn tokens(&self) -> usize {
+        self.inner.tokens()
+    }
+    fn history_len(&self) -> usize {
+        self.inner.history_len()
+    }
+    fn head(&self) -> HeadKind {
+        self.inner.head()
+    }
+    fn locate_goal(&self, now: &[u16], _goal: &[u16]) -> Option<Action> {
+        assert_eq!(now, start(), "the locator reads the newest observed frame");
+        self.asked.set(self.asked.get() + 1);
+        self.located
+    }
+    fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<(), Self::Error> {
+        self.inner.set_context(history, actions)
+    }
+    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
+        self.inner.predict(targets, logits)
+    }
+}
+
+#[test]
+fn a_goal_prior_centres_the_first_candidates_on_the_arc_towards_the_located_goal() {
+    use plan8_core::locate::best_towards;
+    let fsq = Fsq::default_levels();
+    let history = HistoryWindow::filled_with(start());
+    let goal = TokenFrame::new(start());
+    let mut scratch = HostScratch::<8>::boxed();
+    let spread = Action::new(0.01, 0.01, 0.01);
+    let cfg = CemConfig {
+        population: 16,
+        elites: 2,
+        rollouts: 1,
+        goal_prior: Some(spread),
+        ..CemConfig::closed_loop(8)
+    };
+    // A goal behind and to the left: the arc turns left at the bounds.
+    let located = Action::new(-0.5, 1.0, 2.5);
+    let mut first = |model: &mut Located, cfg: CemConfig| {
+        let mut out = Vec::new();
+        NwmPlanner::new(cfg, fsq)
+            .unwrap()
+            .plan_observed(model, &history, &goal, &mut scratch, 5, |it| {
+                out = (0..it.len()).map(|j| it.actions(j).unwrap()).collect();
+            })
+            .unwrap();
+        out
+    };
+    let mut model = Located {
+        inner: AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
+        located: Some(located),
+        asked: Default::default(),
+    };
+    let with_prior = first(&mut model, cfg);
+    assert_eq!(model.asked.get(), 1, "one question per plan");
+    // The arc's parameters over its 2 steps are twice each step's action.
+    let bounds = plan8_core::ActionBounds {
+        min: Action::new(-0.5, -0.5, -1.0),
+        max: Action::new(1.0, 0.5, 1.0),
+    };
+    let arc = |p: Action| {
+        let s = Action::new(p.dx_m / 2.0, p.dy_m / 2.0, p.dyaw_rad / 2.0);
+        s.then(s)
+    };
+    let centre = best_towards(located, bounds, arc);
+    assert_eq!(centre.dyaw_rad, 1.0, "turn left as far as the bounds allow");
+    for a in &with_prior {
+        let p = Action::new(2.0 * a[0].dx_m, 2.0 * a[0].dy_m, 2.0 * a[0].dyaw_rad);
+        for (x, c) in p.to_array().iter().zip(centre.to_array()) {
+            assert!(
+                (x - c).abs() < 0.1,
+                "candidate {p:?} is not near {centre:?}"
+            );
+        }
+    }
+    // Without a locator, without the prior, or with the goal located beyond the prior's
+    // distance (1.12 m away here), the search keeps its own wide Gaussian.
+    for (located, prior, max_distance_m) in [
+        (None, Some(spread), f32::INFINITY),
+        (Some(located), None, f32::INFINITY),
+        (Some(located), Some(spread), 1.1),
+    ] {
+        let mut model = Located {
+            inner: AnalyticWorldModel::new(fsq, HeadKind::Factorized, 4.0),
+            located,
+            asked: Default::default(),
+        };
+        let wide = first(
+            &mut model,
+            CemConfig {
+                goal_prior: prior,
+                goal_prior_max_distance_m: max_distance_m,
+                ..cfg
+            },
+        );
+        let yaws: Vec<f32> = wide.iter().map(|a| a[0].dyaw_rad).collect();
+        let lo = yaws.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = yaws.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        assert!(hi - lo > 0.3, "turns {lo}..{hi} are not the wide search's");
+        assert_eq!(model.asked.get(), usize::from(prior.is_some()));
+    }
+}
+
+#[test]
+fn a_negative_or_non_finite_goal_prior_is_refused() {
+    let fsq = Fsq::default_levels();
+    for bad in [Action::new(-0.1, 0.1, 0.1), Action::new(0.1, f32::NAN, 0.1)] {
+        let cfg = CemConfig {
+            goal_prior: Some(bad),
+            ..CemConfig::closed_loop(8)
+        };
+        assert!(NwmPlanner::new(cfg, fsq).is_err());
+    }
+    let cfg = CemConfig {
+        goal_prior_max_distance_m: f32::NAN,
+        ..CemConfig::closed_loop(8)
+    };
+    assert!(NwmPlanner::new(cfg, fsq).is_err());
+}

@@ -210,6 +210,18 @@ pub struct CemConfig {
     /// 1 keeps the initial spread and warm-starts only the mean; smaller values let the
     /// search narrow across ticks.
     pub warm_std_floor: f32,
+    /// Centre a plan's first Gaussian on where the world model's goal locator says the goal is
+    /// ([`WorldModel::locate_goal`](crate::world_model::WorldModel::locate_goal)), with this
+    /// standard deviation (the parameters' units), instead of `init_mean` / `init_std`: the mean
+    /// is the candidate whose end pose is closest to the located goal
+    /// ([`crate::locate::best_towards`]). Straight-line and arc parametrisations only; a plan
+    /// warm-started from the previous one, or a model without a locator, keeps `init_*`.
+    /// `None`: no prior (the paper's search).
+    pub goal_prior: Option<Action>,
+    /// The goal prior applies only while the locator puts the goal at most this far away
+    /// (metres; its errors grow with the distance); farther, the plan keeps `init_*`.
+    /// Infinity: always.
+    pub goal_prior_max_distance_m: f32,
 }
 
 impl CemConfig {
@@ -235,6 +247,8 @@ impl CemConfig {
             maskgit: MaskGitConfig::paper(tokens),
             warm_start: false,
             warm_std_floor: 1.0,
+            goal_prior: None,
+            goal_prior_max_distance_m: f32::INFINITY,
         }
     }
 
@@ -396,6 +410,8 @@ pub(crate) fn validate(c: &CemConfig, pop_cap: usize, h_cap: usize) -> Result<()
         && finite(c.bounds.max)
         && ordered(c.bounds)
         && (0.0..=1.0).contains(&c.warm_std_floor)
+        && c.goal_prior.is_none_or(|p| finite(p) && nonneg(p))
+        && !c.goal_prior_max_distance_m.is_nan()
         && c.maskgit.temperature.is_finite()
         && c.maskgit.gumbel_scale.is_finite()
         && (0.0..=1.0).contains(&c.maskgit.history_mask_ratio);

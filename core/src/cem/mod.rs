@@ -340,6 +340,9 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         let plen = cfg.params_len();
         let bounds = self.param_bounds();
         let (mut mean, mut std) = self.initial_gaussian();
+        if let Some(prior_std) = cfg.goal_prior {
+            self.apply_goal_prior(model, history, goal, prior_std, &mut mean, &mut std);
+        }
         let mut rng = Rng::new(seed);
         let mut calls: u32 = 0;
         let pop = cfg.population;
@@ -476,6 +479,43 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
     }
 
     /// The Gaussian of the first iteration: the configured one, or the warm start.
+    /// Centres `mean` on the candidate that ends closest to where `model`'s locator puts the
+    /// goal, with spread `prior_std` (see [`CemConfig::goal_prior`]); leaves a warm start, a
+    /// per-step parametrisation, a goal located farther than
+    /// [`CemConfig::goal_prior_max_distance_m`] and a model without a locator alone.
+    fn apply_goal_prior<M: WorldModel, const N: usize, const TAU: usize>(
+        &self,
+        model: &M,
+        history: &HistoryWindow<N, TAU>,
+        goal: &TokenFrame<N>,
+        prior_std: Action,
+        mean: &mut [Action; H],
+        std: &mut [Action; H],
+    ) {
+        if self.warm.is_some() || self.config.params_len() != 1 {
+            return;
+        }
+        let Some(now) = history.latest() else {
+            return;
+        };
+        let Some(located) = model.locate_goal(now, &goal.tokens) else {
+            return;
+        };
+        if !located.is_finite()
+            || libm::hypotf(located.dx_m, located.dy_m) > self.config.goal_prior_max_distance_m
+        {
+            return;
+        }
+        let end_of = |p: Action| {
+            let mut params = [Action::STOP; H];
+            params[0] = p;
+            (0..self.config.horizon)
+                .fold(Action::STOP, |acc, t| acc.then(self.action_at(&params, t)))
+        };
+        mean[0] = crate::locate::best_towards(located, self.param_bounds(), end_of);
+        std[0] = prior_std;
+    }
+
     fn initial_gaussian(&self) -> ([Action; H], [Action; H]) {
         let cfg = &self.config;
         let mut mean = [cfg.init_mean; H];
