@@ -19,6 +19,8 @@ pub enum ModelKind {
     Encoder,
     /// History, action, targets → logits.
     WorldModel,
+    /// Newest and goal token frames → where the goal lies (`crate::locator`).
+    GoalLocator,
 }
 
 impl ModelKind {
@@ -26,6 +28,7 @@ impl ModelKind {
         match self {
             ModelKind::Encoder => "encoder",
             ModelKind::WorldModel => "world_model",
+            ModelKind::GoalLocator => "goal_locator",
         }
     }
 }
@@ -255,6 +258,7 @@ impl ModelInfo {
                     }
                 }
             }
+            ModelKind::GoalLocator => {}
             ModelKind::WorldModel => {
                 info.history = Some(parse_count(
                     &m,

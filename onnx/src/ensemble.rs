@@ -16,7 +16,7 @@
 use plan8_core::{Action, HeadKind, WorldModel};
 
 use crate::error::{ModelError, Result};
-use crate::{ModelInfo, OnnxWorldModel};
+use crate::{ModelInfo, OnnxGoalLocator, OnnxWorldModel};
 
 /// World models that predict as one; see the module's documentation.
 pub struct Ensemble {
@@ -100,6 +100,19 @@ impl Ensemble {
         })
     }
 
+    /// The ensemble with `locator` answering [`WorldModel::locate_goal`] (its first member
+    /// carries it: [`OnnxWorldModel::with_goal_locator`]).
+    pub fn with_goal_locator(mut self, locator: OnnxGoalLocator) -> Result<Self> {
+        let first = self.members.remove(0);
+        self.members.insert(0, first.with_goal_locator(locator)?);
+        Ok(self)
+    }
+
+    /// The goal locator, if one was given.
+    pub fn goal_locator(&self) -> Option<&OnnxGoalLocator> {
+        self.members[0].goal_locator()
+    }
+
     /// The members, in the order rows are dealt to them.
     pub fn members(&self) -> &[OnnxWorldModel] {
         &self.members
@@ -177,6 +190,10 @@ impl WorldModel for Ensemble {
 
     fn goal_in_history(&self) -> bool {
         self.members[0].goal_in_history()
+    }
+
+    fn locate_goal(&self, now: &[u16], goal: &[u16]) -> Option<Action> {
+        self.members[0].locate_goal(now, goal)
     }
 
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<()> {

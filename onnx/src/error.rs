@@ -76,6 +76,18 @@ pub enum ModelError {
         /// The world model's value.
         found: String,
     },
+    /// A goal locator and the world model it would sit beside read other tokens.
+    #[error(
+        "{locator}: {reason} the world model {world_model}; a goal locator only reads tokens of its own tokenizer"
+    )]
+    LocatorMismatch {
+        /// The goal-locator file.
+        locator: PathBuf,
+        /// The world-model file.
+        world_model: PathBuf,
+        /// Which property differs, and how (`plan8.tokens is 16 but 8 in`).
+        reason: String,
+    },
     /// tract refused the graph while loading or optimising it.
     #[error("{path}: tract could not {stage} the model: {reason}")]
     Tract {

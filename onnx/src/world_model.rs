@@ -12,6 +12,7 @@ use crate::contract::{Dim, ModelInfo, ModelKind, expect_tensor, graph_of, read_p
 use crate::error::{ModelError, Result};
 use crate::float::{self, Arithmetic};
 use crate::lanes::{Lanes, Plans, fma_per_run};
+use crate::locator::OnnxGoalLocator;
 use crate::native::NativeWorldModel;
 
 /// Parses `proto` with tract, sets the input facts that `facts` builds from the batch
@@ -131,6 +132,8 @@ pub struct OnnxWorldModel {
     fma_per_row: Option<f64>,
     arithmetic: Arithmetic,
     fallback: Option<String>,
+    /// The goal locator the planner's prior asks (`WorldModel::locate_goal`), if any.
+    locator: Option<OnnxGoalLocator>,
 }
 
 /// What computes the model. (One per loaded model, moved only when it is built: the size
@@ -375,6 +378,7 @@ impl OnnxWorldModel {
             fma_per_row,
             arithmetic: arith,
             fallback,
+            locator: None,
         })
     }
 
@@ -387,7 +391,21 @@ impl OnnxWorldModel {
             arithmetic: Arithmetic::F32,
             engine: Engine::Native(m),
             fallback: None,
+            locator: None,
         }
+    }
+
+    /// The model with `locator` answering [`WorldModel::locate_goal`]; refused unless it reads
+    /// the same tokens (tokenizer id, tokens per frame, FSQ levels).
+    pub fn with_goal_locator(mut self, locator: OnnxGoalLocator) -> Result<Self> {
+        crate::locator::check_beside(&self.info, locator.info())?;
+        self.locator = Some(locator);
+        Ok(self)
+    }
+
+    /// The goal locator, if one was given.
+    pub fn goal_locator(&self) -> Option<&OnnxGoalLocator> {
+        self.locator.as_ref()
     }
 
     /// The engine that computes this model.
@@ -446,6 +464,10 @@ impl WorldModel for OnnxWorldModel {
 
     fn goal_in_history(&self) -> bool {
         self.info.goal_in_history
+    }
+
+    fn locate_goal(&self, now: &[u16], goal: &[u16]) -> Option<Action> {
+        self.locator.as_ref()?.locate(now, goal)
     }
 
     fn set_context(&mut self, history: &[u16], actions: &[Action]) -> Result<()> {

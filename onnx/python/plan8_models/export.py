@@ -42,6 +42,18 @@ def metadata(model):
     return {p.key: p.value for p in model.metadata_props}
 
 
+def encoder_metadata(path):
+    """The plan8 metadata of the encoder file `path`; SystemExit with the reason for a file
+    that cannot be read as ONNX or is not a plan8 encoder (for the training commands)."""
+    try:
+        meta = metadata(onnx.load(str(path)))
+    except Exception as e:  # a missing file, a truncated or foreign one
+        raise SystemExit(f"{path}: cannot read it as an ONNX model ({e})") from e
+    if meta.get("plan8.kind") != "encoder":
+        raise SystemExit(f"{path}: not a plan8 encoder (plan8.kind {meta.get('plan8.kind')!r})")
+    return meta
+
+
 def tokenizer_id(encoder_f32: onnx.ModelProto):
     """First 16 hex digits of SHA-256 over the f32 encoder's initializers, in graph order, each
     as its raw little-endian C-order bytes (numpy_helper.to_array(t).tobytes())."""
@@ -51,10 +63,10 @@ def tokenizer_id(encoder_f32: onnx.ModelProto):
     return h.hexdigest()[:16]
 
 
-def _finish(path, meta, output_shapes=None):
+def _finish(path, meta, output_shapes=None, allow_gemm=False):
     """Strip value_info (tract re-derives shapes; a stale concrete batch breaks it), state the
     outputs' shapes as the contract has them ([B, ...] with B symbolic), check that no Gemm
-    slipped in, write the metadata."""
+    slipped in (unless `allow_gemm`: a graph that is never quantised), write the metadata."""
     m = onnx.load(str(path))
     del m.graph.value_info[:]
     for out in m.graph.output:
@@ -68,7 +80,7 @@ def _finish(path, meta, output_shapes=None):
                 else:
                     d.dim_value = v
     ops = {n.op_type for n in m.graph.node}
-    if "Gemm" in ops:
+    if "Gemm" in ops and not allow_gemm:
         raise RuntimeError(f"{path}: the graph has Gemm nodes; tract cannot run their int8 form")
     set_metadata(m, meta)
     onnx.checker.check_model(m)

@@ -190,8 +190,6 @@ def main(argv=None):
     from dataclasses import asdict, replace
     from pathlib import Path
 
-    import onnx
-
     from . import data as simdata
     from . import export
     from .pipeline import PRESETS, run_encoder
@@ -270,12 +268,7 @@ def main(argv=None):
         args.encoder = str(out / f"encoder_{tok.cfg.tokens}tok.onnx")
         export.export_encoder(tok.encoder, args.encoder, tok.cfg.tokens, tok.cfg.levels)
         print(f"exported the encoder of {args.tokenizer} to {args.encoder}", flush=True)
-    try:
-        meta = export.metadata(onnx.load(args.encoder))
-    except Exception as e:  # a missing file, a truncated or foreign one
-        raise SystemExit(f"{args.encoder}: cannot read it as an ONNX model ({e})") from e
-    if meta.get("plan8.kind") != "encoder":
-        raise SystemExit(f"{args.encoder}: not a plan8 encoder (plan8.kind {meta.get('plan8.kind')!r})")
+    meta = export.encoder_metadata(args.encoder)
     out.mkdir(parents=True, exist_ok=True)
     N, tok_id = int(meta["plan8.tokens"]), meta["plan8.tokenizer_id"]
     levels = tuple(int(v) for v in meta["plan8.levels"].split(","))

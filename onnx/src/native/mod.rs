@@ -28,7 +28,7 @@
 
 mod forward;
 mod gemm;
-mod weights;
+pub(crate) mod weights;
 
 use std::path::Path;
 

@@ -115,7 +115,7 @@ pub(crate) struct Weights {
 }
 
 /// The values of a tensor proto as f32, or why not.
-fn dense(t: &pb::TensorProto) -> std::result::Result<Dense, String> {
+pub(crate) fn dense(t: &pb::TensorProto) -> std::result::Result<Dense, String> {
     if t.data_type != DataType::Float as i32 {
         return Err(format!("`{}` is not float32", t.name));
     }

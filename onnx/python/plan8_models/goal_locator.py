@@ -1,0 +1,261 @@
+"""The goal locator: where the goal's camera pose lies from the robot's, read off two token
+frames (the newest observation's and the goal's). A ReLU MLP on the two frames' FSQ codes,
+trained by regression on pairs of frames of the simulator's recordings whose poses are known;
+the closed-loop planner centres its first candidates on the arc towards where it says the goal
+is (`plan8_core::locate`), and the world model still ranks every candidate.
+
+  python -m plan8_models.goal_locator --encoder onnx/models/encoder_8tok.onnx --out DIR
+
+writes goal_locator_<N>tok.onnx (onnx/CONTRACT.md, "Goal locator") and its .pt into DIR, and
+prints its errors on the held-out worlds. The input features, the layer layout and the probe
+batch are the Rust side's (core/src/locate.rs, onnx/src/locator.rs): change them together."""
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from . import fsq
+from .schedule import cosine_lr
+
+# Rows of the parity probe the exporter records (plan8.reference_pose) and the runtime checks.
+PROBE_ROWS = 5
+REFERENCE_KEY = "plan8.reference_pose"
+
+
+@dataclass
+class LocatorConfig:
+    tokens: int = 8
+    levels: tuple = fsq.LEVELS
+    hidden: tuple = (256, 256, 256)
+
+
+@dataclass
+class LocatorTrainConfig:
+    steps: int = 4000
+    batch: int = 512
+    lr: float = 2e-3
+    max_pair_steps: int = 16   # pairs of one trajectory's frames up to this many steps apart
+    seed: int = 0
+    log_every: int = 500
+
+
+def features(ids, levels):
+    """Token ids [..., N] -> FSQ codes [..., N * D] in [-1, 1]: digit * 2 / (L - 1) - 1, token
+    by token, first dimension first (as plan8_core::locate::features)."""
+    d = fsq.indices_to_digits(torch.as_tensor(ids), levels).float()
+    scale = torch.as_tensor([2.0 / (l - 1) for l in levels])
+    return (d * scale - 1.0).flatten(-2)
+
+
+class GoalLocator(nn.Module):
+    """(now ids [B, N], goal ids [B, N]) -> [B, 4]: the goal's (x, y) in metres in the robot
+    frame of `now` (x ahead, y left) and the cosine and sine of its heading relative to now's."""
+
+    def __init__(self, cfg: LocatorConfig):
+        super().__init__()
+        self.cfg = cfg
+        widths = (2 * cfg.tokens * len(cfg.levels),) + tuple(cfg.hidden) + (4,)
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
+        basis = torch.as_tensor(fsq.basis(cfg.levels))
+        self.register_buffer("basis", basis, persistent=False)
+        self.register_buffer("lv", torch.as_tensor(cfg.levels, dtype=torch.int64), persistent=False)
+        self.register_buffer("scale", torch.as_tensor([2.0 / (l - 1) for l in cfg.levels]), persistent=False)
+
+    def codes(self, ids):
+        d = (ids.unsqueeze(-1) // self.basis) % self.lv
+        return (d.float() * self.scale - 1.0).flatten(-2)
+
+    def forward_features(self, x):
+        for i, l in enumerate(self.layers):
+            x = l(x)
+            if i + 1 < len(self.layers):
+                x = F.relu(x)
+        return x
+
+    def forward(self, now, goal):
+        return self.forward_features(torch.cat([self.codes(now), self.codes(goal)], -1))
+
+
+def relative_pose(p0, p1):
+    """Pose p1 [K, 3] in the robot frame of p0 [K, 3]: (x ahead, y left, heading difference
+    wrapped to (-pi, pi])."""
+    d = p1[:, :2] - p0[:, :2]
+    c, s = np.cos(p0[:, 2]), np.sin(p0[:, 2])
+    yaw = np.arctan2(np.sin(p1[:, 2] - p0[:, 2]), np.cos(p1[:, 2] - p0[:, 2]))
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], yaw], 1).astype(np.float32)
+
+
+def pairs(ids, data, goal_ids, max_steps):
+    """(now ids, goal ids, relative pose [K, 3], goal-view count): every frame with its goal
+    view (the dataset's goal_frames, from an explorer of its own), then every pair of one
+    trajectory's frames 1..max_steps apart."""
+    a, b, p = [np.arange(len(ids))], [goal_ids], [data.goal_poses]
+    for k in range(1, max_steps + 1):
+        i = data.windows(k + 1)
+        a.append(i)
+        b.append(ids[i + k])
+        p.append(data.poses[i + k])
+    a = np.concatenate(a)
+    return ids[a], np.concatenate(b), relative_pose(data.poses[a], np.concatenate(p)), len(ids)
+
+
+def loss_fn(out, target):
+    yaw = target[:, 2]
+    return (F.smooth_l1_loss(out[:, :2], target[:, :2], beta=0.2)
+            + F.smooth_l1_loss(out[:, 2:], torch.stack([yaw.cos(), yaw.sin()], 1), beta=0.2))
+
+
+def train(cfg, tc, now, goal, pose, log=print):
+    torch.manual_seed(tc.seed)
+    m = GoalLocator(cfg)
+    x = torch.cat([features(now, cfg.levels), features(goal, cfg.levels)], -1)
+    y = torch.from_numpy(pose)
+    opt = torch.optim.AdamW(m.parameters(), lr=tc.lr, weight_decay=0.01)
+    rng = np.random.default_rng(tc.seed)
+    t0 = time.time()
+    for s in range(tc.steps):
+        cosine_lr(opt, tc.lr, s, tc.steps, warmup=150)
+        j = torch.from_numpy(rng.integers(0, len(y), tc.batch))
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = m.forward_features(x[j])
+        loss = loss_fn(out.float(), y[j])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if s % tc.log_every == 0 or s + 1 == tc.steps:
+            log(f"  goal locator step {s + 1}/{tc.steps} loss {loss.item():.4f} ({time.time() - t0:.0f} s)")
+    m.eval()
+    return m, {"locator_wall_s": time.time() - t0}
+
+
+@torch.no_grad()
+def errors(m, now, goal, pose, goal_views):
+    """Held-out errors: median / mean position error (m) and heading error (rad), for the goal
+    views and for the in-trajectory pairs, beside a locator that always says the mean goal
+    (position) and no turn (heading)."""
+    out = m(torch.as_tensor(now), torch.as_tensor(goal)).numpy()
+    yaw = np.arctan2(out[:, 3], out[:, 2])
+    pe = np.linalg.norm(out[:, :2] - pose[:, :2], axis=1)
+    ye = np.abs(np.arctan2(np.sin(yaw - pose[:, 2]), np.cos(yaw - pose[:, 2])))
+    mean_xy = pose[:goal_views, :2].mean(0)
+    res = {}
+    for name, sl in (("goal_views", slice(0, goal_views)), ("pairs", slice(goal_views, None))):
+        res[name] = {
+            "n": int(len(pe[sl])),
+            "distance_mean_m": float(np.linalg.norm(pose[sl, :2], axis=1).mean()),
+            "position_error_median_m": float(np.median(pe[sl])),
+            "position_error_mean_m": float(pe[sl].mean()),
+            "position_error_mean_baseline_m": float(np.linalg.norm(pose[sl, :2] - mean_xy, axis=1).mean()),
+            "heading_error_median_rad": float(np.median(ye[sl])),
+            "heading_error_mean_rad": float(ye[sl].mean()),
+            "heading_error_mean_baseline_rad": float(np.abs(pose[sl, 2]).mean()),
+        }
+    return res
+
+
+def probe_batch(tokens, levels):
+    """The parity probe: PROBE_ROWS rows of (now, goal) ids, now[r][t] = (r * 7919 + t * 104729
+    + 13) mod K and goal[r][t] = (r * 15485863 + t * 32452843 + 7) mod K, K the codebook size
+    (as plan8_onnx's locator)."""
+    k = fsq.codebook_size(levels)
+    r = np.arange(PROBE_ROWS)[:, None]
+    t = np.arange(tokens)[None, :]
+    return ((r * 7919 + t * 104729 + 13) % k).astype(np.int64), ((r * 15485863 + t * 32452843 + 7) % k).astype(np.int64)
+
+
+def export(m, path, tok_id):
+    """Exports per onnx/CONTRACT.md ("Goal locator") with the probe's outputs recorded."""
+    import onnx
+    import onnxruntime as ort
+
+    from . import export as ex
+    cfg = m.cfg
+    args = (torch.zeros(2, cfg.tokens, dtype=torch.int64), torch.zeros(2, cfg.tokens, dtype=torch.int64))
+    torch.onnx.export(m, args, str(path), input_names=["now", "goal"], output_names=["pose"],
+                      dynamic_axes={k: {0: "B"} for k in ["now", "goal", "pose"]},
+                      opset_version=ex.OPSET, dynamo=False)
+    meta = {"plan8.contract": ex.CONTRACT, "plan8.kind": "goal_locator",
+            "plan8.levels": ",".join(str(l) for l in cfg.levels), "plan8.tokens": str(cfg.tokens),
+            "plan8.tokenizer_id": tok_id, "plan8.precision": "f32"}
+    # Never quantised: its dense layers may stay Gemm nodes (the native runtime reads their
+    # initializers, tract runs them in f32).
+    ex._finish(path, meta, {"pose": ["B", 4]}, allow_gemm=True)
+    now, goal = probe_batch(cfg.tokens, cfg.levels)
+    out = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(
+        ["pose"], {"now": now, "goal": goal})[0]
+    model = onnx.load(str(path))
+    p = model.metadata_props.add()
+    p.key, p.value = REFERENCE_KEY, ",".join(repr(float(v)) for v in out.reshape(-1))
+    onnx.save(model, str(path))
+
+
+def main(argv=None):
+    """python -m plan8_models.goal_locator: trains and exports the goal locator."""
+    import argparse
+    import json
+    from dataclasses import replace
+    from pathlib import Path
+
+    from . import data as simdata
+    from . import export as ex
+    from .pipeline import PRESETS, run_encoder
+    from .train_tokenizer import latents_to_ids
+    ap = argparse.ArgumentParser(
+        description="Train plan8's goal locator (where the goal's camera pose lies from the robot's, "
+                    "from the two frames' tokens) on the tokens of an exported encoder and write "
+                    "goal_locator_<N>tok.onnx and .pt into --out, with its held-out errors. The data is "
+                    "the preset's, with goal views (plan8-sim dataset --goal-view-steps).")
+    ap.add_argument("--encoder", required=True, help="the exported f32 encoder (.onnx) whose tokens to read")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="full", help="data (default full)")
+    ap.add_argument("--steps", type=int, default=LocatorTrainConfig.steps,
+                    help=f"training steps (default {LocatorTrainConfig.steps})")
+    ap.add_argument("--goal-view", type=int, default=12, metavar="K",
+                    help="goal views 1..K steps from each pose (default 12, the datasets of "
+                         "train_world_model --goal-view 12)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the initialisation and batches (default 0)")
+    ap.add_argument("--out", required=True, help="folder to write into")
+    args = ap.parse_args(argv)
+    if args.steps < 1:
+        raise SystemExit(f"--steps must be at least 1, got {args.steps}")
+    if not 1 <= args.goal_view <= 1000:
+        raise SystemExit(f"--goal-view must be in 1..=1000, got {args.goal_view}")
+    meta = ex.encoder_metadata(args.encoder)
+    torch.set_num_threads(2)
+    N, tok_id = int(meta["plan8.tokens"]), meta["plan8.tokenizer_id"]
+    levels = tuple(int(v) for v in meta["plan8.levels"].split(","))
+    preset = PRESETS[args.preset]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    specs = [replace(s, goal_view_steps=args.goal_view) for s in (preset.train, preset.heldout)]
+    sets = []
+    for spec in specs:
+        d = simdata.load(simdata.make_dataset(spec))
+        ids, gids = (latents_to_ids(run_encoder(args.encoder, f), levels) for f in (d.frames, d.goal_frames))
+        print(f"encoded {spec.name()}: {len(ids)} frames and their goal views", flush=True)
+        sets.append(pairs(ids, d, gids, LocatorTrainConfig.max_pair_steps))
+    cfg = LocatorConfig(tokens=N, levels=levels)
+    tc = LocatorTrainConfig(steps=args.steps, seed=args.seed)
+    now, goal, pose, _ = sets[0]
+    print(f"training on {len(pose)} pairs", flush=True)
+    m, stats = train(cfg, tc, now, goal, pose, log=lambda s: print(s, flush=True))
+    err = errors(m, *sets[1])
+    path = out / f"goal_locator_{N}tok.onnx"
+    torch.save({"config": asdict(cfg), "state_dict": m.state_dict(), "tokenizer_id": tok_id},
+               out / f"goal_locator_{N}tok.pt")
+    export(m, path, tok_id)
+    (out / f"goal_locator_{N}tok_train.json").write_text(json.dumps(
+        {"encoder_tokenizer_id": tok_id, "preset": args.preset, "data": [asdict(s) for s in specs],
+         "config": asdict(cfg), "train": asdict(tc), **stats, "heldout": err}, indent=1) + "\n")
+    g = err["goal_views"]
+    print(f"wrote {path.name} and .pt to {out}: on the held-out goal views (mean {g['distance_mean_m']:.2f} m away) "
+          f"position error median {g['position_error_median_m']:.2f} m (the mean goal: "
+          f"{g['position_error_mean_baseline_m']:.2f} m mean), heading error median "
+          f"{g['heading_error_median_rad']:.3f} rad ({stats['locator_wall_s']:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
