@@ -105,3 +105,34 @@ fn a_missing_models_folder_is_named_wherever_it_came_from() {
     assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("/no/such/dir: no such models folder"), "{err}");
 }
+
+#[test]
+fn a_goal_prior_without_a_usable_locator_is_refused_before_any_episode() {
+    let enc = to_bytes(&encoder_proto());
+    let wm = to_bytes(&world_model_proto());
+    let dir = folder("no-locator", &enc, &wm);
+    let eval = [
+        "eval",
+        "--world-seeds",
+        "0-0",
+        "--episodes-per-world",
+        "1",
+        "--goal-prior",
+        "0.1,0.1,0.1",
+    ];
+    // Asked for, the prior needs the file.
+    refuse(
+        &eval,
+        &dir,
+        "goal_locator_8tok.onnx",
+        "--goal-prior needs a goal locator",
+    );
+    // A locator file that is not one is refused with its name.
+    std::fs::write(dir.join("goal_locator_8tok.onnx"), &wm).unwrap();
+    refuse(&eval, &dir, "goal_locator_8tok.onnx", "plan8.kind");
+    // The shipped locator belongs to another tokenizer than the synthetic world model.
+    let shipped =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../onnx/models/goal_locator_8tok.onnx");
+    std::fs::copy(shipped, dir.join("goal_locator_8tok.onnx")).unwrap();
+    refuse(&eval, &dir, "goal_locator_8tok.onnx", "plan8.tokenizer_id");
+}

@@ -63,6 +63,7 @@ fn eval_config(
         encoder,
         world_model,
         ensemble: Vec::new(),
+        goal_locator: None,
         link: LinkConfig {
             faults: faults.parse::<LinkFaults>().unwrap(),
             ..LinkConfig::DEFAULT

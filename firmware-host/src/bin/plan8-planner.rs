@@ -20,7 +20,7 @@ use plan8_core::{CemConfig, HeadKind, Parametrisation, Rollout, WorldModel};
 use plan8_firmware_host::link::{Link, LinkSpec};
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
-use plan8_onnx::{Arithmetic, LoadOptions, OnnxWorldModel, Runtime};
+use plan8_onnx::{Arithmetic, LoadOptions, OnnxGoalLocator, OnnxWorldModel, Runtime};
 
 /// The planner node of plan8: plans robot actions from 128-bit token frames received over a
 /// serial link, with a masked-generative world model and the NWM cross-entropy method.
@@ -38,6 +38,21 @@ struct Args {
     /// plan8-planner was built from.
     #[arg(long)]
     world_model: Option<PathBuf>,
+    /// Goal locator ONNX file for the goal prior (onnx/CONTRACT.md, "Goal locator"); default:
+    /// goal_locator_<N>tok.onnx beside the world model, where there is one (without one the
+    /// planner runs the search without the prior, and says so).
+    #[arg(long)]
+    goal_locator: Option<PathBuf>,
+    /// The goal prior: while the locator puts the goal at most
+    /// --goal-prior-max-distance-m away, centre the candidates on the arc towards where the goal locator
+    /// says the goal is, with this spread `DX,DY,DYAW`; `off`: the search's own Gaussian.
+    /// Default: `CemConfig::closed_loop`'s.
+    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_prior)]
+    goal_prior: Option<GoalPrior>,
+    /// The located distance (metres) up to which the goal prior applies (default:
+    /// `CemConfig::closed_loop`'s).
+    #[arg(long)]
+    goal_prior_max_distance_m: Option<f32>,
     /// Plan on every k-th observation.
     #[arg(long, default_value_t = 1)]
     plan_every: u16,
@@ -100,6 +115,29 @@ struct Args {
     /// decides (env_logger's syntax), and info when that is unset too.
     #[arg(long)]
     log_level: Option<log::LevelFilter>,
+}
+
+/// `--goal-prior`: a spread, or `off`.
+#[derive(Clone, Copy, Debug)]
+struct GoalPrior(Option<plan8_core::Action>);
+
+fn parse_prior(s: &str) -> Result<GoalPrior, String> {
+    if s == "off" {
+        return Ok(GoalPrior(None));
+    }
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("`{s}`: expected DX,DY,DYAW or off ({e})"))?;
+    match v[..] {
+        [dx, dy, dyaw] if v.iter().all(|x| x.is_finite() && *x >= 0.0) => {
+            Ok(GoalPrior(Some(plan8_core::Action::new(dx, dy, dyaw))))
+        }
+        _ => Err(format!(
+            "`{s}`: expected DX,DY,DYAW, three finite numbers of at least 0, or off"
+        )),
+    }
 }
 
 fn fail(msg: impl std::fmt::Display) -> ! {
@@ -174,6 +212,63 @@ fn main() {
     }
 }
 
+/// The closed-loop search with the command line's changes, and the world model with the goal
+/// locator its prior reads.
+fn search_and_model<const N: usize>(
+    args: &Args,
+    wm: OnnxWorldModel,
+) -> (CemConfig, OnnxWorldModel) {
+    let mut cem = CemConfig::closed_loop(N);
+    cem.parametrisation = args.parametrisation;
+    cem.rollout = wm
+        .info()
+        .rollout_for(args.rollout, cem.horizon)
+        .unwrap_or_else(|e| fail(e));
+    if let Some(GoalPrior(p)) = args.goal_prior {
+        cem.goal_prior = p;
+    }
+    cem.goal_prior_max_distance_m = args
+        .goal_prior_max_distance_m
+        .unwrap_or(cem.goal_prior_max_distance_m);
+    let beside = wm
+        .info()
+        .path
+        .parent()
+        .map(|d| d.join(format!("goal_locator_{N}tok.onnx")))
+        .filter(|p| p.exists());
+    let mut model = wm;
+    if cem.goal_prior.is_some() {
+        match args.goal_locator.clone().or(beside) {
+            Some(path) => {
+                let loc = OnnxGoalLocator::load(&path).unwrap_or_else(|e| fail(e));
+                model = model.with_goal_locator(loc).unwrap_or_else(|e| fail(e));
+                log::info!(
+                    "goal prior: the locator {}{}",
+                    path.display(),
+                    if cem.goal_prior_max_distance_m.is_finite() {
+                        format!(
+                            " for goals located within {} m",
+                            cem.goal_prior_max_distance_m
+                        )
+                    } else {
+                        String::new()
+                    }
+                );
+            }
+            None => {
+                log::warn!(
+                    "goal prior off: no goal_locator_{N}tok.onnx beside the world model and no --goal-locator"
+                );
+                cem.goal_prior = None;
+            }
+        }
+    }
+    if cem.goal_prior.is_none() && args.goal_locator.is_some() {
+        log::warn!("--goal-locator is not read: the goal prior is off");
+    }
+    (cem, model)
+}
+
 fn run<const N: usize, const B: usize, const W: usize>(
     args: &Args,
     cfg: NodeConfig,
@@ -186,12 +281,7 @@ fn run<const N: usize, const B: usize, const W: usize>(
             cfg.fsq.levels()
         ));
     }
-    let mut cem = CemConfig::closed_loop(N);
-    cem.parametrisation = args.parametrisation;
-    cem.rollout = wm
-        .info()
-        .rollout_for(args.rollout, cem.horizon)
-        .unwrap_or_else(|e| fail(e));
+    let (cem, wm) = search_and_model::<N>(args, wm);
     log::info!("rollout {}", cem.rollout.name());
     let scratch = RolloutScratch::<N, HISTORY, B, W>::boxed();
     let clock = StdClock::new();

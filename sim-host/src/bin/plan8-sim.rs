@@ -150,6 +150,10 @@ struct BenchArgs {
     /// arc candidates); the options below change it.
     #[arg(long, default_value = "nwm")]
     search: BenchSearch,
+    /// The goal locator for a search with a goal prior (default: goal_locator_<N>tok.onnx in
+    /// the models' folder).
+    #[arg(long, value_name = "FILE")]
+    goal_locator: Option<PathBuf>,
     #[command(flatten)]
     overrides: SearchArgs,
 }
@@ -261,6 +265,10 @@ struct EvalArgs {
     /// measurement: no gain (docs/results.md).
     #[arg(long, value_name = "FILES", value_delimiter = ',')]
     ensemble: Vec<PathBuf>,
+    /// The goal locator for --goal-prior (default: goal_locator_<N>tok.onnx in the models'
+    /// folder).
+    #[arg(long, value_name = "FILE")]
+    goal_locator: Option<PathBuf>,
     /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
     /// oracle/pixels and oracle/pose on the same episodes and seeds; prints a Markdown table
     /// (and with --json one JSON object per row).
@@ -393,6 +401,27 @@ struct SearchArgs {
     /// for the NWM protocol; the robot's bounds clip every candidate).
     #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_spread)]
     init_std: Option<plan8_core::Action>,
+    /// Centre each plan's candidates on the arc that ends closest to where the goal locator
+    /// (`goal_locator_<N>tok.onnx` beside the models, or --goal-locator) says the goal lies,
+    /// with this standard deviation `DX,DY,DYAW` in the units of --init-std; the world model
+    /// still ranks every candidate. `off`: the search's own Gaussian (default).
+    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_prior)]
+    goal_prior: Option<GoalPrior>,
+    /// Apply the goal prior only while the locator puts the goal at most this many metres
+    /// away; farther, the search's own Gaussian. `inf`: always.
+    #[arg(long)]
+    goal_prior_max_distance_m: Option<f32>,
+}
+
+/// `--goal-prior`: a spread, or `off`.
+#[derive(Clone, Copy, Debug)]
+struct GoalPrior(Option<plan8_core::Action>);
+
+fn parse_prior(s: &str) -> Result<GoalPrior, String> {
+    if s == "off" {
+        return Ok(GoalPrior(None));
+    }
+    parse_spread(s).map(|a| GoalPrior(Some(a)))
 }
 
 /// `DX,DY,DYAW` of a spread: three finite numbers, none negative.
@@ -445,6 +474,12 @@ impl SearchArgs {
             .unwrap_or(c.maskgit.history_mask_ratio);
         c.init_mean = self.init_mean.unwrap_or(c.init_mean);
         c.init_std = self.init_std.unwrap_or(c.init_std);
+        if let Some(GoalPrior(p)) = self.goal_prior {
+            c.goal_prior = p;
+        }
+        c.goal_prior_max_distance_m = self
+            .goal_prior_max_distance_m
+            .unwrap_or(c.goal_prior_max_distance_m);
         c
     }
 }
@@ -896,6 +931,42 @@ fn model_paths(dir: &Option<PathBuf>, tokens: u16, precision: &str) -> Result<(P
     ))
 }
 
+/// The goal locator of a search with a goal prior: `explicit` (--goal-locator), else the
+/// models' folder's `goal_locator_{N}tok.onnx`. `None` without a prior, or where the default
+/// search's prior finds no locator beside the models (`cem`'s prior is then turned off, and a
+/// note says so); a prior asked for with --goal-prior needs the file.
+fn goal_locator_path(
+    explicit: &Option<PathBuf>,
+    model: &ModelArgs,
+    search: &SearchArgs,
+    cem: &mut plan8_core::CemConfig,
+) -> Result<Option<PathBuf>> {
+    if cem.goal_prior.is_none() {
+        return Ok(None);
+    }
+    if let Some(p) = explicit {
+        return Ok(Some(p.clone()));
+    }
+    let dir = plan8_onnx::shipped::models_dir(model.models.as_deref())
+        .map_err(SimError::InvalidConfig)?;
+    let p = dir.join(format!("goal_locator_{}tok.onnx", model.tokens));
+    if p.exists() {
+        return Ok(Some(p));
+    }
+    if search.goal_prior.is_some() {
+        return Err(SimError::InvalidConfig(format!(
+            "--goal-prior needs a goal locator: {} does not exist (give one with --goal-locator)",
+            p.display()
+        )));
+    }
+    eprintln!(
+        "note: no {} beside the models: the search runs without its goal prior",
+        p.display()
+    );
+    cem.goal_prior = None;
+    Ok(None)
+}
+
 /// The learned cost's file: `--cost-model`, else `cost_{N}tok.json` in the models' folder.
 fn cost_model_path(a: &EvalArgs) -> Result<PathBuf> {
     if let Some(p) = &a.cost_model {
@@ -919,6 +990,11 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         ));
     }
     let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision)?;
+    let mut cem = a.overrides.apply(match a.search {
+        BenchSearch::Nwm => plan8_core::CemConfig::nwm(usize::from(a.model.tokens)),
+        BenchSearch::ClosedLoop => plan8_core::CemConfig::closed_loop(usize::from(a.model.tokens)),
+    });
+    let goal_locator = goal_locator_path(&a.goal_locator, &a.model, &a.overrides, &mut cem)?;
     let cfg = BenchConfig {
         encoder,
         world_model,
@@ -937,12 +1013,8 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
             BenchSearch::Nwm => a.overrides.rollout.or(Some(plan8_core::Rollout::Steps)),
             BenchSearch::ClosedLoop => a.overrides.rollout,
         },
-        cem: a.overrides.apply(match a.search {
-            BenchSearch::Nwm => plan8_core::CemConfig::nwm(usize::from(a.model.tokens)),
-            BenchSearch::ClosedLoop => {
-                plan8_core::CemConfig::closed_loop(usize::from(a.model.tokens))
-            }
-        }),
+        cem,
+        goal_locator,
         search: match a.search {
             BenchSearch::Nwm => "nwm".into(),
             BenchSearch::ClosedLoop => "closed-loop".into(),
@@ -1118,7 +1190,8 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
     }
     let faults: LinkFaults = a.link_faults.parse()?;
     let (encoder, world_model) = model_paths(&a.model.models, a.model.tokens, &a.model.precision)?;
-    let cem = a.search.config(usize::from(a.model.tokens));
+    let mut cem = a.search.config(usize::from(a.model.tokens));
+    let goal_locator = goal_locator_path(&a.goal_locator, &a.model, &a.search, &mut cem)?;
     let base = EvalConfig {
         world_seeds,
         episodes_per_world: a.episodes_per_world,
@@ -1126,6 +1199,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         encoder,
         world_model,
         ensemble: a.ensemble.clone(),
+        goal_locator,
         link: LinkConfig {
             baud: a.baud,
             faults,

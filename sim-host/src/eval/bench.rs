@@ -26,7 +26,7 @@ use plan8_core::{
     CemConfig, GoalCodes, HeadKind, HistoryWindow, LatentCost, Observed, Observer, TokenFrame,
     WorldModel,
 };
-use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxWorldModel, Runtime};
+use plan8_onnx::{Arithmetic, Encoder, LoadOptions, OnnxGoalLocator, OnnxWorldModel, Runtime};
 use serde::{Deserialize, Serialize};
 
 use crate::episode::EpisodeSpec;
@@ -66,6 +66,9 @@ pub struct BenchConfig {
     pub inputs: Option<Vec<PlanInput>>,
     /// The search (its token count must be the model's).
     pub cem: CemConfig,
+    /// The goal locator the world model carries for the search's goal prior; `None`: none
+    /// (a prior then changes nothing).
+    pub goal_locator: Option<std::path::PathBuf>,
     /// The rollout asked for; `None`: the world model's own choice
     /// ([`plan8_onnx::ModelInfo::rollout_for`]).
     pub rollout: Option<plan8_core::Rollout>,
@@ -255,6 +258,12 @@ pub fn run_bench(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> R
         let (e, wm) = plan8_onnx::load_pair_with(&cfg.encoder, &cfg.world_model, options)
             .map_err(SimError::from)?;
         (Some(e), wm)
+    };
+    let wm = match &cfg.goal_locator {
+        Some(path) if cfg.cem.goal_prior.is_some() => wm
+            .with_goal_locator(OnnxGoalLocator::load(path).map_err(SimError::from)?)
+            .map_err(SimError::from)?,
+        _ => wm,
     };
     if wm.head() != HeadKind::Factorized {
         return Err(SimError::Model(format!(

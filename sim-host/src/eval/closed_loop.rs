@@ -25,7 +25,7 @@ use plan8_core::{CemConfig, HeadKind, WorldModel};
 use plan8_firmware_host::link::Link;
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{HostNode, NodeConfig};
-use plan8_onnx::{Encoder, Ensemble, OnnxWorldModel};
+use plan8_onnx::{Encoder, Ensemble, OnnxGoalLocator, OnnxWorldModel};
 use serde::Serialize;
 
 use crate::camera::{
@@ -63,6 +63,10 @@ pub struct EvalConfig {
     /// ([`plan8_onnx::Ensemble`]: rollout `r` of a candidate by member `r mod M`); empty: the
     /// one model.
     pub ensemble: Vec<PathBuf>,
+    /// The goal locator the world model carries for the search's goal prior
+    /// ([`CemConfig::goal_prior`]; model dynamics); `None`: none, and the search runs without
+    /// the prior (its report's search says no prior).
+    pub goal_locator: Option<PathBuf>,
     /// Link speed and faults.
     pub link: LinkConfig,
     /// Sleep for the link's transit time (real time); off for fast evaluations.
@@ -531,7 +535,16 @@ pub fn run_eval(
                 let member = OnnxWorldModel::load_with(path, options).map_err(SimError::from)?;
                 members.push(member);
             }
-            let wm = Ensemble::new(members).map_err(SimError::from)?;
+            let mut wm = Ensemble::new(members).map_err(SimError::from)?;
+            match (&cfg.goal_locator, cem.goal_prior.is_some()) {
+                (Some(path), true) => {
+                    let locator = OnnxGoalLocator::load(path).map_err(SimError::from)?;
+                    wm = wm.with_goal_locator(locator).map_err(SimError::from)?;
+                }
+                // No locator: the search runs without the prior, and the report says so.
+                (None, true) => cem.goal_prior = None,
+                (_, false) => {}
+            }
             let info = wm.info().clone();
             cem.rollout = info.rollout_for(cfg.rollout, cem.horizon)?;
             if cfg.audit_ranking {

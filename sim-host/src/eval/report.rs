@@ -28,9 +28,17 @@ pub const DECOMPOSITION: [(Dynamics, CostKind); 4] = [
 /// chosen); `None`: `c`'s.
 pub fn sampling_settings(c: &plan8_core::CemConfig, rollout: Option<&str>) -> String {
     let (m, s) = (c.init_mean, c.init_std);
+    let prior = match c.goal_prior {
+        Some(p) if c.goal_prior_max_distance_m.is_finite() => format!(
+            ", goal prior std ({}, {}, {}) within {} m",
+            p.dx_m, p.dy_m, p.dyaw_rad, c.goal_prior_max_distance_m
+        ),
+        Some(p) => format!(", goal prior std ({}, {}, {})", p.dx_m, p.dy_m, p.dyaw_rad),
+        None => String::new(),
+    };
     format!(
-        "candidates mean ({}, {}, {}) std ({}, {}, {}), rollout {}, scored frames {}; MaskGIT \
-         temperature {}, Gumbel {}, history mask {}",
+        "candidates mean ({}, {}, {}) std ({}, {}, {}){prior}, rollout {}, scored frames {}; \
+         MaskGIT temperature {}, Gumbel {}, history mask {}",
         m.dx_m,
         m.dy_m,
         m.dyaw_rad,
