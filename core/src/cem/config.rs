@@ -278,12 +278,21 @@ impl CemConfig {
     /// [`Rollout::Steps`] for a one-step model. The short horizon is what measured best in
     /// closed loop (docs/results.md: horizons 1 to 8 on the same episodes); the plan's whole
     /// spread now falls on 2 steps, so most candidates move at the robot's bounds.
+    ///
+    /// With a world model that carries a goal locator ([`WorldModel::locate_goal`](crate::world_model::WorldModel::locate_goal)),
+    /// the goal prior is on ([`CemConfig::goal_prior`], spread 0.001 in every component, at any
+    /// located distance): every candidate is then, within a millimetre, the arc that ends
+    /// closest to where the locator puts the goal, so the locator chooses the plan and the world
+    /// model's ranking changes nothing measurable. Wider spreads, which let the world model
+    /// choose among the candidates near that arc, measured worse (docs/results.md, session 29).
+    /// A model without a locator plans as before.
     pub const fn closed_loop(tokens: usize) -> Self {
         let mut c = Self::nwm(tokens);
         c.parametrisation = Parametrisation::Arc;
         c.init_std = Action::new(1.5, 1.0, 1.5);
         c.horizon = 2;
         c.rollout = Rollout::Jump;
+        c.goal_prior = Some(Action::new(0.001, 0.001, 0.001));
         c
     }
 
