@@ -12,7 +12,7 @@
 //! writer), a small seedable
 //! PRNG ([`rng`]), the scan in place for a goal out of view ([`scan`]), the MaskGIT sampler ([`maskgit`]), a vectorisable exponential that
 //! gives the same bits on every target ([`exp`]), the world-model interface
-//! ([`world_model`]), the cross-entropy-method planner ([`cem`]), its capacity profiles ([`profile`]) and the logging shim that
+//! ([`world_model`]), the goal locator that the planner's prior reads ([`locate`]), the cross-entropy-method planner ([`cem`]), its capacity profiles ([`profile`]) and the logging shim that
 //! routes to defmt or log ([`fmt`]).
 //!
 //! What is not here: running neural networks (that is `plan8-onnx`, on tract), serial ports and

@@ -12,7 +12,8 @@
 //! errors name the file, the tensor or key, what was expected and what was found. Loading
 //! follows tract's stages once, at start-up (decode → check → set input facts → optimise →
 //! plan); the hot path only runs. [`ensemble`] plans with several world models trained alike
-//! as one (an experiment: it measured no gain, docs/results.md).
+//! as one (an experiment: it measured no gain, docs/results.md). [`locator`] loads the goal
+//! locator that the closed-loop search's prior reads, computed natively by `plan8_core::locate`.
 //!
 //! Not here: training and export (Python, `onnx/python/`), the planner node and links.
 #![deny(missing_docs)]
