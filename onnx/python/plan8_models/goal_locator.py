@@ -193,6 +193,55 @@ def export(m, path, tok_id):
     onnx.save(model, str(path))
 
 
+def card(run):
+    """The model card of a trained locator, from its `_train.json` (as `main` writes it)."""
+    cfg, tc, g, p = run["config"], run["train"], run["heldout"]["goal_views"], run["heldout"]["pairs"]
+    n = cfg["tokens"]
+    widths = [2 * n * len(cfg["levels"])] + list(cfg["hidden"]) + [4]
+    params = sum((a + 1) * b for a, b in zip(widths[:-1], widths[1:]))
+    data, held = run["data"]
+    return f"""# goal_locator_{n}tok — plan8 goal locator, {n} tokens
+
+Trained by `python -m plan8_models.goal_locator --encoder onnx/models/encoder_{n}tok.onnx --out onnx/models`
+(from `onnx/python`: `--encoder ../models/encoder_{n}tok.onnx --out ../models`) on the tokens of the
+shipped encoder; this card is what that command writes. Runs only on tokens of the encoder with
+tokenizer_id `{run["encoder_tokenizer_id"]}` (`encoder_{n}tok*.onnx`).
+
+| | |
+|---|---|
+| files | `goal_locator_{n}tok.onnx`, `goal_locator_{n}tok.pt`, `goal_locator_{n}tok_train.json` |
+| contract | onnx/CONTRACT.md, "Goal locator": `now` i64 [B,{n}], `goal` i64 [B,{n}] -> `pose` f32 [B,4] = (x m ahead, y m left, cos ψ, sin ψ) of the goal's camera pose in the robot frame of `now` |
+| size | ReLU MLP {" → ".join(str(w) for w in widths)} on the two frames' FSQ codes (`digit · 2 / (L − 1) − 1`); {params:,} parameters ({params * 4 / 1000:.0f} KB of f32) |
+| runtime | native (`plan8_core::locate::GoalLocator`, once per plan), checked at load against the outputs the exporter recorded on a probe batch (`plan8.reference_pose`) |
+| training data | world seeds {data["seed_start"]}..{data["seed_end"]} with goal views (`plan8-sim dataset --goal-view-steps {data["goal_view_steps"]}`: from every pose, the view an explorer of its own reached 1..{data["goal_view_steps"]} steps on) and every pair of one trajectory's frames 1..{tc["max_pair_steps"]} steps apart: {run["train_pairs"]:,} pairs |
+| objective | smooth L1 (β 0.2) on (x, y) in metres plus smooth L1 on (cos ψ, sin ψ) |
+| steps | {tc["steps"]} x batch {tc["batch"]}, AdamW lr {tc["lr"]} (warm-up 150, cosine decay), bf16 autocast, seed {tc["seed"]} |
+| wall time | {run["locator_wall_s"]:.0f} s of training (x86_64, 2 threads of torch on a shared 2-core machine), after encoding the frames |
+
+## Held-out errors (world seeds {held["seed_start"]}..{held["seed_end"]})
+
+| pairs | n | mean distance | position error median / mean | always the mean goal (mean) | heading error median / mean | no turn (mean) |
+|---|---|---|---|---|---|---|
+| goal views (another explorer) | {g["n"]:,} | {g["distance_mean_m"]:.2f} m | **{g["position_error_median_m"]:.2f} / {g["position_error_mean_m"]:.2f} m** | {g["position_error_mean_baseline_m"]:.2f} m | **{g["heading_error_median_rad"]:.3f} / {g["heading_error_mean_rad"]:.3f} rad** | {g["heading_error_mean_baseline_rad"]:.3f} rad |
+| one trajectory's frames | {p["n"]:,} | {p["distance_mean_m"]:.2f} m | {p["position_error_median_m"]:.2f} / {p["position_error_mean_m"]:.2f} m | {p["position_error_mean_baseline_m"]:.2f} m | {p["heading_error_median_rad"]:.3f} / {p["heading_error_mean_rad"]:.3f} rad | {p["heading_error_mean_baseline_rad"]:.3f} rad |
+
+## How the planner uses it
+
+`CemConfig::goal_prior`: a plan's Gaussian is centred on the arc whose end pose is closest to the
+located goal (`plan8_core::locate::best_towards`), with the configured spread; the world model
+then ranks the candidates. docs/results.md, "Session 29", has what it measured in closed loop.
+
+## Limits
+
+- It reads one view and the goal's: a goal out of view gives it little to go on, and its errors
+  grow with the goal's distance (docs/results.md, "Session 29": fewer successes than the world
+  model's search where the goal's heading is 1.5 rad or more from the start's, and at 16-step goals).
+- Trained on the explorer's poses: it says where the goal is, not how to get there; the planner's
+  arc drives straight at it.
+- Not part of `scripts/train-models.sh` (the pipeline); the command above retrains it.
+"""
+
+
 def main(argv=None):
     """python -m plan8_models.goal_locator: trains and exports the goal locator."""
     import argparse
@@ -241,6 +290,7 @@ def main(argv=None):
     tc = LocatorTrainConfig(steps=args.steps, seed=args.seed)
     now, goal, pose, _ = sets[0]
     print(f"training on {len(pose)} pairs", flush=True)
+    stats_pairs = len(pose)
     m, stats = train(cfg, tc, now, goal, pose, log=lambda s: print(s, flush=True))
     err = errors(m, *sets[1])
     path = out / f"goal_locator_{N}tok.onnx"
@@ -249,9 +299,12 @@ def main(argv=None):
     export(m, path, tok_id)
     (out / f"goal_locator_{N}tok_train.json").write_text(json.dumps(
         {"encoder_tokenizer_id": tok_id, "preset": args.preset, "data": [asdict(s) for s in specs],
-         "config": asdict(cfg), "train": asdict(tc), **stats, "heldout": err}, indent=1) + "\n")
+         "config": asdict(cfg), "train": asdict(tc), **stats, "train_pairs": stats_pairs,
+         "heldout": err}, indent=1) + "\n")
+    (out / f"goal_locator_{N}tok.md").write_text(
+        card(json.loads((out / f"goal_locator_{N}tok_train.json").read_text())))
     g = err["goal_views"]
-    print(f"wrote {path.name} and .pt to {out}: on the held-out goal views (mean {g['distance_mean_m']:.2f} m away) "
+    print(f"wrote {path.name}, .pt, .md and _train.json to {out}: on the held-out goal views (mean {g['distance_mean_m']:.2f} m away) "
           f"position error median {g['position_error_median_m']:.2f} m (the mean goal: "
           f"{g['position_error_mean_baseline_m']:.2f} m mean), heading error median "
           f"{g['heading_error_median_rad']:.3f} rad ({stats['locator_wall_s']:.0f} s)", flush=True)

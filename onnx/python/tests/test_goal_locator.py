@@ -1,6 +1,8 @@
 """The goal locator: its features, training pairs, relative poses and export (a tiny untrained
 one), as the Rust side reads them."""
 
+from pathlib import Path
+
 import numpy as np
 import onnx
 import onnxruntime as ort
@@ -10,6 +12,8 @@ import torch
 from plan8_models import fsq
 from plan8_models import goal_locator as gl
 from plan8_models.data import Trajectories
+
+MODELS = Path(__file__).resolve().parents[2] / "models"
 
 
 def test_the_graph_computes_the_features_it_documents():
@@ -75,3 +79,12 @@ def test_the_command_refuses_a_file_that_is_not_an_encoder(tmp_path):
         gl.main(["--encoder", str(bad), "--out", str(tmp_path / "out")])
     with pytest.raises(SystemExit, match="--steps must be at least 1"):
         gl.main(["--encoder", str(bad), "--steps", "0", "--out", str(tmp_path / "out")])
+
+
+def test_the_shipped_card_is_what_the_command_writes_from_its_run():
+    import json
+    run = json.loads((MODELS / "goal_locator_8tok_train.json").read_text())
+    assert (MODELS / "goal_locator_8tok.md").read_text() == gl.card(run)
+    # The card's parameter count is the shipped weights'.
+    sd = torch.load(MODELS / "goal_locator_8tok.pt", weights_only=False)["state_dict"]
+    assert f"{sum(v.numel() for v in sd.values()):,} parameters" in gl.card(run)

@@ -77,7 +77,8 @@ def test_shipped_cards_are_what_the_pipeline_writes_from_their_metrics(tmp_path)
     for f in list(MODELS.glob("metrics_*tok.json")) + list(MODELS.glob("world_model_*tok.pt")):
         shutil.copy(f, tmp_path / f.name)
     rewrite_cards(PRESETS["full"], tmp_path, log=lambda s: None)
-    cards = sorted(p.name for p in MODELS.glob("*tok.md"))
+    # The goal locator's card is its own command's (tests/test_goal_locator.py).
+    cards = sorted(p.name for p in MODELS.glob("*tok.md") if not p.name.startswith("goal_locator"))
     assert cards == sorted(p.name for p in tmp_path.glob("*tok.md")) and len(cards) == 4
     for name in cards:
         assert (tmp_path / name).read_text() == (MODELS / name).read_text(), name
