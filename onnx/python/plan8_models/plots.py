@@ -53,8 +53,10 @@ def success_vs_goal(results: Path, out: Path, plt) -> Path | None:
     ax.set_ylim(0, 100)
     # Reports from before session 26 have no "scan" field: they did not scan.
     scan = "" if any_run.get("scan", "off") == "off" else ", scan in place first"
+    # Since session 29 the search names the goal locator's prior when it planned with one.
+    prior = ", goal-locator prior" if "goal prior" in any_run.get("search", "") else ""
     ax.set_title(f"closed loop, worlds {any_run['world_seeds']}, {any_run['tokens']} tokens "
-                 f"{any_run['precision']}, {any_run['parametrisation']}{scan}", fontsize=9)
+                 f"{any_run['precision']}, {any_run['parametrisation']}{scan}{prior}", fontsize=8)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
