@@ -478,7 +478,6 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         Ok(self.finish(&mean, &std, plen, 0))
     }
 
-    /// The Gaussian of the first iteration: the configured one, or the warm start.
     /// Centres `mean` on the candidate that ends closest to where `model`'s locator puts the
     /// goal, with spread `prior_std` (see [`CemConfig::goal_prior`]); leaves a warm start, a
     /// per-step parametrisation, a goal located farther than
@@ -516,6 +515,7 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         std[0] = prior_std;
     }
 
+    /// The Gaussian of the first iteration: the configured one, or the warm start.
     fn initial_gaussian(&self) -> ([Action; H], [Action; H]) {
         let cfg = &self.config;
         let mut mean = [cfg.init_mean; H];
