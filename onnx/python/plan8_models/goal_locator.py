@@ -43,14 +43,6 @@ class LocatorTrainConfig:
     log_every: int = 500
 
 
-def features(ids, levels):
-    """Token ids [..., N] -> FSQ codes [..., N * D] in [-1, 1]: digit * 2 / (L - 1) - 1, token
-    by token, first dimension first (as plan8_core::locate::features)."""
-    d = fsq.indices_to_digits(torch.as_tensor(ids), levels).float()
-    scale = torch.as_tensor([2.0 / (l - 1) for l in levels])
-    return (d * scale - 1.0).flatten(-2)
-
-
 class GoalLocator(nn.Module):
     """(now ids [B, N], goal ids [B, N]) -> [B, 4]: the goal's (x, y) in metres in the robot
     frame of `now` (x ahead, y left) and the cosine and sine of its heading relative to now's."""
@@ -66,6 +58,9 @@ class GoalLocator(nn.Module):
         self.register_buffer("scale", torch.as_tensor([2.0 / (l - 1) for l in cfg.levels]), persistent=False)
 
     def codes(self, ids):
+        """Token ids [..., N] -> FSQ codes [..., N * D] in [-1, 1]: digit * 2 / (L - 1) - 1,
+        token by token, first dimension first (as plan8_core::locate); the exported graph's
+        and training's one computation."""
         d = (ids.unsqueeze(-1) // self.basis) % self.lv
         return (d.float() * self.scale - 1.0).flatten(-2)
 
@@ -112,7 +107,8 @@ def loss_fn(out, target):
 def train(cfg, tc, now, goal, pose, log=print):
     torch.manual_seed(tc.seed)
     m = GoalLocator(cfg)
-    x = torch.cat([features(now, cfg.levels), features(goal, cfg.levels)], -1)
+    with torch.no_grad():
+        x = torch.cat([m.codes(torch.as_tensor(now)), m.codes(torch.as_tensor(goal))], -1)
     y = torch.from_numpy(pose)
     opt = torch.optim.AdamW(m.parameters(), lr=tc.lr, weight_decay=0.01)
     rng = np.random.default_rng(tc.seed)

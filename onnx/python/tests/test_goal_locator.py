@@ -20,8 +20,9 @@ def test_the_graph_computes_the_features_it_documents():
     m = gl.GoalLocator(gl.LocatorConfig(tokens=2, hidden=(8,)))
     ids = torch.tensor([[0, 63999], [12345, 7]])
     a = m.codes(ids)
-    b = gl.features(ids.numpy(), fsq.LEVELS)
-    assert torch.allclose(a, b)
+    digits = fsq.indices_to_digits(ids.numpy()).reshape(2, 12)
+    scale = np.tile([2.0 / (l - 1) for l in fsq.LEVELS], 2)
+    assert np.allclose(a.numpy(), digits * scale - 1.0)
     # Token 0 is every digit 0 (code -1); 63,999 every digit at its top level (code 1).
     assert torch.all(a[0, :6] == -1) and torch.all(a[0, 6:] == 1)
 
