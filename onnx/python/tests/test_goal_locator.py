@@ -89,3 +89,14 @@ def test_the_shipped_card_is_what_the_command_writes_from_its_run():
     # The card's parameter count is the shipped weights'.
     sd = torch.load(MODELS / "goal_locator_8tok.pt", weights_only=False)["state_dict"]
     assert f"{sum(v.numel() for v in sd.values()):,} parameters" in gl.card(run)
+
+
+def test_a_few_training_steps_run_and_the_errors_split_goal_views_from_pairs():
+    r = np.random.default_rng(0)
+    now, goal = r.integers(0, 64000, (100, 8)), r.integers(0, 64000, (100, 8))
+    pose = r.normal(size=(100, 3)).astype(np.float32)
+    m, stats = gl.train(gl.LocatorConfig(hidden=(16,)), gl.LocatorTrainConfig(steps=3, batch=8, log_every=1),
+                        now, goal, pose, log=lambda s: None)
+    err = gl.errors(m, now, goal, pose, 60)
+    assert (err["goal_views"]["n"], err["pairs"]["n"]) == (60, 40)
+    assert np.isfinite(err["goal_views"]["position_error_median_m"]) and stats["locator_wall_s"] >= 0
