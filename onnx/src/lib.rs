@@ -66,34 +66,43 @@ pub fn load_pair_with(
 
 /// Checks that a world model consumes the tokens an encoder makes.
 pub fn check_pair(enc: &ModelInfo, wm: &ModelInfo) -> Result<()> {
-    let incompatible = |what, expected: String, found: String| ModelError::Incompatible {
-        encoder: enc.path.clone(),
-        world_model: wm.path.clone(),
-        what,
-        expected,
-        found,
-    };
-    if enc.tokens != wm.tokens {
-        return Err(incompatible(
-            "plan8.tokens",
-            enc.tokens.to_string(),
-            wm.tokens.to_string(),
-        ));
-    }
-    if enc.levels != wm.levels {
-        return Err(incompatible(
-            "plan8.levels",
-            format!("{:?}", enc.levels),
-            format!("{:?}", wm.levels),
-        ));
-    }
-    if enc.tokenizer_id != wm.tokenizer_id {
-        return Err(ModelError::TokenizerMismatch {
+    match token_difference(enc, wm) {
+        None => Ok(()),
+        Some(("plan8.tokenizer_id", ..)) => Err(ModelError::TokenizerMismatch {
             encoder: enc.path.clone(),
             encoder_id: enc.tokenizer_id,
             world_model: wm.path.clone(),
             world_model_id: wm.tokenizer_id,
-        });
+        }),
+        Some((what, expected, found)) => Err(ModelError::Incompatible {
+            encoder: enc.path.clone(),
+            world_model: wm.path.clone(),
+            what,
+            expected,
+            found,
+        }),
     }
-    Ok(())
+}
+
+/// The first of tokens per frame, FSQ levels and tokenizer id in which two models' files
+/// differ, as (key, `a`'s value, `b`'s value); `None` when they read the same tokens.
+pub fn token_difference(a: &ModelInfo, b: &ModelInfo) -> Option<(&'static str, String, String)> {
+    if a.tokens != b.tokens {
+        return Some(("plan8.tokens", a.tokens.to_string(), b.tokens.to_string()));
+    }
+    if a.levels != b.levels {
+        return Some((
+            "plan8.levels",
+            format!("{:?}", a.levels),
+            format!("{:?}", b.levels),
+        ));
+    }
+    if a.tokenizer_id != b.tokenizer_id {
+        return Some((
+            "plan8.tokenizer_id",
+            format!("{:016x}", a.tokenizer_id),
+            format!("{:016x}", b.tokenizer_id),
+        ));
+    }
+    None
 }

@@ -193,42 +193,21 @@ fn read_layers(graph: &pb::GraphProto) -> std::result::Result<(Vec<usize>, Vec<f
     Ok((widths, weights))
 }
 
-/// Checks that a goal locator reads the tokens a world model reads (tokenizer id, tokens per
-/// frame, FSQ levels).
+/// Checks that a goal locator reads the tokens a world model reads (tokens per frame, FSQ
+/// levels, tokenizer id: [`crate::token_difference`]).
 pub fn check_beside(world_model: &ModelInfo, locator: &ModelInfo) -> Result<()> {
-    let mismatch = |what: &str, expected: String, found: String| {
-        Err(ModelError::LocatorMismatch {
+    match crate::token_difference(world_model, locator) {
+        None => Ok(()),
+        Some((what, expected, found)) => Err(ModelError::LocatorMismatch {
             locator: locator.path.clone(),
             world_model: world_model.path.clone(),
             reason: format!("{what} is {found} but {expected} in"),
-        })
-    };
-    if world_model.tokenizer_id != locator.tokenizer_id {
-        return mismatch(
-            "plan8.tokenizer_id",
-            format!("{:016x}", world_model.tokenizer_id),
-            format!("{:016x}", locator.tokenizer_id),
-        );
+        }),
     }
-    if world_model.tokens != locator.tokens {
-        return mismatch(
-            "plan8.tokens",
-            world_model.tokens.to_string(),
-            locator.tokens.to_string(),
-        );
-    }
-    if world_model.levels != locator.levels {
-        return mismatch(
-            "plan8.levels",
-            format!("{:?}", world_model.levels),
-            format!("{:?}", locator.levels),
-        );
-    }
-    Ok(())
 }
 
-/// The goal locator beside a world model in `dir` (`goal_locator_<N>tok.onnx`), if there is one.
-pub fn beside(dir: &Path, tokens: usize) -> Option<PathBuf> {
-    let p = dir.join(format!("goal_locator_{tokens}tok.onnx"));
-    p.exists().then_some(p)
+/// Where a goal locator for `tokens`-token frames sits beside the models in `dir`:
+/// `goal_locator_<N>tok.onnx` (the hosts' default; the file may not exist).
+pub fn path_beside(dir: &Path, tokens: usize) -> PathBuf {
+    dir.join(format!("goal_locator_{tokens}tok.onnx"))
 }

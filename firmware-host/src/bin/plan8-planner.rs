@@ -234,7 +234,7 @@ fn search_and_model<const N: usize>(
         .info()
         .path
         .parent()
-        .map(|d| d.join(format!("goal_locator_{N}tok.onnx")))
+        .map(|d| plan8_onnx::locator::path_beside(d, N))
         .filter(|p| p.exists());
     let mut model = wm;
     if cem.goal_prior.is_some() {

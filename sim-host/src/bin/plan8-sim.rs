@@ -949,7 +949,7 @@ fn goal_locator_path(
     }
     let dir = plan8_onnx::shipped::models_dir(model.models.as_deref())
         .map_err(SimError::InvalidConfig)?;
-    let p = dir.join(format!("goal_locator_{}tok.onnx", model.tokens));
+    let p = plan8_onnx::locator::path_beside(&dir, usize::from(model.tokens));
     if p.exists() {
         return Ok(Some(p));
     }
