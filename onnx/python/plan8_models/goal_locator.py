@@ -41,6 +41,12 @@ class LocatorTrainConfig:
     max_pair_steps: int = 16   # pairs of one trajectory's frames up to this many steps apart
     seed: int = 0
     log_every: int = 500
+    # bf16 autocast: off by default. On the AMD EPYC 2-vCPU machines here (no AMX, no AVX-512
+    # BF16) torch runs a bf16 matmul at ~1 GFLOP/s against ~160 in fp32, and the shipped
+    # locator's 4,000 steps took 798 s in bf16 against 24 s in fp32 for the same held-out errors
+    # (0.447 vs 0.444 m median on the goal views; docs/results.md, "Session 30"). Turn it on
+    # (--bf16) on a CPU with AMX, where it was ~6x faster than fp32.
+    bf16: bool = False
 
 
 class GoalLocator(nn.Module):
@@ -116,7 +122,7 @@ def train(cfg, tc, now, goal, pose, log=print):
     for s in range(tc.steps):
         cosine_lr(opt, tc.lr, s, tc.steps, warmup=150)
         j = torch.from_numpy(rng.integers(0, len(y), tc.batch))
-        with torch.autocast("cpu", dtype=torch.bfloat16):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=tc.bf16):
             out = m.forward_features(x[j])
         loss = loss_fn(out.float(), y[j])
         opt.zero_grad()
@@ -196,10 +202,13 @@ def card(run):
     widths = [2 * n * len(cfg["levels"])] + list(cfg["hidden"]) + [4]
     params = sum((a + 1) * b for a, b in zip(widths[:-1], widths[1:]))
     data, held = run["data"]
+    # Runs recorded before the flag existed trained in bf16 (they have no "bf16" key).
+    bf16 = tc.get("bf16", True)
+    flag = " --bf16" if bf16 else ""
     return f"""# goal_locator_{n}tok — plan8 goal locator, {n} tokens
 
-Trained by `python -m plan8_models.goal_locator --encoder onnx/models/encoder_{n}tok.onnx --out onnx/models`
-(from `onnx/python`: `--encoder ../models/encoder_{n}tok.onnx --out ../models`) on the tokens of the
+Trained by `python -m plan8_models.goal_locator --encoder onnx/models/encoder_{n}tok.onnx --out onnx/models{flag}`
+(from `onnx/python`: `--encoder ../models/encoder_{n}tok.onnx --out ../models{flag}`) on the tokens of the
 shipped encoder; this card is what that command writes. Runs only on tokens of the encoder with
 tokenizer_id `{run["encoder_tokenizer_id"]}` (`encoder_{n}tok*.onnx`).
 
@@ -211,7 +220,7 @@ tokenizer_id `{run["encoder_tokenizer_id"]}` (`encoder_{n}tok*.onnx`).
 | runtime | native (`plan8_core::locate::GoalLocator`, once per plan), checked at load against the outputs the exporter recorded on a probe batch (`plan8.reference_pose`) |
 | training data | world seeds {data["seed_start"]}..{data["seed_end"]} with goal views (`plan8-sim dataset --goal-view-steps {data["goal_view_steps"]}`: from every pose, the view an explorer of its own reached 1..{data["goal_view_steps"]} steps on) and every pair of one trajectory's frames 1..{tc["max_pair_steps"]} steps apart: {run["train_pairs"]:,} pairs |
 | objective | smooth L1 (β 0.2) on (x, y) in metres plus smooth L1 on (cos ψ, sin ψ) |
-| steps | {tc["steps"]} x batch {tc["batch"]}, AdamW lr {tc["lr"]} (warm-up 150, cosine decay), bf16 autocast, seed {tc["seed"]} |
+| steps | {tc["steps"]} x batch {tc["batch"]}, AdamW lr {tc["lr"]} (warm-up 150, cosine decay), {"bf16 autocast" if bf16 else "fp32"}, seed {tc["seed"]} |
 | wall time | {run["locator_wall_s"]:.0f} s of training (x86_64, 2 threads of torch on a shared 2-core machine), after encoding the frames |
 
 ## Held-out errors (world seeds {held["seed_start"]}..{held["seed_end"]})
@@ -262,6 +271,9 @@ def main(argv=None):
                     help="goal views 1..K steps from each pose (default 12, the datasets of "
                          "train_world_model --goal-view 12)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the initialisation and batches (default 0)")
+    ap.add_argument("--bf16", action="store_true",
+                    help="bf16 autocast (off by default: ~33x slower than fp32 on a CPU without AMX, "
+                         "e.g. 798 s against 24 s for the default steps on the 2-core AMD EPYC)")
     ap.add_argument("--out", required=True, help="folder to write into")
     args = ap.parse_args(argv)
     if args.steps < 1:
@@ -283,7 +295,7 @@ def main(argv=None):
         print(f"encoded {spec.name()}: {len(ids)} frames and their goal views", flush=True)
         sets.append(pairs(ids, d, gids, LocatorTrainConfig.max_pair_steps))
     cfg = LocatorConfig(tokens=N, levels=levels)
-    tc = LocatorTrainConfig(steps=args.steps, seed=args.seed)
+    tc = LocatorTrainConfig(steps=args.steps, seed=args.seed, bf16=args.bf16)
     now, goal, pose, _ = sets[0]
     print(f"training on {len(pose)} pairs", flush=True)
     stats_pairs = len(pose)
