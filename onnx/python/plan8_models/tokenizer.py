@@ -197,6 +197,21 @@ class ForwardDynamicsHead(nn.Module):
         return codes_a + self.net(torch.cat([codes_a.flatten(1), action_std], 1)).view_as(codes_a)
 
 
+class RelativePoseHead(nn.Module):
+    """Codes of two frames -> the second's pose in the first's robot frame, (x, y, cos, sin) as
+    the goal locator's output: the training-only predictor of the tokenizer's relative-pose term
+    (`TokenizerTrainConfig.pose_weight`), which asks the codes to say where one view lies from
+    another."""
+
+    def __init__(self, tokens, dims, hidden):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(2 * tokens * dims, hidden), nn.ReLU(),
+                                 nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 4))
+
+    def forward(self, codes_a, codes_b):
+        return self.net(torch.cat([codes_a.flatten(1), codes_b.flatten(1)], 1))
+
+
 class Tokenizer(nn.Module):
     """Encoder (frozen backbone + trainable resampler) with its training-only heads."""
 

@@ -13,7 +13,7 @@ import torch
 
 from . import fsq, metric
 from .schedule import cosine_lr
-from .tokenizer import MAE, ForwardDynamicsHead, Tokenizer, TokenizerConfig
+from .tokenizer import MAE, ForwardDynamicsHead, RelativePoseHead, Tokenizer, TokenizerConfig
 
 
 @dataclass
@@ -44,6 +44,12 @@ class TokenizerTrainConfig:
     # t's and the action, so that the codes change as the action says; 0 = off.
     dynamics_weight: float = 0.0
     dynamics_hidden: int = 256
+    # Relative pose (tokenizer.RelativePoseHead): the pose of each rank-group member in its
+    # anchor's robot frame (and back) predicted from the two frames' codes, the goal locator's
+    # task, so that the codes carry where a view lies from another; 0 = off. Uses the rank
+    # groups (rank_groups x rank_k pairs a step), with or without the ranking term.
+    pose_weight: float = 0.0
+    pose_hidden: int = 256
     bf16: bool = False           # bf16 autocast for the resampler stage (AMX on this CPU)
     seed: int = 0
     log_every: int = 100
@@ -96,6 +102,11 @@ def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, da
         # Made after the tokenizer, so that every run without the term initialises as before.
         dynamics = ForwardDynamicsHead(cfg.tokens, len(cfg.levels), tc.dynamics_hidden)
         params += list(dynamics.parameters())
+    pose_head = None
+    if tc.pose_weight > 0:
+        # Made after the others, so that every run without the term initialises as before.
+        pose_head = RelativePoseHead(cfg.tokens, len(cfg.levels), tc.pose_hidden)
+        params += list(pose_head.parameters())
     aux = {}
     opt = torch.optim.AdamW(params, lr=tc.lr, betas=(0.9, 0.95), weight_decay=0.01)
     for step in range(tc.steps):
@@ -108,29 +119,51 @@ def train_resampler(cfg: TokenizerConfig, tc: TokenizerTrainConfig, backbone, da
                                       act, tc.idm_weight, tc.margin_weight, tc.rounding,
                                       dynamics=dynamics, dynamics_weight=tc.dynamics_weight, aux=aux)
             rank = torch.zeros(())
-            if tc.rank_weight > 0:
+            pose = torch.zeros(())
+            if tc.rank_weight > 0 or pose_head is not None:
                 g = metric.group_indices(data, tc.rank_groups, tc.rank_k, tc.rank_window, rng)
                 z = tok.encoder.resampler(torch.from_numpy(feats[g.reshape(-1)]).float())
                 codes = fsq.quantize(z.float(), cfg.levels).reshape(*g.shape, cfg.tokens, len(cfg.levels))
                 if tc.spread_weight > 0:
                     loss = loss + tc.spread_weight * metric.spread_loss(z.float(), cfg.levels)
-                target = metric.group_targets(data, g, tc.rank_target)
-                rank = metric.rank_loss(codes, target, margin=tc.rank_margin,
-                                        temperature=tc.rank_temperature)
-                loss = loss + tc.rank_weight * rank
+                if tc.rank_weight > 0:
+                    target = metric.group_targets(data, g, tc.rank_target)
+                    rank = metric.rank_loss(codes, target, margin=tc.rank_margin,
+                                            temperature=tc.rank_temperature)
+                    loss = loss + tc.rank_weight * rank
+                if pose_head is not None:
+                    pose = relative_pose_loss(pose_head, codes, data.poses[g])
+                    loss = loss + tc.pose_weight * pose
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         if step % tc.log_every == 0 or step == tc.steps - 1:
             dyn = f" dynamics {aux['dynamics'].item():.5f}" if "dynamics" in aux else ""
             log(f"  tokenizer step {step:5d}/{tc.steps} recon {rec.item():.4f} idm {idm.item():.3f} "
-                f"rank {rank.item():.3f}{dyn} ({time.time() - t0:.0f} s)")
+                f"rank {rank.item():.3f} pose {pose.item():.3f}{dyn} ({time.time() - t0:.0f} s)")
     tok.eval()
     stats = {"recon_mse_train": float(rec.item()), "idm_aux_train": float(idm.item()),
              "rank_aux_train": float(rank.item()), "tokenizer_wall_s": time.time() - t0}
+    if pose_head is not None:
+        stats["pose_aux_train"] = float(pose.item())
     if "dynamics" in aux:
         stats["dynamics_aux_train"] = float(aux["dynamics"].item())
     return tok, stats
+
+
+def relative_pose_loss(head, codes, poses):
+    """codes [G, K+1, N, D] (anchor first) and their frames' poses [G, K+1, 3]: the goal
+    locator's loss (plan8_models.goal_locator.loss_fn) of `head` on every member's pose in its
+    anchor's frame and the anchor's in the member's."""
+    from .goal_locator import loss_fn, relative_pose
+    g, k1 = codes.shape[:2]
+    anchor = codes[:, :1].expand(-1, k1 - 1, -1, -1).reshape(g * (k1 - 1), *codes.shape[2:])
+    member = codes[:, 1:].reshape(g * (k1 - 1), *codes.shape[2:])
+    pa = np.repeat(poses[:, 0], k1 - 1, 0)
+    pm = poses[:, 1:].reshape(-1, 3)
+    target = torch.from_numpy(np.concatenate([relative_pose(pa, pm), relative_pose(pm, pa)]))
+    out = torch.cat([head(anchor, member), head(member, anchor)])
+    return loss_fn(out.float(), target)
 
 
 @torch.no_grad()
@@ -218,6 +251,10 @@ def main(argv=None):
     ap.add_argument("--dynamics-weight", type=float, default=0.0,
                     help="weight of the forward-dynamics term: frame t+1's codes predicted from frame t's and "
                          "the action by a training-only MLP (tokenizer.ForwardDynamicsHead); 0 = off")
+    ap.add_argument("--pose-weight", type=float, default=0.0,
+                    help="weight of the relative-pose term: each rank-group frame's pose in its anchor's "
+                         "frame predicted from the two frames' codes by a training-only MLP "
+                         "(tokenizer.RelativePoseHead), the goal locator's task; 0 = off")
     ap.add_argument("--bf16", action="store_true",
                     help="bf16 autocast (measured slower here: 1.3 s against 0.55 s per step at these sizes)")
     ap.add_argument("--out", required=True, help="checkpoint to write (.pt)")
@@ -225,13 +262,15 @@ def main(argv=None):
     torch.set_num_threads(2)
     preset = PRESETS[args.preset]
     cfg = TokenizerConfig(**{**preset.tok_cfg, "tokens": args.tokens})
+    if not args.pose_weight >= 0:
+        raise SystemExit(f"--pose-weight must be 0 or above, got {args.pose_weight}")
     if args.dynamics_weight < 0:
         raise SystemExit(f"--dynamics-weight must be 0 or above, got {args.dynamics_weight}")
     margin = args.rank_margin if args.rank_margin is not None else (0.1 if args.rank_target == "pose" else 0.005)
     if not margin >= 0:
         raise SystemExit(f"--rank-margin must be 0 or above, got {args.rank_margin}")
     tc = replace(preset.tok, rank_weight=args.rank_weight, bf16=args.bf16, spread_weight=args.spread_weight,
-                 dynamics_weight=args.dynamics_weight, rank_target=args.rank_target, rank_margin=margin,
+                 dynamics_weight=args.dynamics_weight, pose_weight=args.pose_weight, rank_target=args.rank_target, rank_margin=margin,
                  **({"steps": args.steps} if args.steps else {}),
                  **({"idm_weight": args.idm_weight} if args.idm_weight is not None else {}))
     print(tc, flush=True)

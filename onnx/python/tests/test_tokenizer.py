@@ -90,3 +90,26 @@ def test_the_dynamics_term_is_the_mse_of_the_predicted_next_codes_and_reaches_bo
     aux = {}
     same, _, _ = tok.loss(fa, fb, ia, ib, act, 1.0, dynamics=dyn, dynamics_weight=0.0, aux=aux)
     assert torch.equal(same, base) and not aux
+
+
+def test_the_relative_pose_term_asks_for_each_members_pose_from_its_anchor_and_back():
+    import numpy as np
+
+    from plan8_models.goal_locator import loss_fn, relative_pose
+    from plan8_models.train_tokenizer import relative_pose_loss
+    rng = np.random.default_rng(0)
+    poses = rng.uniform(-3, 3, (2, 3, 3)).astype(np.float32)   # 2 groups: an anchor and 2 members
+    codes = torch.zeros(2, 3, CFG.tokens, len(CFG.levels))
+    codes[:, :, 0, :3] = torch.from_numpy(poses)             # the codes carry the poses exactly
+
+    def oracle(a, b):   # reads the poses back out of the codes: the perfect head
+        rel = torch.from_numpy(relative_pose(a[:, 0, :3].numpy(), b[:, 0, :3].numpy()))
+        return torch.cat([rel[:, :2], rel[:, 2:].cos(), rel[:, 2:].sin()], 1)
+
+    assert relative_pose_loss(oracle, codes, poses).item() < 1e-6
+    # A head that always says "here": the locator's loss on anchor->member and member->anchor.
+    here = relative_pose_loss(lambda a, b: torch.tensor([[0.0, 0, 1, 0]]).expand(len(a), 4), codes, poses)
+    anchor, member = np.repeat(poses[:, 0], 2, 0), poses[:, 1:].reshape(-1, 3)
+    target = torch.from_numpy(np.concatenate([relative_pose(anchor, member), relative_pose(member, anchor)]))
+    assert here.item() > 0.1
+    assert torch.allclose(here, loss_fn(torch.tensor([[0.0, 0, 1, 0]]).expand(8, 4), target))
