@@ -7,14 +7,15 @@
 #                                      #  1. the pipeline's preset full: the MAE backbone, 8- and
 #                                      #     16-token tokenizers (reconstruction + IDM) and their
 #                                      #     world models (the 16-token ones are shipped from here);
-#                                      #  2. "pixrank8" on stage 1's 8-token encoder (below).
-#                                      # ~75 min on the 2-core machine (estimated from the stages'
+#                                      #  2. "pixrank8" on stage 1's 8-token encoder (below),
+#                                      #     with the goal locator on its tokens.
+#                                      # ~80 min on the 2-core machine (estimated from the stages'
 #                                      # times; not run end to end), budget ~2 h on a busy one
 #   scripts/train-models.sh pixrank8 [CHECKPOINT]
 #                                      # stage 2 alone, on the frozen backbone of the committed
 #                                      # 8-token encoder: the 8-token resampler retrained with the
 #                                      # pixel-ranking loss and spread term, then its world model,
-#                                      # int8, fixtures and cards; replaces only the 8-token files
+#                                      # goal locator, int8, fixtures and cards; replaces only the 8-token files
 #                                      # and the fixtures (~35 min). CHECKPOINT: a tokenizer
 #                                      # checkpoint of that same train_tokenizer command, to skip
 #                                      # its ~26 min (its recorded command is checked)
@@ -24,6 +25,10 @@
 #                                      # backbone, then its world model, in $PLAN8_CACHE/runs/rank8
 #                                      # (docs/models.md has its results; evaluate it with
 #                                      # plan8-sim eval --models THAT_FOLDER)
+#   scripts/train-models.sh pose8      # an experiment, NOT installed: pixrank8's resampler with
+#                                      # the relative-pose term (--pose-weight 1), its world
+#                                      # model and goal locator, in $PLAN8_CACHE/runs/pose8
+#                                      # (~28 min; docs/results.md, "Session 30", has its results)
 #
 # Everything trains into a staging folder under $PLAN8_CACHE first; onnx/models/ is replaced
 # only when the whole run succeeded, so it never holds a half-written model set.
@@ -32,8 +37,8 @@ cd "$(dirname "$0")/.."
 PRESET=${1:-full}
 CKPT=${2:-}
 case "$PRESET" in
-  full | first-cut | rank8 | pixrank8) ;;
-  *) echo "train-models: unknown preset '$PRESET' (expected full, pixrank8, first-cut or rank8)" >&2; exit 2 ;;
+  full | first-cut | rank8 | pixrank8 | pose8) ;;
+  *) echo "train-models: unknown preset '$PRESET' (expected full, pixrank8, first-cut, rank8 or pose8)" >&2; exit 2 ;;
 esac
 if [ -n "$CKPT" ] && { [ "$PRESET" != pixrank8 ] || [ ! -f "$CKPT" ]; }; then
   echo "train-models: a CHECKPOINT is taken by the pixrank8 preset only, and must be a file: '$CKPT'" >&2
@@ -82,6 +87,15 @@ if got != want:
   step "pipeline (preset full, 8 tokens) from that tokenizer into $out"
   PY -m plan8_models.pipeline --preset full --variants 8 --tokenizer 8="$out/tokenizer_8tok.pt" \
     --out "$out" --fixtures "$out/fixtures"
+  locator_on "$out"
+}
+
+# locator_on DIR: the goal locator on the tokens of DIR's 8-token encoder, into DIR. A locator
+# runs only beside the encoder whose tokenizer id it records, so every preset that makes a new
+# 8-token encoder makes its locator too.
+locator_on() {
+  step "goal locator on the tokens of $1/encoder_8tok.onnx"
+  PY -m plan8_models.goal_locator --encoder "$1/encoder_8tok.onnx" --out "$1"
 }
 
 # install_files STAGE PATTERN: replaces onnx/models' files matching PATTERN by STAGE's, and the
@@ -90,7 +104,7 @@ install_files() {
   local stage=$1 pat=$2
   step "installing $pat from $stage into onnx/models and onnx/tests/fixtures"
   find onnx/models -maxdepth 1 -type f -name "$pat" \( -name '*.onnx' -o -name '*.pt' -o -name '*.md' -o -name '*.png' -o -name '*.json' \) -delete
-  for f in "$stage"/encoder_$pat "$stage"/world_model_$pat "$stage"/metrics_$pat; do
+  for f in "$stage"/encoder_$pat "$stage"/world_model_$pat "$stage"/goal_locator_$pat "$stage"/metrics_$pat; do
     case "$f" in *joint_tiny* | *backbone_*) continue ;; esac
     [ -f "$f" ] && cp "$f" onnx/models/
   done
@@ -100,9 +114,13 @@ install_files() {
 }
 
 case "$PRESET" in
-  rank8)
-    resampler_on onnx/models/encoder_8tok.onnx "$STAGE" --tokens 8 --rank-weight 1
-    echo "train-models (rank8): done in $(( $(date +%s) - t0 )) s; staged in $STAGE, not installed:"
+  rank8 | pose8)
+    if [ "$PRESET" = rank8 ]; then
+      resampler_on onnx/models/encoder_8tok.onnx "$STAGE" --tokens 8 --rank-weight 1
+    else
+      resampler_on onnx/models/encoder_8tok.onnx "$STAGE" "${PIXRANK_FLAGS[@]}" --pose-weight 1
+    fi
+    echo "train-models ($PRESET): done in $(( $(date +%s) - t0 )) s; staged in $STAGE, not installed:"
     echo "  plan8-sim eval --models $STAGE --world-seeds 900000-900009 --decompose --json"
     exit 0 ;;
   pixrank8)
@@ -119,6 +137,7 @@ case "$PRESET" in
   first-cut)
     step "training preset $PRESET into $STAGE"
     PY -m plan8_models.pipeline --preset "$PRESET" --out "$STAGE" --fixtures "$STAGE/fixtures"
+    locator_on "$STAGE"
     install_files "$STAGE" '*' ;;
 esac
 step "pytest"
