@@ -15,8 +15,8 @@
 #                                      # stage 2 alone, on the frozen backbone of the committed
 #                                      # 8-token encoder: the 8-token resampler retrained with the
 #                                      # pixel-ranking loss and spread term, then its world model,
-#                                      # goal locator, int8, fixtures and cards; replaces only the 8-token files
-#                                      # and the fixtures (~35 min). CHECKPOINT: a tokenizer
+#                                      # goal locator, int8, fixtures and cards; replaces only the
+#                                      # 8-token files and the fixtures (~35 min). CHECKPOINT: a tokenizer
 #                                      # checkpoint of that same train_tokenizer command, to skip
 #                                      # its ~26 min (its recorded command is checked)
 #   scripts/train-models.sh first-cut  # the reduced budget of the first shipped models
