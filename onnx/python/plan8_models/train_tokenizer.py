@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from . import fsq, metric
+from .goal_locator import loss_fn as pose_loss_fn, relative_pose
 from .schedule import cosine_lr
 from .tokenizer import MAE, ForwardDynamicsHead, RelativePoseHead, Tokenizer, TokenizerConfig
 
@@ -155,7 +156,6 @@ def relative_pose_loss(head, codes, poses):
     """codes [G, K+1, N, D] (anchor first) and their frames' poses [G, K+1, 3]: the goal
     locator's loss (plan8_models.goal_locator.loss_fn) of `head` on every member's pose in its
     anchor's frame and the anchor's in the member's."""
-    from .goal_locator import loss_fn, relative_pose
     g, k1 = codes.shape[:2]
     anchor = codes[:, :1].expand(-1, k1 - 1, -1, -1).reshape(g * (k1 - 1), *codes.shape[2:])
     member = codes[:, 1:].reshape(g * (k1 - 1), *codes.shape[2:])
@@ -163,7 +163,7 @@ def relative_pose_loss(head, codes, poses):
     pm = poses[:, 1:].reshape(-1, 3)
     target = torch.from_numpy(np.concatenate([relative_pose(pa, pm), relative_pose(pm, pa)]))
     out = torch.cat([head(anchor, member), head(member, anchor)])
-    return loss_fn(out.float(), target)
+    return pose_loss_fn(out.float(), target)
 
 
 @torch.no_grad()
