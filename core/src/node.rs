@@ -37,7 +37,8 @@
 //!    its answer; the others only enter the history.
 //!
 //!    With a scan configured ([`NodeConfig::scan`], [`crate::scan`]), a goal's first
-//!    observation that is far from the goal starts one: until it ends, each observation owed
+//!    observation that is far from the goal (by its latent cost, or by the heading the world
+//!    model's goal locator gives, [`WorldModel::locate_goal`]) starts one: until it ends, each observation owed
 //!    an answer gets `Planned` with one in-place turn (the plan's cost field carries the
 //!    observation's cost against the goal) instead of a plan, and when it ends the history
 //!    restarts from the frame it ended on. A new goal id restarts the scan.
@@ -825,7 +826,14 @@ where
             .cost
             .frame_distance(&self.cfg.fsq, &newest, &goal.tokens)
             .unwrap_or(f32::NAN);
-        match scan.step(cost) {
+        let located_yaw = if scan.wants_located_yaw() {
+            self.model
+                .locate_goal(&newest, &goal.tokens)
+                .map(|l| l.dyaw_rad)
+        } else {
+            None
+        };
+        match scan.step_located(cost, located_yaw) {
             ScanStep::Turn(turn) => Some((turn, cost)),
             ScanStep::Plan { restart_history } => {
                 if restart_history {

@@ -8,7 +8,10 @@
 //!
 //! A [`Scan`] decides, from the cost of each real observation against the goal (no world
 //! model), whether to plan or to turn in place first. At a goal's first observation it starts a
-//! scan when that cost is above [`ScanConfig::trigger_cost`]. While scanning the robot turns
+//! scan when that cost is above [`ScanConfig::trigger_cost`], or when a goal locator
+//! ([`crate::locate`]) puts the goal's heading more than [`ScanConfig::trigger_located_yaw_rad`]
+//! from the robot's ([`Scan::step_located`]): a goal behind the robot whose view still looks
+//! like the start's (docs/results.md, session 31). While scanning the robot turns
 //! [`ScanConfig::step_rad`] a tick and remembers the heading of the lowest cost it saw. Once
 //! that lowest cost is at or below [`ScanConfig::found_cost`] and the view got worse again
 //! (past a local minimum), or after a full turn, it turns back to that heading and planning
@@ -34,6 +37,10 @@ pub struct ScanConfig {
     /// Rotation per tick while scanning, radians (positive: counter-clockwise); within the
     /// robot's bounds (0.5 rad per step for plan8's robot).
     pub step_rad: f32,
+    /// A goal's first observation also starts a scan when the goal locator puts the goal's
+    /// heading more than this from the robot's (radians, on `|ψ|`); infinity: the cost alone
+    /// decides, as it does for a caller without a locator.
+    pub trigger_located_yaw_rad: f32,
 }
 
 /// Headings closer than this to the remembered one count as reached, radians.
@@ -41,20 +48,24 @@ const RETURN_TOLERANCE_RAD: f32 = 0.05;
 
 impl ScanConfig {
     /// The closed-loop planner's scan (docs/experiments/scan-in-place): start above a cost of
-    /// 3.0, stop at a view of 0.9 or less, turn 0.5 rad a tick. The thresholds were chosen on
-    /// worlds 900000–900049 with the shipped 8-token code.
+    /// 3.0 or where the locator puts the goal's heading more than 2.0 rad away, stop at a view
+    /// of 0.9 or less, turn 0.5 rad a tick. The thresholds were chosen on worlds
+    /// 900000–900049 with the shipped 8-token code (the located-heading one in session 31).
     pub const fn closed_loop() -> Self {
         Self {
             trigger_cost: 3.0,
             found_cost: 0.9,
             step_rad: 0.5,
+            trigger_located_yaw_rad: 2.0,
         }
     }
 
-    /// True when every value is finite and the step turns (is not 0) by less than half a turn.
+    /// True when the costs and the step are finite, the located-heading trigger is not NaN
+    /// (infinity turns it off) and the step turns (is not 0) by less than half a turn.
     pub fn is_valid(&self) -> bool {
         self.trigger_cost.is_finite()
             && self.found_cost.is_finite()
+            && !self.trigger_located_yaw_rad.is_nan()
             && self.step_rad.is_finite()
             && self.step_rad != 0.0
             && self.step_rad.abs() < PI
@@ -117,15 +128,38 @@ impl Scan {
         self.phase == Phase::Done
     }
 
-    /// What to do at an observation whose latent cost against the goal is `cost`; call once per
-    /// control tick, and carry out a [`ScanStep::Turn`] before the next observation. A cost that
-    /// is not finite never starts a scan and never counts as the best view.
+    /// True when the next [`Scan::step_located`] would read the located heading: at a goal's
+    /// first observation, with a finite [`ScanConfig::trigger_located_yaw_rad`]. A caller may
+    /// skip running its locator otherwise.
+    pub fn wants_located_yaw(&self) -> bool {
+        self.phase == Phase::Start && self.cfg.trigger_located_yaw_rad.is_finite()
+    }
+
+    /// What to do at an observation whose latent cost against the goal is `cost`, without a
+    /// locator: [`Scan::step_located`] with no located heading.
     pub fn step(&mut self, cost: f32) -> ScanStep {
+        self.step_located(cost, None)
+    }
+
+    /// What to do at an observation whose latent cost against the goal is `cost`, where a goal
+    /// locator puts the goal's heading at `located_yaw` radians from the robot's (`None`: no
+    /// locator). Call once per control tick, and carry out a [`ScanStep::Turn`] before the next
+    /// observation. Only a goal's first observation reads `located_yaw`. A cost or heading that
+    /// is not finite never starts a scan, and such a cost never counts as the best view.
+    pub fn step_located(&mut self, cost: f32, located_yaw: Option<f32>) -> ScanStep {
         if self.phase == Phase::Start {
-            self.phase = if cost.is_finite() && cost > self.cfg.trigger_cost {
+            let by_cost = cost.is_finite() && cost > self.cfg.trigger_cost;
+            let by_heading = located_yaw.is_some_and(|y| {
+                y.is_finite() && libm::fabsf(y) > self.cfg.trigger_located_yaw_rad
+            });
+            self.phase = if by_cost || by_heading {
                 Phase::Searching {
                     turned: 0.0,
-                    best: cost,
+                    best: if cost.is_finite() {
+                        cost
+                    } else {
+                        f32::INFINITY
+                    },
                     at: 0.0,
                 }
             } else {
@@ -273,6 +307,58 @@ mod tests {
     }
 
     #[test]
+    fn a_located_heading_far_off_starts_a_scan_that_a_near_one_does_not() {
+        let plan = ScanStep::Plan {
+            restart_history: false,
+        };
+        // A view that looks near (cost 2 < 3) of a goal located 2.5 rad round, either way.
+        for yaw in [2.5, -2.5] {
+            let mut s = Scan::new(ScanConfig::closed_loop());
+            assert!(s.wants_located_yaw());
+            assert_eq!(s.step_located(2.0, Some(yaw)), ScanStep::Turn(0.5));
+            assert!(
+                !s.wants_located_yaw(),
+                "only the first observation reads it"
+            );
+        }
+        // Within 2 rad, not finite, no locator, or the trigger off: the cost alone decides.
+        for (yaw, trigger) in [
+            (Some(1.9), 2.0),
+            (Some(f32::NAN), 2.0),
+            (None, 2.0),
+            (Some(3.0), f32::INFINITY),
+        ] {
+            let mut s = Scan::new(ScanConfig {
+                trigger_located_yaw_rad: trigger,
+                ..ScanConfig::closed_loop()
+            });
+            assert_eq!(s.wants_located_yaw(), trigger.is_finite());
+            assert_eq!(s.step_located(2.0, yaw), plan, "{yaw:?} {trigger}");
+            assert!(s.is_done());
+        }
+        // Once the goal is judged, a located heading changes nothing.
+        let mut s = Scan::new(ScanConfig::closed_loop());
+        assert_eq!(s.step_located(0.5, Some(0.1)), plan);
+        assert_eq!(s.step_located(0.5, Some(3.0)), plan);
+        // The start's own view counts: a good one (0.5 <= 0.9) that the next view is worse
+        // than is turned back to.
+        let mut s = Scan::new(ScanConfig::closed_loop());
+        assert_eq!(s.step_located(0.5, Some(3.0)), ScanStep::Turn(0.5));
+        assert_eq!(s.step(2.0), ScanStep::Turn(-0.5));
+        assert_eq!(
+            s.step(0.5),
+            ScanStep::Plan {
+                restart_history: true
+            }
+        );
+        // A heading-started scan whose start cost is not finite keeps looking for a view.
+        let mut s = Scan::new(ScanConfig::closed_loop());
+        assert_eq!(s.step_located(f32::NAN, Some(3.0)), ScanStep::Turn(0.5));
+        assert_eq!(s.step(0.5), ScanStep::Turn(0.5));
+        assert_eq!(s.step(2.0), ScanStep::Turn(-0.5));
+    }
+
+    #[test]
     fn costs_that_are_not_finite_neither_start_a_scan_nor_count_as_views() {
         let mut s = Scan::new(ScanConfig::closed_loop());
         assert_eq!(
@@ -291,6 +377,13 @@ mod tests {
     #[test]
     fn configurations_that_cannot_scan_are_invalid() {
         assert!(ScanConfig::closed_loop().is_valid());
+        assert!(
+            ScanConfig {
+                trigger_located_yaw_rad: f32::INFINITY,
+                ..ScanConfig::closed_loop()
+            }
+            .is_valid()
+        );
         for bad in [
             ScanConfig {
                 step_rad: 0.0,
@@ -302,6 +395,10 @@ mod tests {
             },
             ScanConfig {
                 trigger_cost: f32::NAN,
+                ..ScanConfig::closed_loop()
+            },
+            ScanConfig {
+                trigger_located_yaw_rad: f32::NAN,
                 ..ScanConfig::closed_loop()
             },
         ] {

@@ -35,7 +35,10 @@ fn node_with(edit: impl FnOnce(&mut NodeConfig)) -> (Node, Rc<Cell<u64>>) {
 }
 
 /// Sends `m` to the node and returns what it answered.
-fn exchange(n: &mut Node, m: &Message) -> Vec<Message> {
+fn exchange<M: plan8_core::WorldModel>(
+    n: &mut TestNode<M, ManualClock>,
+    m: &Message,
+) -> Vec<Message> {
     let mut out = Vec::new();
     n.on_bytes(&frame(m), &mut out).unwrap();
     decode(&out)
@@ -45,7 +48,9 @@ fn ready_node() -> (Node, Rc<Cell<u64>>) {
     ready(node())
 }
 
-fn ready((mut n, t): (Node, Rc<Cell<u64>>)) -> (Node, Rc<Cell<u64>>) {
+fn ready<M: plan8_core::WorldModel>(
+    (mut n, t): (TestNode<M, ManualClock>, Rc<Cell<u64>>),
+) -> (TestNode<M, ManualClock>, Rc<Cell<u64>>) {
     let mut out = Vec::new();
     n.start(&mut out).unwrap();
     let replies = exchange(&mut n, &camera_hello(8, TOKENIZER));
@@ -57,7 +62,11 @@ fn ready((mut n, t): (Node, Rc<Cell<u64>>)) -> (Node, Rc<Cell<u64>>) {
 }
 
 /// Sets goal `id` of `tokens`; the node acknowledges it by echoing it back.
-fn set_goal(n: &mut Node, id: u16, tokens: [u16; 8]) {
+fn set_goal<M: plan8_core::WorldModel>(
+    n: &mut TestNode<M, ManualClock>,
+    id: u16,
+    tokens: [u16; 8],
+) {
     let goal = Message::Goal(Goal {
         goal_id: id,
         tokens: Tokens::T8(TokenFrame::new(tokens)),
@@ -483,6 +492,7 @@ fn a_far_goal_is_scanned_for_by_turns_in_place_and_planned_for_from_the_best_vie
             trigger_cost: 1.0,
             found_cost: 0.5,
             step_rad: 0.5,
+            trigger_located_yaw_rad: f32::INFINITY,
         })
     }));
     set_goal(&mut n, 1, near);
@@ -517,6 +527,89 @@ fn a_far_goal_is_scanned_for_by_turns_in_place_and_planned_for_from_the_best_vie
     assert_eq!(action(&exchange(&mut n, &obs(10, far))).2, 8);
     set_goal(&mut n, 2, near);
     assert_eq!(turn(&exchange(&mut n, &obs(11, far))), (11, 0.5, far_cost));
+}
+
+/// The analytic world model with a goal locator that always puts the goal `yaw` radians round
+/// and counts how often it is asked.
+struct LocatedAt {
+    inner: plan8_core::analytic::AnalyticWorldModel<8, 4, { plan8_tests::profiles::TEST_BATCH }>,
+    yaw: f32,
+    asked: Rc<Cell<usize>>,
+}
+
+impl plan8_core::WorldModel for LocatedAt {
+    type Error = plan8_core::analytic::AnalyticError;
+    fn tokens(&self) -> usize {
+        self.inner.tokens()
+    }
+    fn history_len(&self) -> usize {
+        self.inner.history_len()
+    }
+    fn head(&self) -> HeadKind {
+        self.inner.head()
+    }
+    fn locate_goal(&self, _now: &[u16], _goal: &[u16]) -> Option<plan8_core::Action> {
+        self.asked.set(self.asked.get() + 1);
+        Some(plan8_core::Action::new(0.0, 0.0, self.yaw))
+    }
+    fn set_context(
+        &mut self,
+        history: &[u16],
+        actions: &[plan8_core::Action],
+    ) -> Result<(), Self::Error> {
+        self.inner.set_context(history, actions)
+    }
+    fn predict(&mut self, targets: &[u16], logits: &mut [f32]) -> Result<(), Self::Error> {
+        self.inner.predict(targets, logits)
+    }
+}
+
+#[test]
+fn a_goal_the_locator_puts_behind_is_scanned_for_though_its_view_looks_near() {
+    use plan8_core::scan::ScanConfig;
+    let fsq = Fsq::default_levels();
+    // The analytic model keeps the goal's own view, so the plan's prior stays out of it: the
+    // scan's trigger alone is under test (a plain CEM search, no goal prior).
+    for (yaw, scans) in [(2.5f32, true), (-2.5, true), (1.5, false)] {
+        let mut cfg = NodeConfig::new(fsq, TOKENIZER);
+        cfg.scan = Some(ScanConfig::closed_loop());
+        let time = Rc::new(Cell::new(1_000_000));
+        let asked = Rc::new(Cell::new(0));
+        let model = LocatedAt {
+            inner: plan8_tests::profiles::analytic(fsq),
+            yaw,
+            asked: asked.clone(),
+        };
+        let cem = CemConfig {
+            population: 16,
+            ..CemConfig::nwm(8)
+        };
+        let mut n = ready((
+            plan8_tests::profiles::test_node_with(cfg, cem, model, &time),
+            time,
+        ))
+        .0;
+        set_goal(&mut n, 1, [5; 8]);
+        for s in 1..=3 {
+            exchange(&mut n, &obs(s, [5; 8]));
+        }
+        // The goal's own view (cost 0, far below the cost trigger).
+        let first = exchange(&mut n, &obs(4, [5; 8]));
+        if scans {
+            assert_eq!(turn(&first), (4, 0.5, 0.0), "located {yaw} rad round");
+        } else {
+            assert_eq!(
+                action(&first),
+                (4, PlanStatus::Planned, 8),
+                "located {yaw} rad round"
+            );
+        }
+        assert_eq!(
+            asked.get(),
+            1,
+            "the scan asks the locator once, at the goal's first view"
+        );
+    }
 }
 
 #[test]

@@ -690,7 +690,14 @@ impl<T: FrameTokenizer> Camera<T> {
                     .scan_cost
                     .frame_distance(&cam.tokenizer.fsq(), now.as_slice(), goal.as_slice())
                     .map_err(SimError::from)?;
-                match scan.step(cost) {
+                let located_yaw = if scan.wants_located_yaw() {
+                    planner
+                        .locate_goal(now.as_slice(), goal.as_slice())
+                        .map(|l| l.dyaw_rad)
+                } else {
+                    None
+                };
+                match scan.step_located(cost, located_yaw) {
                     ScanStep::Turn(turn) => {
                         let ms = t.elapsed().as_secs_f64() * 1e3;
                         let turn = ActionBounds::ROBOT.clamp(Action::new(0.0, 0.0, turn));
@@ -771,6 +778,12 @@ pub trait LocalPlanner {
     /// do for a planner without a history (the default).
     fn restart_history(&mut self, _world: &World, _pose: Pose) -> Result<()> {
         Ok(())
+    }
+    /// Where the planner's goal locator puts the goal from the frame `now`
+    /// ([`plan8_core::WorldModel::locate_goal`]), for the scan's located-heading trigger;
+    /// `None` (the default) for a planner without one, whose scan the cost alone starts.
+    fn locate_goal(&self, _now: &[u16], _goal: &[u16]) -> Option<Action> {
+        None
     }
     /// Called once after the last episode: writes what the planner recorded, if anything.
     fn finish(&mut self) -> Result<()> {

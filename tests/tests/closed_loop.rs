@@ -561,6 +561,7 @@ fn a_scan_turns_alike_through_the_node_and_in_process_and_whatever_ran_before() 
         trigger_cost: 0.0,
         found_cost: 100.0,
         step_rad: 0.5,
+        trigger_located_yaw_rad: f32::INFINITY,
     });
     let scanned = run_eval(&cfg, |_, _, _| {}).unwrap();
     assert_eq!(scanned.scan, "trigger 0, found 100, step 0.5 rad");

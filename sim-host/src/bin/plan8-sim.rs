@@ -314,8 +314,9 @@ struct EvalArgs {
     /// horizon's steps; a larger value carries out the whole plan.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=8))]
     execute: u16,
-    /// Scan in place before planning when a goal's first view is far from it (on, the
-    /// default since session 26, or off): the robot turns 0.5 rad a tick, watching the latent
+    /// Scan in place before planning when a goal's first view is far from it (its latent
+    /// cost above --scan-trigger, or the goal locator's heading above --scan-trigger-yaw; on,
+    /// the default since session 26, or off): the robot turns 0.5 rad a tick, watching the latent
     /// cost of its real views against the goal's (no world model), turns back to the best one
     /// and plans from there (`plan8_core::scan`). In every row: the planner node runs it over
     /// the link, a planner in this process (oracle dynamics, the ranking audit) from the
@@ -331,6 +332,12 @@ struct EvalArgs {
     /// once the views got worse again (default 0.9).
     #[arg(long, value_name = "COST")]
     scan_found: Option<f32>,
+    /// With --scan: a goal's first view also starts a scan when the goal locator puts the
+    /// goal's heading more than this many radians from the robot's (default 2.0; `inf`: the
+    /// cost alone decides). A planner without a locator (the oracle rows) scans on the cost
+    /// alone.
+    #[arg(long, value_name = "RAD")]
+    scan_trigger_yaw: Option<f32>,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -1146,11 +1153,11 @@ fn cmd_compare(a: &CompareArgs) -> Result<()> {
 /// The scan `eval` asks for, or `None`; refuses thresholds without `--scan` and a scan that
 /// cannot scan.
 fn scan_config(a: &EvalArgs) -> Result<Option<plan8_core::scan::ScanConfig>> {
-    let tuned = a.scan_trigger.is_some() || a.scan_found.is_some();
+    let tuned = a.scan_trigger.is_some() || a.scan_found.is_some() || a.scan_trigger_yaw.is_some();
     if !a.scan {
         if tuned {
             return Err(SimError::InvalidConfig(
-                "--scan-trigger and --scan-found need --scan on".into(),
+                "--scan-trigger, --scan-found and --scan-trigger-yaw need --scan on".into(),
             ));
         }
         return Ok(None);
@@ -1159,12 +1166,14 @@ fn scan_config(a: &EvalArgs) -> Result<Option<plan8_core::scan::ScanConfig>> {
     let c = plan8_core::scan::ScanConfig {
         trigger_cost: a.scan_trigger.unwrap_or(d.trigger_cost),
         found_cost: a.scan_found.unwrap_or(d.found_cost),
+        trigger_located_yaw_rad: a.scan_trigger_yaw.unwrap_or(d.trigger_located_yaw_rad),
         ..d
     };
     if !c.is_valid() {
         return Err(SimError::InvalidConfig(format!(
-            "--scan-trigger and --scan-found must be finite numbers, got {} and {}",
-            c.trigger_cost, c.found_cost
+            "--scan-trigger and --scan-found must be finite numbers and --scan-trigger-yaw a \
+             number or inf, got {}, {} and {}",
+            c.trigger_cost, c.found_cost, c.trigger_located_yaw_rad
         )));
     }
     Ok(Some(c))

@@ -768,13 +768,21 @@ pub fn run_eval(
     })
 }
 
-/// How a report names a scan: `trigger T, found F, step S rad`, or `off`.
+/// How a report names a scan: `trigger T, found F, step S rad`, with `, located heading
+/// above Y rad` when the locator's trigger is on, or `off`.
 pub fn scan_name(scan: Option<plan8_core::scan::ScanConfig>) -> String {
     match scan {
-        Some(c) => format!(
-            "trigger {}, found {}, step {} rad",
-            c.trigger_cost, c.found_cost, c.step_rad
-        ),
+        Some(c) => {
+            let yaw = if c.trigger_located_yaw_rad.is_finite() {
+                format!(", located heading above {} rad", c.trigger_located_yaw_rad)
+            } else {
+                String::new()
+            };
+            format!(
+                "trigger {}, found {}, step {} rad{yaw}",
+                c.trigger_cost, c.found_cost, c.step_rad
+            )
+        }
         None => "off".into(),
     }
 }

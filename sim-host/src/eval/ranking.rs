@@ -468,6 +468,10 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
         Some(&self.rows)
     }
 
+    fn locate_goal(&self, now: &[u16], goal: &[u16]) -> Option<Action> {
+        plan8_core::WorldModel::locate_goal(&self.model, now, goal)
+    }
+
     fn finish(&mut self) -> Result<()> {
         match &self.dump {
             Some((path, lines)) => std::fs::write(path, lines).map_err(|e| {
