@@ -21,7 +21,7 @@
 #      (examples/f16_parity.rs: the checks of onnx/tests/f16.rs on 8 frames)
 #
 # Cargo's build outputs live outside the clone, in $PLAN8_CACHE (default ~/.cache/plan8), so
-# that reruns on the same machine reuse them. Set PLAN8_SKIP_CROSS=1 to run only steps 1-2.
+# that reruns on the same machine reuse them; the run's temp files go to $PLAN8_CACHE/tmp-test. Set PLAN8_SKIP_CROSS=1 to run only steps 1-2.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -51,6 +51,13 @@ done
 
 # --- host ------------------------------------------------------------------------------------
 export CARGO_TARGET_DIR="$CACHE/target-host"
+# The tests and the smoke pipeline write scratch files (model files, datasets, reports) into
+# the temp dir, named by process id, and not all of them remove theirs. Give the run a temp dir
+# of its own, emptied at the start of every run, so that nothing piles up in the system's and
+# what a failed run left stays there to look at until the next one.
+export TMPDIR="$CACHE/tmp-test"
+rm -rf "$TMPDIR"
+mkdir -p "$TMPDIR"
 step "cargo fmt --check"
 cargo fmt --all --check
 (cd core/m4-selftest && cargo fmt --check)
