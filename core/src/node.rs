@@ -38,10 +38,10 @@
 //!
 //!    With a scan configured ([`NodeConfig::scan`], [`crate::scan`]), a goal's first
 //!    observation that is far from the goal (by its latent cost, or by the heading the world
-//!    model's goal locator gives, [`WorldModel::locate_goal`]) starts one: until it ends, each observation owed
-//!    an answer gets `Planned` with one in-place turn (the plan's cost field carries the
-//!    observation's cost against the goal) instead of a plan, and when it ends the history
-//!    restarts from the frame it ended on. A new goal id restarts the scan.
+//!    model's goal locator gives, [`WorldModel::locate_goal`]) starts one: until it ends, each
+//!    observation owed an answer gets `Planned` with one in-place turn (the plan's cost field
+//!    carries the observation's cost against the goal) instead of a plan, and when it ends the
+//!    history restarts from the frame it ended on. A new goal id restarts the scan.
 //!
 //!    An observation whose sequence number equals the newest one's is a retransmission (the
 //!    camera lost the reply) or a duplicate on the link: it does not enter the history again,

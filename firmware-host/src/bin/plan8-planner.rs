@@ -99,8 +99,8 @@ struct Args {
     reply_steps: u8,
     /// Scan in place before planning when a goal's first view is far from it (on or off): by
     /// its latent cost, or, with a goal locator, where the locator puts the goal's heading more
-    /// than 2 rad away. The robot turns 0.5 rad a tick, watching the latent cost of its views against the goal's,
-    /// turns back to the best one and plans from there (`plan8_core::scan`, the thresholds of
+    /// than 2 rad away. The robot turns 0.5 rad a tick, watching the latent cost of its views
+    /// against the goal's, turns back to the best one and plans from there (`plan8_core::scan`, the thresholds of
     /// `ScanConfig::closed_loop`). It counts the turns it sends as made: the camera must
     /// carry out every reply it gets.
     #[arg(long, default_value = "on", action = clap::ArgAction::Set,

@@ -316,9 +316,9 @@ struct EvalArgs {
     execute: u16,
     /// Scan in place before planning when a goal's first view is far from it (its latent
     /// cost above --scan-trigger, or the goal locator's heading above --scan-trigger-yaw; on,
-    /// the default since session 26, or off): the robot turns 0.5 rad a tick, watching the latent
-    /// cost of its real views against the goal's (no world model), turns back to the best one
-    /// and plans from there (`plan8_core::scan`). In every row: the planner node runs it over
+    /// the default since session 26, or off): the robot turns 0.5 rad a tick, watching the
+    /// latent cost of its real views against the goal's (no world model), turns back to the
+    /// best one and plans from there (`plan8_core::scan`). In every row: the planner node runs it over
     /// the link, a planner in this process (oracle dynamics, the ranking audit) from the
     /// camera's own tokens.
     #[arg(long, default_value = "on", action = clap::ArgAction::Set,
