@@ -826,14 +826,9 @@ where
             .cost
             .frame_distance(&self.cfg.fsq, &newest, &goal.tokens)
             .unwrap_or(f32::NAN);
-        let located_yaw = if scan.wants_located_yaw() {
-            self.model
-                .locate_goal(&newest, &goal.tokens)
-                .map(|l| l.dyaw_rad)
-        } else {
-            None
-        };
-        match scan.step_located(cost, located_yaw) {
+        let model = &self.model;
+        let locate = || model.locate_goal(&newest, &goal.tokens).map(|l| l.dyaw_rad);
+        match scan.step_located(cost, locate) {
             ScanStep::Turn(turn) => Some((turn, cost)),
             ScanStep::Plan { restart_history } => {
                 if restart_history {

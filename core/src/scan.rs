@@ -128,27 +128,33 @@ impl Scan {
         self.phase == Phase::Done
     }
 
-    /// True when the next [`Scan::step_located`] would read the located heading: at a goal's
-    /// first observation, with a finite [`ScanConfig::trigger_located_yaw_rad`]. A caller may
-    /// skip running its locator otherwise.
-    pub fn wants_located_yaw(&self) -> bool {
+    /// True when the next [`Scan::step_located`] would ask for the located heading: at a
+    /// goal's first observation, with a finite [`ScanConfig::trigger_located_yaw_rad`].
+    fn wants_located_yaw(&self) -> bool {
         self.phase == Phase::Start && self.cfg.trigger_located_yaw_rad.is_finite()
     }
 
     /// What to do at an observation whose latent cost against the goal is `cost`, without a
     /// locator: [`Scan::step_located`] with no located heading.
     pub fn step(&mut self, cost: f32) -> ScanStep {
-        self.step_located(cost, None)
+        self.step_located(cost, || None)
     }
 
-    /// What to do at an observation whose latent cost against the goal is `cost`, where a goal
-    /// locator puts the goal's heading at `located_yaw` radians from the robot's (`None`: no
-    /// locator). Call once per control tick, and carry out a [`ScanStep::Turn`] before the next
-    /// observation. Only a goal's first observation reads `located_yaw`. A cost or heading that
-    /// is not finite never starts a scan, and such a cost never counts as the best view.
-    pub fn step_located(&mut self, cost: f32, located_yaw: Option<f32>) -> ScanStep {
+    /// What to do at an observation whose latent cost against the goal is `cost`, where
+    /// `locate` says how many radians from the robot's heading a goal locator puts the goal's
+    /// (`None`: no locator, or no answer). Call once per control tick, and carry out a
+    /// [`ScanStep::Turn`] before the next observation. `locate` runs only at a goal's first
+    /// observation and only with the located-heading trigger on, so a caller's locator runs at
+    /// most once per goal. A cost or heading that is not finite never starts a scan, and such a
+    /// cost never counts as the best view.
+    pub fn step_located(&mut self, cost: f32, locate: impl FnOnce() -> Option<f32>) -> ScanStep {
         if self.phase == Phase::Start {
             let by_cost = cost.is_finite() && cost > self.cfg.trigger_cost;
+            let located_yaw = if self.wants_located_yaw() {
+                locate()
+            } else {
+                None
+            };
             let by_heading = located_yaw.is_some_and(|y| {
                 y.is_finite() && libm::fabsf(y) > self.cfg.trigger_located_yaw_rad
             });
@@ -315,7 +321,7 @@ mod tests {
         for yaw in [2.5, -2.5] {
             let mut s = Scan::new(ScanConfig::closed_loop());
             assert!(s.wants_located_yaw());
-            assert_eq!(s.step_located(2.0, Some(yaw)), ScanStep::Turn(0.5));
+            assert_eq!(s.step_located(2.0, || Some(yaw)), ScanStep::Turn(0.5));
             assert!(
                 !s.wants_located_yaw(),
                 "only the first observation reads it"
@@ -333,17 +339,29 @@ mod tests {
                 ..ScanConfig::closed_loop()
             });
             assert_eq!(s.wants_located_yaw(), trigger.is_finite());
-            assert_eq!(s.step_located(2.0, yaw), plan, "{yaw:?} {trigger}");
+            assert_eq!(s.step_located(2.0, || yaw), plan, "{yaw:?} {trigger}");
             assert!(s.is_done());
         }
-        // Once the goal is judged, a located heading changes nothing.
+        // Once the goal is judged, the locator is not asked, and with the trigger off never.
+        let asked = core::cell::Cell::new(0);
+        let locate = |yaw: f32| {
+            asked.set(asked.get() + 1);
+            Some(yaw)
+        };
         let mut s = Scan::new(ScanConfig::closed_loop());
-        assert_eq!(s.step_located(0.5, Some(0.1)), plan);
-        assert_eq!(s.step_located(0.5, Some(3.0)), plan);
+        assert_eq!(s.step_located(0.5, || locate(0.1)), plan);
+        assert_eq!(s.step_located(0.5, || locate(3.0)), plan);
+        assert_eq!(asked.get(), 1);
+        let mut s = Scan::new(ScanConfig {
+            trigger_located_yaw_rad: f32::INFINITY,
+            ..ScanConfig::closed_loop()
+        });
+        assert_eq!(s.step_located(0.5, || locate(3.0)), plan);
+        assert_eq!(asked.get(), 1);
         // The start's own view counts: a good one (0.5 <= 0.9) that the next view is worse
         // than is turned back to.
         let mut s = Scan::new(ScanConfig::closed_loop());
-        assert_eq!(s.step_located(0.5, Some(3.0)), ScanStep::Turn(0.5));
+        assert_eq!(s.step_located(0.5, || Some(3.0)), ScanStep::Turn(0.5));
         assert_eq!(s.step(2.0), ScanStep::Turn(-0.5));
         assert_eq!(
             s.step(0.5),
@@ -353,7 +371,7 @@ mod tests {
         );
         // A heading-started scan whose start cost is not finite keeps looking for a view.
         let mut s = Scan::new(ScanConfig::closed_loop());
-        assert_eq!(s.step_located(f32::NAN, Some(3.0)), ScanStep::Turn(0.5));
+        assert_eq!(s.step_located(f32::NAN, || Some(3.0)), ScanStep::Turn(0.5));
         assert_eq!(s.step(0.5), ScanStep::Turn(0.5));
         assert_eq!(s.step(2.0), ScanStep::Turn(-0.5));
     }

@@ -568,8 +568,7 @@ impl plan8_core::WorldModel for LocatedAt {
 fn a_goal_the_locator_puts_behind_is_scanned_for_though_its_view_looks_near() {
     use plan8_core::scan::ScanConfig;
     let fsq = Fsq::default_levels();
-    // The analytic model keeps the goal's own view, so the plan's prior stays out of it: the
-    // scan's trigger alone is under test (a plain CEM search, no goal prior).
+    // The NWM search has no goal prior, so only the scan asks the locator.
     for (yaw, scans) in [(2.5f32, true), (-2.5, true), (1.5, false)] {
         let mut cfg = NodeConfig::new(fsq, TOKENIZER);
         cfg.scan = Some(ScanConfig::closed_loop());

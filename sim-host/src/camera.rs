@@ -690,14 +690,12 @@ impl<T: FrameTokenizer> Camera<T> {
                     .scan_cost
                     .frame_distance(&cam.tokenizer.fsq(), now.as_slice(), goal.as_slice())
                     .map_err(SimError::from)?;
-                let located_yaw = if scan.wants_located_yaw() {
+                let locate = || {
                     planner
                         .locate_goal(now.as_slice(), goal.as_slice())
                         .map(|l| l.dyaw_rad)
-                } else {
-                    None
                 };
-                match scan.step_located(cost, located_yaw) {
+                match scan.step_located(cost, locate) {
                     ScanStep::Turn(turn) => {
                         let ms = t.elapsed().as_secs_f64() * 1e3;
                         let turn = ActionBounds::ROBOT.clamp(Action::new(0.0, 0.0, turn));
