@@ -21,7 +21,8 @@
 #      (examples/f16_parity.rs: the checks of onnx/tests/f16.rs on 8 frames)
 #
 # Cargo's build outputs live outside the clone, in $PLAN8_CACHE (default ~/.cache/plan8), so
-# that reruns on the same machine reuse them; the run's temp files go to $PLAN8_CACHE/tmp-test. Set PLAN8_SKIP_CROSS=1 to run only steps 1-2.
+# that reruns on the same machine reuse them; the run's temp files go to $PLAN8_CACHE/tmp-test.
+# Set PLAN8_SKIP_CROSS=1 to run only steps 1-2.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
