@@ -2,8 +2,9 @@
 # plan8's Python smoke test: the whole model pipeline on tiny data in a few minutes, then the
 # Python tests. Never touches onnx/models.
 #   1. scripts/py-env.sh (the venv outside the clone)
-#   2. the plan8-sim and plan8-planner binaries (cargo, release, $PLAN8_CACHE/target-host,
-#      shared with scripts/test.sh and scripts/demo.sh)
+#   2. the plan8-sim and plan8-planner binaries: $PLAN8_SIM and $PLAN8_PLANNER when both are
+#      set (scripts/test.sh passes its host tests' debug builds), else built with cargo
+#      (release, $PLAN8_CACHE/target-host, shared with scripts/demo.sh)
 #   3. data -> MAE backbone -> tokenizer -> world model (factorized + tiny joint) -> ONNX ->
 #      int8 -> parity -> cards/fixtures, into a temporary folder
 #   4. pytest onnx/python/tests, then the camera client's tests (onnx/python/camera/tests:
@@ -15,11 +16,20 @@ step() { printf '\n==> %s\n' "$*"; }
 t0=$(date +%s)
 step "python environment"
 VENV=$(scripts/py-env.sh | tail -1)
-step "plan8-sim and plan8-planner (release)"
-CARGO_TARGET_DIR="$PLAN8_CACHE/target-host" cargo build --release --locked -p plan8-sim-host
-CARGO_TARGET_DIR="$PLAN8_CACHE/target-host" cargo build --release --locked -p plan8-firmware-host --bin plan8-planner
-export PLAN8_SIM="$PLAN8_CACHE/target-host/release/plan8-sim"
-export PLAN8_PLANNER="$PLAN8_CACHE/target-host/release/plan8-planner"
+if [ -n "${PLAN8_SIM:-}" ] && [ -n "${PLAN8_PLANNER:-}" ]; then
+  # scripts/test.sh passes the binaries its host tests built, so that a cold cache does not
+  # also build the release profile (11 min on 2 cores) for the smoke run.
+  step "plan8-sim and plan8-planner: $PLAN8_SIM, $PLAN8_PLANNER"
+  for exe in "$PLAN8_SIM" "$PLAN8_PLANNER"; do
+    [ -x "$exe" ] || { echo "py-smoke: $exe is not an executable" >&2; exit 1; }
+  done
+else
+  step "plan8-sim and plan8-planner (release)"
+  CARGO_TARGET_DIR="$PLAN8_CACHE/target-host" cargo build --release --locked -p plan8-sim-host
+  CARGO_TARGET_DIR="$PLAN8_CACHE/target-host" cargo build --release --locked -p plan8-firmware-host --bin plan8-planner
+  export PLAN8_SIM="$PLAN8_CACHE/target-host/release/plan8-sim"
+  export PLAN8_PLANNER="$PLAN8_CACHE/target-host/release/plan8-planner"
+fi
 OUT=$(mktemp -d -t plan8-smoke.XXXXXX)
 trap 'rm -rf "$OUT"' EXIT
 step "smoke pipeline -> $OUT"

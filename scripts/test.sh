@@ -69,17 +69,24 @@ cargo test --workspace --locked
 host_fp=$(cargo test -p plan8-core --locked --test planner selftest_plan_fingerprint -- --nocapture 2>/dev/null \
           | grep -o 'plan8-selftest fingerprint [0-9a-f]* cost [0-9a-f]*' || true)
 [ -n "$host_fp" ] || { echo "host self-test printed no fingerprint" >&2; exit 1; }
+# The binaries below are the ones `cargo test --workspace` just built (its bins and examples).
+# Building them again with `cargo build -p ...` would resolve other features for the
+# dependencies and, on an empty cache, build tract once more for each (5 min apiece here).
+DEBUG_BIN="$CARGO_TARGET_DIR/debug"
+for exe in plan8-sim plan8-planner examples/plan_fingerprint; do
+  [ -x "$DEBUG_BIN/$exe" ] || { echo "cargo test --workspace left no $DEBUG_BIN/$exe" >&2; exit 1; }
+done
 step "Python models: smoke pipeline and pytest"
-PLAN8_CACHE="$CACHE" bash scripts/py-smoke.sh
+PLAN8_CACHE="$CACHE" PLAN8_SIM="$DEBUG_BIN/plan8-sim" PLAN8_PLANNER="$DEBUG_BIN/plan8-planner" \
+  bash scripts/py-smoke.sh
 step "plan8 full planner on x86_64: plan fingerprint on the shipped world model"
 # NWM configuration with 8 candidates (24 rollouts per call): a full 80-candidate plan takes
 # about 7 minutes under qemu-user below.
-cargo build --locked -q -p plan8-onnx --example plan_fingerprint
-host_plan=$("$CARGO_TARGET_DIR/debug/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8 tract)
+host_plan=$("$DEBUG_BIN/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8 tract)
 echo "$host_plan"
 # The native world-model runtime rounds differently from tract (logits within ~2e-5), yet
 # plans the same: its fingerprint must be tract's.
-native_plan=$("$CARGO_TARGET_DIR/debug/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8 native)
+native_plan=$("$DEBUG_BIN/examples/plan_fingerprint" onnx/models/world_model_8tok.onnx 7 8 native)
 echo "$native_plan"
 fpx() { grep -o 'fingerprint [0-9a-f]* cost [0-9a-f]*' <<<"$1"; }
 if [ -z "$(fpx "$host_plan")" ] || [ "$(fpx "$host_plan")" != "$(fpx "$native_plan")" ]; then
