@@ -53,9 +53,10 @@ done
 # --- host ------------------------------------------------------------------------------------
 export CARGO_TARGET_DIR="$CACHE/target-host"
 # The tests and the smoke pipeline write scratch files (model files, datasets, reports) into
-# the temp dir, named by process id, and not all of them remove theirs. Give the run a temp dir
-# of its own, emptied at the start of every run, so that nothing piles up in the system's and
-# what a failed run left stays there to look at until the next one.
+# the temp dir. The Rust tests and the smoke pipeline remove theirs; pytest keeps its last runs'
+# (pytest-of-*) and torch its compile cache. Give the run a temp dir of its own, emptied at the
+# start of every run, so that nothing piles up in the system's and what a failed run left stays
+# there to look at until the next one.
 export TMPDIR="$CACHE/tmp-test"
 rm -rf "$TMPDIR"
 mkdir -p "$TMPDIR"

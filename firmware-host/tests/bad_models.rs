@@ -3,18 +3,18 @@
 //! metadata, wrong input shape).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::PathBuf;
+use std::path::Path;
 use std::process::Command;
 
-use plan8_onnx::synthetic::{set_meta, to_bytes, vi, world_model_proto, write_temp};
+use plan8_onnx::synthetic::{TempFile, set_meta, to_bytes, vi, world_model_proto, write_temp};
 use tract_onnx::pb::tensor_proto::DataType;
 
-fn write(name: &str, bytes: &[u8]) -> PathBuf {
+fn write(name: &str, bytes: &[u8]) -> TempFile {
     write_temp("bad-models", name, bytes).unwrap()
 }
 
 /// Runs the planner on `model` with a link that would block forever if it were ever opened.
-fn refuse(model: &PathBuf, expect: &str) {
+fn refuse(model: &Path, expect: &str) {
     let out = Command::new(env!("CARGO_BIN_EXE_plan8-planner"))
         .args(["--link", "stdio", "--run-seconds", "5", "--world-model"])
         .arg(model)

@@ -145,13 +145,35 @@ pub fn to_bytes(m: &ModelProto) -> Vec<u8> {
     m.encode_to_vec()
 }
 
-/// Writes `bytes` to `name` in a folder of the temporary directory that belongs to this
-/// process and `tag` (made if missing), and returns the file's path: for tests that need a
-/// model file.
-pub fn write_temp(tag: &str, name: &str, bytes: &[u8]) -> std::io::Result<std::path::PathBuf> {
-    let dir = std::env::temp_dir().join(format!("plan8-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let p = dir.join(name);
-    std::fs::write(&p, bytes)?;
-    Ok(p)
+/// A file that [`write_temp`] wrote into a folder of its own under the temporary directory.
+/// Dereferences to the file's path; the folder and the file are removed when it is dropped.
+#[derive(Debug)]
+pub struct TempFile {
+    path: std::path::PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl std::ops::Deref for TempFile {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.path
+    }
+}
+
+impl AsRef<std::path::Path> for TempFile {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.path
+    }
+}
+
+/// Writes `bytes` to `name` in a new folder of the temporary directory (its name starts with
+/// `plan8-{tag}-`) and returns the file, which is removed with its folder when the returned
+/// value is dropped: for tests that need a model file.
+pub fn write_temp(tag: &str, name: &str, bytes: &[u8]) -> std::io::Result<TempFile> {
+    let dir = tempfile::Builder::new()
+        .prefix(&format!("plan8-{tag}-"))
+        .tempdir()?;
+    let path = dir.path().join(name);
+    std::fs::write(&path, bytes)?;
+    Ok(TempFile { path, _dir: dir })
 }

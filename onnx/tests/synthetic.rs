@@ -4,14 +4,15 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use plan8_core::profile::{HostScratch, NwmPlanner};
-use std::path::PathBuf;
 
 use plan8_core::{CemConfig, HistoryWindow, TokenFrame, WorldModel};
-use plan8_onnx::synthetic::{encoder_proto, set_meta, to_bytes, vi, world_model_proto, write_temp};
+use plan8_onnx::synthetic::{
+    TempFile, encoder_proto, set_meta, to_bytes, vi, world_model_proto, write_temp,
+};
 use plan8_onnx::{Encoder, ModelError, OnnxWorldModel, load_pair};
 use tract_onnx::pb::{ModelProto, tensor_proto::DataType};
 
-fn write(name: &str, bytes: &[u8]) -> PathBuf {
+fn write(name: &str, bytes: &[u8]) -> TempFile {
     write_temp("onnx-tests", name, bytes).unwrap()
 }
 

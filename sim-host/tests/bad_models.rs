@@ -3,17 +3,21 @@
 //! wrong metadata, and an encoder and a world model from different tokenizers).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
+use tempfile::TempDir;
 
 use plan8_onnx::synthetic::{encoder_proto, set_meta, to_bytes, world_model_proto};
 
-/// A models folder holding `encoder` and `world_model` as the 8-token f32 files.
-fn folder(tag: &str, encoder: &[u8], world_model: &[u8]) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("plan8-sim-bad-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("encoder_8tok.onnx"), encoder).unwrap();
-    std::fs::write(dir.join("world_model_8tok.onnx"), world_model).unwrap();
+/// A models folder holding `encoder` and `world_model` as the 8-token f32 files, removed when
+/// dropped.
+fn folder(tag: &str, encoder: &[u8], world_model: &[u8]) -> TempDir {
+    let dir = tempfile::Builder::new()
+        .prefix(&format!("plan8-sim-bad-{tag}-"))
+        .tempdir()
+        .unwrap();
+    std::fs::write(dir.path().join("encoder_8tok.onnx"), encoder).unwrap();
+    std::fs::write(dir.path().join("world_model_8tok.onnx"), world_model).unwrap();
     dir
 }
 
@@ -43,17 +47,17 @@ fn bad_models_exit_with_status_1_and_a_named_error() {
     for sub in [&eval[..], &bench[..]] {
         refuse(
             sub,
-            &truncated,
+            truncated.path(),
             "encoder_8tok.onnx",
             "not a valid ONNX model",
         );
     }
 
     let missing = folder("missing", &enc, &wm);
-    std::fs::remove_file(missing.join("world_model_8tok.onnx")).unwrap();
+    std::fs::remove_file(missing.path().join("world_model_8tok.onnx")).unwrap();
     refuse(
         &eval,
-        &missing,
+        missing.path(),
         "world_model_8tok.onnx",
         "cannot read the model file",
     );
@@ -63,7 +67,7 @@ fn bad_models_exit_with_status_1_and_a_named_error() {
     let wrong_kind = folder("kind", &enc, &to_bytes(&kind));
     refuse(
         &eval,
-        &wrong_kind,
+        wrong_kind.path(),
         "world_model_8tok.onnx",
         "metadata `plan8.kind`: expected `world_model`, found `encoder`",
     );
@@ -72,10 +76,7 @@ fn bad_models_exit_with_status_1_and_a_named_error() {
     set_meta(&mut other, "plan8.tokenizer_id", "00000000deadbeef");
     let mismatched = folder("tokenizer", &enc, &to_bytes(&other));
     for sub in [&eval[..], &bench[..]] {
-        refuse(sub, &mismatched, "world_model_8tok.onnx", "tokenizer");
-    }
-    for dir in [truncated, missing, wrong_kind, mismatched] {
-        std::fs::remove_dir_all(dir).unwrap();
+        refuse(sub, mismatched.path(), "world_model_8tok.onnx", "tokenizer");
     }
 }
 
@@ -110,7 +111,8 @@ fn a_missing_models_folder_is_named_wherever_it_came_from() {
 fn a_goal_prior_without_a_usable_locator_is_refused_before_any_episode() {
     let enc = to_bytes(&encoder_proto());
     let wm = to_bytes(&world_model_proto());
-    let dir = folder("no-locator", &enc, &wm);
+    let scratch = folder("no-locator", &enc, &wm);
+    let dir = scratch.path();
     let eval = [
         "eval",
         "--world-seeds",
@@ -123,16 +125,16 @@ fn a_goal_prior_without_a_usable_locator_is_refused_before_any_episode() {
     // Asked for, the prior needs the file.
     refuse(
         &eval,
-        &dir,
+        dir,
         "goal_locator_8tok.onnx",
         "--goal-prior needs a goal locator",
     );
     // A locator file that is not one is refused with its name.
     std::fs::write(dir.join("goal_locator_8tok.onnx"), &wm).unwrap();
-    refuse(&eval, &dir, "goal_locator_8tok.onnx", "plan8.kind");
+    refuse(&eval, dir, "goal_locator_8tok.onnx", "plan8.kind");
     // The shipped locator belongs to another tokenizer than the synthetic world model.
     let shipped =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../onnx/models/goal_locator_8tok.onnx");
     std::fs::copy(shipped, dir.join("goal_locator_8tok.onnx")).unwrap();
-    refuse(&eval, &dir, "goal_locator_8tok.onnx", "plan8.tokenizer_id");
+    refuse(&eval, dir, "goal_locator_8tok.onnx", "plan8.tokenizer_id");
 }

@@ -3,8 +3,9 @@
 //! tokens; a file it cannot use is refused with status 1 and an error that says why.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
+
+use plan8_onnx::synthetic::{TempFile, write_temp};
 
 /// A small search, so that the unoptimised test build plans in moments.
 const SMALL: [&str; 6] = ["--population", "8", "--rollouts", "1", "--elites", "2"];
@@ -25,12 +26,9 @@ fn last_json(out: &Output) -> serde_json::Value {
     serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
 }
 
-fn write(name: &str, text: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("plan8-bench-inputs-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
+/// `text` as the file `name` in a temporary folder of its own, removed when dropped.
+fn write(name: &str, text: &str) -> TempFile {
+    write_temp("bench-inputs", name, text.as_bytes()).unwrap()
 }
 
 #[test]

@@ -2,20 +2,12 @@
 //! expects, and its manifest describes it.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::PathBuf;
-
 use plan8_sim_host::dataset::{
     DatasetConfig, FORMAT_NAME, FORMAT_VERSION, read_manifest, read_trajectory, record_goal_views,
     record_trajectory, write_dataset,
 };
 use plan8_sim_host::eval::split::{EvalSplit, EvalSplitConfig, split_from_dataset};
 use plan8_sim_host::{CameraConfig, Renderer, World};
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("plan8-sim-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
 
 /// Parses a `.npy` v1/v2 header by hand: (descr, fortran_order, shape, data offset).
 fn npy_header(bytes: &[u8]) -> (String, bool, Vec<u64>, usize) {
@@ -52,7 +44,8 @@ fn npy_header(bytes: &[u8]) -> (String, bool, Vec<u64>, usize) {
 
 #[test]
 fn written_dataset_reads_back_identically_and_has_numpy_headers() {
-    let dir = scratch_dir("roundtrip");
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path().join("roundtrip");
     let config = DatasetConfig {
         seeds: 7..9,
         trajectories_per_world: 2,
@@ -125,16 +118,15 @@ fn written_dataset_reads_back_identically_and_has_numpy_headers() {
     let path = dir.join("split.json");
     split.write_json(&path).unwrap();
     assert_eq!(EvalSplit::read_json(&path).unwrap(), split);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn reading_a_folder_without_a_manifest_names_the_missing_file() {
-    let dir = scratch_dir("missing");
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path().join("missing");
     std::fs::create_dir_all(&dir).unwrap();
     let err = read_manifest(&dir).unwrap_err().to_string();
     assert!(err.contains("manifest.json"), "{err}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -148,7 +140,11 @@ fn goal_views_are_the_renders_of_their_poses_and_leave_the_trajectory_as_it_was(
         mode_mix: Default::default(),
         goal_view_steps,
     };
-    let (plain, with) = (scratch_dir("no-goal-views"), scratch_dir("goal-views"));
+    let scratch = tempfile::tempdir().unwrap();
+    let (plain, with) = (
+        scratch.path().join("no-goal-views"),
+        scratch.path().join("goal-views"),
+    );
     let m0 = write_dataset(&config(0), &plain, &|_| {}).unwrap();
     let m6 = write_dataset(&config(6), &with, &|_| {}).unwrap();
     assert_eq!((m0.goal_view_steps, m6.goal_view_steps), (None, Some(6)));

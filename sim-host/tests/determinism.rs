@@ -3,16 +3,10 @@
 //! tests.)
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use plan8_sim_host::dataset::{DatasetConfig, write_dataset};
 use plan8_sim_host::{CameraConfig, Renderer, World};
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("plan8-sim-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
 
 /// All files under `dir` as (relative path, bytes), sorted.
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
@@ -77,12 +71,12 @@ fn same_config_writes_byte_identical_datasets_with_any_thread_count() {
         mode_mix: Default::default(),
         goal_view_steps: 0,
     };
-    let (d1, d2) = (scratch_dir("det-a"), scratch_dir("det-b"));
+    // A folder that removes itself, with the two datasets (not yet made) in it.
+    let scratch = tempfile::tempdir().unwrap();
+    let (d1, d2) = (scratch.path().join("det-a"), scratch.path().join("det-b"));
     write_dataset(&config(1), &d1, &|_| {}).unwrap();
     write_dataset(&config(2), &d2, &|_| {}).unwrap();
     let (f1, f2) = (files(&d1), files(&d2));
     assert_eq!(f1.len(), 1 + 3 * 2 * 3);
     assert!(f1 == f2, "datasets differ");
-    std::fs::remove_dir_all(&d1).unwrap();
-    std::fs::remove_dir_all(&d2).unwrap();
 }

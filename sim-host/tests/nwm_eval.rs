@@ -99,8 +99,10 @@ fn nwm_eval_refuses_reserved_seeds_and_missing_models() {
     let out = run(&["--world-seeds", "999999-1000000", "--tokens", "8"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("reserved"));
-    let empty = std::env::temp_dir().join(format!("plan8-nwm-empty-{}", std::process::id()));
-    std::fs::create_dir_all(&empty).unwrap();
+    let empty = tempfile::Builder::new()
+        .prefix("plan8-nwm-empty-")
+        .tempdir()
+        .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_plan8-sim"))
         .args([
             "nwm-eval",
@@ -110,7 +112,7 @@ fn nwm_eval_refuses_reserved_seeds_and_missing_models() {
             "8",
             "--models",
         ])
-        .arg(&empty)
+        .arg(empty.path())
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1));

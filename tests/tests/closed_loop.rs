@@ -23,13 +23,20 @@ use plan8_sim_host::eval::{EvalConfig, run_eval};
 use plan8_sim_host::link::{LinkConfig, LinkFaults};
 use plan8_sim_host::{CameraConfig, Renderer, World};
 
-fn models(tag: &str) -> (PathBuf, PathBuf) {
-    let dir = std::env::temp_dir().join(format!("plan8-closed-loop-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let (e, w) = (dir.join("encoder.onnx"), dir.join("world_model.onnx"));
+/// The synthetic encoder and world model as files in a new temporary folder: (the folder's
+/// guard, which removes it when dropped, encoder, world model).
+fn models(tag: &str) -> (tempfile::TempDir, PathBuf, PathBuf) {
+    let guard = tempfile::Builder::new()
+        .prefix(&format!("plan8-closed-loop-{tag}-"))
+        .tempdir()
+        .unwrap();
+    let (e, w) = (
+        guard.path().join("encoder.onnx"),
+        guard.path().join("world_model.onnx"),
+    );
     std::fs::write(&e, to_bytes(&encoder_proto())).unwrap();
     std::fs::write(&w, to_bytes(&world_model_proto())).unwrap();
-    (e, w)
+    (guard, e, w)
 }
 
 /// Held by the tests that run on the wall clock and by the one that spawns a CPU hog, so that
@@ -49,14 +56,34 @@ fn eval(
     s
 }
 
+/// An [`EvalConfig`] on the synthetic models, with the guard of the temporary folder that holds
+/// their files (removed when this is dropped). Dereferences to the configuration.
+struct SyntheticEval {
+    cfg: EvalConfig,
+    _models: tempfile::TempDir,
+}
+
+impl std::ops::Deref for SyntheticEval {
+    type Target = EvalConfig;
+    fn deref(&self) -> &EvalConfig {
+        &self.cfg
+    }
+}
+
+impl std::ops::DerefMut for SyntheticEval {
+    fn deref_mut(&mut self) -> &mut EvalConfig {
+        &mut self.cfg
+    }
+}
+
 fn eval_config(
     faults: &str,
     tag: &str,
     reply_timeout: Duration,
     retry_after: Duration,
-) -> EvalConfig {
-    let (encoder, world_model) = models(tag);
-    EvalConfig {
+) -> SyntheticEval {
+    let (guard, encoder, world_model) = models(tag);
+    let cfg = EvalConfig {
         world_seeds: 3..=3,
         episodes_per_world: 1,
         goal_steps: 8,
@@ -90,6 +117,10 @@ fn eval_config(
         seed_salt: 0,
         rollout: None,
         runtime: plan8_onnx::Runtime::Auto,
+    };
+    SyntheticEval {
+        cfg,
+        _models: guard,
     }
 }
 
@@ -323,7 +354,7 @@ fn every_fault_kind_at_high_rates_accepts_no_corrupt_frame_and_the_loop_goes_on(
 fn camera_and_planner_talk_over_a_real_pty_pair() {
     use serialport::SerialPort;
     let _alone = WALL_CLOCK.lock().unwrap_or_else(|e| e.into_inner());
-    let (enc_path, wm_path) = models("pty");
+    let (_models, enc_path, wm_path) = models("pty");
     let (master, slave) = serialport::TTYPort::pair().unwrap();
     let slave_path = slave.name().unwrap();
     let wm = OnnxWorldModel::load(&wm_path).unwrap();
@@ -401,7 +432,7 @@ impl plan8_sim_host::camera::LocalPlanner for SeedLog {
 
 #[test]
 fn paired_seeds_keep_an_episodes_plan_seeds_whatever_the_episode_before_took() {
-    let (enc_path, _) = models("paired");
+    let (_models, enc_path, _) = models("paired");
     // Episode 1's plan seeds after an episode 0 of `first_steps` goal steps (its budget: 3×).
     let seeds_of_episode_1 = |first_steps: u32, paired: bool| {
         let link = CameraLink::with_transport(
@@ -497,7 +528,11 @@ fn the_ranking_audit_plans_as_the_lockstep_node_and_audits_every_iteration() {
     cfg.episodes_per_world = 2;
     let deployed = run_eval(&cfg, |_, _, _| {}).unwrap();
     assert!(deployed.ranking.is_none());
-    let lines = std::env::temp_dir().join(format!("plan8-audit-{}.jsonl", std::process::id()));
+    let scratch = tempfile::Builder::new()
+        .prefix("plan8-audit-")
+        .tempdir()
+        .unwrap();
+    let lines = scratch.path().join("audit.jsonl");
     cfg.audit_ranking = true;
     cfg.audit_candidates = Some(lines.clone());
     let audited = run_eval(&cfg, |_, _, _| {}).unwrap();
@@ -524,7 +559,6 @@ fn the_ranking_audit_plans_as_the_lockstep_node_and_audits_every_iteration() {
     let first: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
     assert_eq!(first["model"].as_array().unwrap().len(), cfg.cem.population);
     assert_eq!(first["jump"].as_array().unwrap().len(), cfg.cem.population);
-    let _ = std::fs::remove_file(&lines);
     // The audit runs on a clean link, in lockstep, with model dynamics only.
     let mut faulty = eval_config(
         "drop=0.01",

@@ -101,7 +101,11 @@ mod tests {
 
     #[test]
     fn writes_what_it_was_given_and_refuses_ragged_plans() {
-        let dir = std::env::temp_dir().join(format!("plan8-candidates-{}", std::process::id()));
+        let scratch = tempfile::Builder::new()
+            .prefix("plan8-candidates-")
+            .tempdir()
+            .unwrap();
+        let dir = scratch.path().join("log");
         let mut log = CandidateLog::new(&dir, 2);
         log.push(&[1, 2], &[3, 4, 5, 6], &[0.5, 1.5]).unwrap();
         log.push(&[7, 8], &[9, 10, 11, 12], &[2.5, 3.5]).unwrap();

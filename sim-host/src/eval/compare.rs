@@ -426,8 +426,11 @@ mod tests {
 
     #[test]
     fn reports_are_read_from_their_last_line_and_bad_ones_named() {
-        let dir = std::env::temp_dir().join(format!("plan8-compare-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let scratch = tempfile::Builder::new()
+            .prefix("plan8-compare-")
+            .tempdir()
+            .unwrap();
+        let dir = scratch.path().to_path_buf();
         let write = |name: &str, text: &str| {
             let p = dir.join(name);
             std::fs::write(&p, text).unwrap();

@@ -379,8 +379,11 @@ mod tests {
 
     #[test]
     fn a_missing_or_corrupt_file_is_an_error_that_names_it() {
-        let dir = std::env::temp_dir().join(format!("plan8-learned-cost-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let scratch = tempfile::Builder::new()
+            .prefix("plan8-learned-cost-")
+            .tempdir()
+            .unwrap();
+        let dir = scratch.path().to_path_buf();
         let missing = dir.join("missing.json");
         let err = LearnedCost::load(&missing, 0xab, 2, Fsq::default_levels())
             .err()
