@@ -10,12 +10,15 @@
 //! - [`link`]: OS links (serial port, pty, TCP, stdio), with the `host` feature (default);
 //! - [`serve`]: the loop that runs a node on a link, reopening it when it drops;
 //! - [`HostNode`]: the host capacity profile of the node;
+//! - [`args`]: the command-line values that `plan8-planner` and `plan8-sim` share;
 //! - the `plan8-planner` binary, which runs a trained world model through `plan8-onnx`.
 //!
 //! Without default features it builds for `no_std` targets (then it is the node alone).
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(missing_docs)]
 
+#[cfg(feature = "host")]
+pub mod args;
 #[cfg(feature = "host")]
 pub mod link;
 #[cfg(feature = "host")]

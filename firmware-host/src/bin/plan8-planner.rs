@@ -17,6 +17,7 @@ use plan8_core::profile::{
     NWM_POPULATION,
 };
 use plan8_core::{CemConfig, HeadKind, Parametrisation, Rollout, WorldModel};
+use plan8_firmware_host::args::{GoalPrior, parse_goal_prior};
 use plan8_firmware_host::link::{Link, LinkSpec};
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{NodeConfig, PlannerNode};
@@ -47,7 +48,7 @@ struct Args {
     /// --goal-prior-max-distance-m away, centre the candidates on the arc towards where the goal locator
     /// says the goal is, with this spread `DX,DY,DYAW`; `off`: the search's own Gaussian.
     /// Default: `CemConfig::closed_loop`'s.
-    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_prior)]
+    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_goal_prior)]
     goal_prior: Option<GoalPrior>,
     /// The located distance (metres) up to which the goal prior applies (default:
     /// `CemConfig::closed_loop`'s).
@@ -116,29 +117,6 @@ struct Args {
     /// decides (env_logger's syntax), and info when that is unset too.
     #[arg(long)]
     log_level: Option<log::LevelFilter>,
-}
-
-/// `--goal-prior`: a spread, or `off`.
-#[derive(Clone, Copy, Debug)]
-struct GoalPrior(Option<plan8_core::Action>);
-
-fn parse_prior(s: &str) -> Result<GoalPrior, String> {
-    if s == "off" {
-        return Ok(GoalPrior(None));
-    }
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| format!("`{s}`: expected DX,DY,DYAW or off ({e})"))?;
-    match v[..] {
-        [dx, dy, dyaw] if v.iter().all(|x| x.is_finite() && *x >= 0.0) => {
-            Ok(GoalPrior(Some(plan8_core::Action::new(dx, dy, dyaw))))
-        }
-        _ => Err(format!(
-            "`{s}`: expected DX,DY,DYAW, three finite numbers of at least 0, or off"
-        )),
-    }
 }
 
 fn fail(msg: impl std::fmt::Display) -> ! {

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
+use plan8_firmware_host::args::{GoalPrior, parse_action, parse_goal_prior, parse_spread};
 use plan8_sim_host::dataset::{self, DatasetConfig};
 use plan8_sim_host::robot::ROBOT_RADIUS_M;
 use plan8_sim_host::view::{self, MapLayers, StripFrame};
@@ -412,47 +413,12 @@ struct SearchArgs {
     /// (`goal_locator_<N>tok.onnx` beside the models, or --goal-locator) says the goal lies,
     /// with this standard deviation `DX,DY,DYAW` in the units of --init-std; the world model
     /// still ranks every candidate. `off`: the search's own Gaussian (default).
-    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_prior)]
+    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_goal_prior)]
     goal_prior: Option<GoalPrior>,
     /// Apply the goal prior only while the locator puts the goal at most this many metres
     /// away; farther, the search's own Gaussian. `inf`: always.
     #[arg(long)]
     goal_prior_max_distance_m: Option<f32>,
-}
-
-/// `--goal-prior`: a spread, or `off`.
-#[derive(Clone, Copy, Debug)]
-struct GoalPrior(Option<plan8_core::Action>);
-
-fn parse_prior(s: &str) -> Result<GoalPrior, String> {
-    if s == "off" {
-        return Ok(GoalPrior(None));
-    }
-    parse_spread(s).map(|a| GoalPrior(Some(a)))
-}
-
-/// `DX,DY,DYAW` of a spread: three finite numbers, none negative.
-fn parse_spread(s: &str) -> Result<plan8_core::Action, String> {
-    let a = parse_action(s)?;
-    if a.dx_m < 0.0 || a.dy_m < 0.0 || a.dyaw_rad < 0.0 {
-        return Err(format!("`{s}`: a standard deviation cannot be negative"));
-    }
-    Ok(a)
-}
-
-/// `DX,DY,DYAW`: three finite numbers.
-fn parse_action(s: &str) -> Result<plan8_core::Action, String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| format!("`{s}`: expected DX,DY,DYAW, three numbers ({e})"))?;
-    match v[..] {
-        [dx, dy, dyaw] if v.iter().all(|x| x.is_finite()) => {
-            Ok(plan8_core::Action::new(dx, dy, dyaw))
-        }
-        _ => Err(format!("`{s}`: expected DX,DY,DYAW, three finite numbers")),
-    }
 }
 
 impl SearchArgs {
