@@ -15,7 +15,7 @@
 #   5. the self-test plan's fingerprint must be equal on x86_64, aarch64 and Cortex-M4
 #   6. the full planner on aarch64 (tract included) under qemu-user: one NWM plan (8
 #      candidates) on the shipped world model, whose fingerprint must equal x86_64's bit for
-#      bit (the first aarch64 build of tract takes ~25 CPU-minutes)
+#      bit (the first aarch64 build of tract takes ~10 minutes on 2 cores)
 #   7. f16 arithmetic on aarch64 with FEAT_FP16 (qemu-aarch64 -cpu max): the shipped f32
 #      models translated to f16 by tract, against onnxruntime's f32 fixtures
 #      (examples/f16_parity.rs: the checks of onnx/tests/f16.rs on 8 frames)
@@ -131,7 +131,7 @@ fi
 grep -E '^test result|plan8-selftest' "$CACHE/aarch64-test.log" || true
 a64_fp=$(grep -o 'plan8-selftest fingerprint [0-9a-f]* cost [0-9a-f]*' "$CACHE/aarch64-test.log" | head -n1 || true)
 
-step "the full planner for aarch64-unknown-linux-gnu under qemu-user (tract included; its first build takes ~15 minutes)"
+step "the full planner for aarch64-unknown-linux-gnu under qemu-user (tract included; its first build takes ~10 minutes on 2 cores)"
 A64="$CACHE/target-aarch64"
 CARGO_TARGET_DIR="$A64" $DEB_CARGO build --locked -Zbuild-std --release -q -p plan8-onnx \
   --target aarch64-unknown-linux-gnu --example plan_fingerprint
