@@ -10,7 +10,8 @@
 //! of that protocol as a state machine without I/O ([`camera`]), the planner's end
 //! ([`node`]: world model, CEM and rollout buffers behind the protocol, over any `embedded-io`
 //! writer), a small seedable
-//! PRNG ([`rng`]), the scan in place for a goal out of view ([`scan`]), the MaskGIT sampler ([`maskgit`]), a vectorisable exponential that
+//! PRNG ([`rng`]), the scan in place for a goal out of view ([`scan`]) and the goal it remembers
+//! through the scan ([`memory`]), the MaskGIT sampler ([`maskgit`]), a vectorisable exponential that
 //! gives the same bits on every target ([`exp`]), the world-model interface
 //! ([`world_model`]), the goal locator that the planner's prior reads ([`locate`]), the cross-entropy-method planner ([`cem`]), its capacity profiles ([`profile`]) and the logging shim that
 //! routes to defmt or log ([`fmt`]).
@@ -35,6 +36,7 @@ pub mod frame;
 pub mod fsq;
 pub mod locate;
 pub mod maskgit;
+pub mod memory;
 pub mod node;
 pub mod profile;
 pub mod rng;

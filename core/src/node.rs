@@ -41,7 +41,12 @@
 //!    model's goal locator gives, [`WorldModel::locate_goal`]) starts one: until it ends, each
 //!    observation owed an answer gets `Planned` with one in-place turn (the plan's cost field
 //!    carries the observation's cost against the goal) instead of a plan, and when it ends the
-//!    history restarts from the frame it ended on. A new goal id restarts the scan.
+//!    history restarts from the frame it ended on. A scan that starts also remembers where the
+//!    locator put the goal at that first observation ([`crate::memory`]): the memory turns
+//!    with every turn of the scan and moves with the first action of every plan answered
+//!    `Planned` after it (the robot is assumed to carry out that action, as a camera doing
+//!    model-predictive control does), and those plans head for the remembered position with
+//!    the newest view's located heading. A new goal id restarts the scan and empties the memory.
 //!
 //!    An observation whose sequence number equals the newest one's is a retransmission (the
 //!    camera lost the reply) or a duplicate on the link: it does not enter the history again,
@@ -85,6 +90,7 @@ use crate::cem::{CemConfig, CemConfigError, CemPlanner};
 use crate::frame::{HistoryWindow, TokenFrame};
 use crate::fsq::Fsq;
 use crate::maskgit::RolloutScratch;
+use crate::memory::GoalMemory;
 use crate::scan::{Scan, ScanConfig, ScanStep};
 use crate::wire::{
     self, ActionReply, Fault, FaultCode, FrameDecoder, Goal, Heartbeat, Hello, MAX_FRAME_LEN,
@@ -308,6 +314,9 @@ pub struct PlannerNode<
     obs_count: u32,
     stats: NodeStats,
     scan: Option<Scan>,
+    /// The goal as the locator read it before a scan, carried through the scan and the plans
+    /// after it ([`crate::memory`]); empty without a scan.
+    memory: GoalMemory,
 }
 
 impl<
@@ -375,6 +384,7 @@ where
             obs_count: 0,
             stats: NodeStats::default(),
             scan: cfg.scan.map(Scan::new),
+            memory: GoalMemory::new(),
         })
     }
 
@@ -645,6 +655,7 @@ where
             if let Some(scan) = self.scan.as_mut() {
                 scan.reset();
             }
+            self.memory.reset();
         }
         self.goal = Some((g.goal_id, frame));
         bump(&mut self.stats.goals);
@@ -766,13 +777,28 @@ where
             return self.turn_in_place(out, n.seq, goal_id, turn);
         }
         let seed = plan_seed(goal_id, n.seq, n.timestamp_ms);
-        let result = self.planner.plan(
-            &mut self.model,
-            &self.history,
-            &goal,
-            self.scratch.borrow_mut(),
-            seed,
-        );
+        // After a scan: towards the remembered goal, with the newest view's heading.
+        let remembered = self.memory.goal().and_then(|_| {
+            let now = self.history.latest()?;
+            self.memory.fused(self.model.locate_goal(now, &goal.tokens))
+        });
+        let result = match remembered {
+            Some(located) => self.planner.plan_towards(
+                &mut self.model,
+                &self.history,
+                &goal,
+                self.scratch.borrow_mut(),
+                seed,
+                located,
+            ),
+            None => self.planner.plan(
+                &mut self.model,
+                &self.history,
+                &goal,
+                self.scratch.borrow_mut(),
+                seed,
+            ),
+        };
         let t1 = self.clock.now_us();
         self.stats.last_plan_us = u32::try_from(t1.saturating_sub(t0)).unwrap_or(u32::MAX);
         match result {
@@ -803,6 +829,10 @@ where
                 if let Some(n) = self.newest.as_mut() {
                     n.stale_armed = false;
                 }
+                // The robot carries out the plan's first action (model-predictive control).
+                if let Some(first) = plan.actions().first() {
+                    self.memory.moved(*first);
+                }
                 self.reply(out, reply)
             }
             // The model failed (shapes and tokens were checked before): stop safely.
@@ -827,9 +857,26 @@ where
             .frame_distance(&self.cfg.fsq, &newest, &goal.tokens)
             .unwrap_or(f32::NAN);
         let model = &self.model;
-        let locate = || model.locate_goal(&newest, &goal.tokens).map(|l| l.dyaw_rad);
+        let at_start = scan.is_at_start() && scan.config().remember_goal;
+        let mut first = None;
+        let locate = || {
+            first = model.locate_goal(&newest, &goal.tokens);
+            first.map(|l| l.dyaw_rad)
+        };
         match scan.step_located(cost, locate) {
-            ScanStep::Turn(turn) => Some((turn, cost)),
+            ScanStep::Turn(turn) => {
+                if at_start {
+                    // A scan starts: remember where the locator puts the goal before it.
+                    match first.or_else(|| model.locate_goal(&newest, &goal.tokens)) {
+                        Some(l) => self.memory.remember(l),
+                        None => self.memory.reset(),
+                    }
+                }
+                let bounds = self.planner.config().bounds;
+                self.memory
+                    .moved(bounds.clamp(crate::action::Action::new(0.0, 0.0, turn)));
+                Some((turn, cost))
+            }
             ScanStep::Plan { restart_history } => {
                 if restart_history {
                     crate::log_info!("scan ended: planning from cost {}", cost);

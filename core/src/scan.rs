@@ -41,6 +41,10 @@ pub struct ScanConfig {
     /// heading more than this from the robot's (radians, on `|ψ|`); infinity: the cost alone
     /// decides, as it does for a caller without a locator.
     pub trigger_located_yaw_rad: f32,
+    /// Whether the planner remembers where the locator put the goal at the first observation
+    /// of a scan, and heads for that position after it ([`crate::memory`]); false: the
+    /// locator's reading of each view decides, as before session 34.
+    pub remember_goal: bool,
 }
 
 /// Headings closer than this to the remembered one count as reached, radians.
@@ -49,14 +53,16 @@ const RETURN_TOLERANCE_RAD: f32 = 0.05;
 impl ScanConfig {
     /// The closed-loop planner's scan (docs/experiments/scan-in-place): start above a cost of
     /// 3.0 or where the locator puts the goal's heading more than 2.0 rad away, stop at a view
-    /// of 0.9 or less, turn 0.5 rad a tick. The thresholds were chosen on worlds
-    /// 900000–900049 with the shipped 8-token code (the located-heading one in session 31).
+    /// of 0.9 or less, turn 0.5 rad a tick, and remember the goal through it. The thresholds
+    /// were chosen on worlds 900000–900049 with the shipped 8-token code (the located-heading
+    /// one in session 31).
     pub const fn closed_loop() -> Self {
         Self {
             trigger_cost: 3.0,
             found_cost: 0.9,
             step_rad: 0.5,
             trigger_located_yaw_rad: 2.0,
+            remember_goal: true,
         }
     }
 
@@ -126,6 +132,17 @@ impl Scan {
     /// the scan turns.
     pub fn is_done(&self) -> bool {
         self.phase == Phase::Done
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ScanConfig {
+        &self.cfg
+    }
+
+    /// True before the goal's first observation has been judged (after [`Scan::new`] or
+    /// [`Scan::reset`]): the next [`Scan::step_located`] decides whether to scan.
+    pub fn is_at_start(&self) -> bool {
+        self.phase == Phase::Start
     }
 
     /// True when the next [`Scan::step_located`] would ask for the located heading: at a
@@ -224,7 +241,7 @@ impl Scan {
 }
 
 /// `a` wrapped into `[-π, π)`.
-fn wrap(a: f32) -> f32 {
+pub(crate) fn wrap(a: f32) -> f32 {
     let two_pi = 2.0 * PI;
     let r = libm::fmodf(a + PI, two_pi);
     (if r < 0.0 { r + two_pi } else { r }) - PI

@@ -493,6 +493,7 @@ fn a_far_goal_is_scanned_for_by_turns_in_place_and_planned_for_from_the_best_vie
             found_cost: 0.5,
             step_rad: 0.5,
             trigger_located_yaw_rad: f32::INFINITY,
+            remember_goal: true,
         })
     }));
     set_goal(&mut n, 1, near);
@@ -529,11 +530,11 @@ fn a_far_goal_is_scanned_for_by_turns_in_place_and_planned_for_from_the_best_vie
     assert_eq!(turn(&exchange(&mut n, &obs(11, far))), (11, 0.5, far_cost));
 }
 
-/// The analytic world model with a goal locator that always puts the goal `yaw` radians round
-/// and counts how often it is asked.
+/// The analytic world model with a goal locator that gives `readings` in turn (the last one
+/// from then on) and counts how often it is asked.
 struct LocatedAt {
     inner: plan8_core::analytic::AnalyticWorldModel<8, 4, { plan8_tests::profiles::TEST_BATCH }>,
-    yaw: f32,
+    readings: Vec<plan8_core::Action>,
     asked: Rc<Cell<usize>>,
 }
 
@@ -549,8 +550,9 @@ impl plan8_core::WorldModel for LocatedAt {
         self.inner.head()
     }
     fn locate_goal(&self, _now: &[u16], _goal: &[u16]) -> Option<plan8_core::Action> {
-        self.asked.set(self.asked.get() + 1);
-        Some(plan8_core::Action::new(0.0, 0.0, self.yaw))
+        let i = self.asked.get();
+        self.asked.set(i + 1);
+        self.readings.get(i).or(self.readings.last()).copied()
     }
     fn set_context(
         &mut self,
@@ -576,7 +578,7 @@ fn a_goal_the_locator_puts_behind_is_scanned_for_though_its_view_looks_near() {
         let asked = Rc::new(Cell::new(0));
         let model = LocatedAt {
             inner: plan8_tests::profiles::analytic(fsq),
-            yaw,
+            readings: vec![plan8_core::Action::new(0.0, 0.0, yaw)],
             asked: asked.clone(),
         };
         let cem = CemConfig {
@@ -608,6 +610,70 @@ fn a_goal_the_locator_puts_behind_is_scanned_for_though_its_view_looks_near() {
             1,
             "the scan asks the locator once, at the goal's first view"
         );
+    }
+}
+
+#[test]
+fn after_a_scan_plans_head_for_the_goal_remembered_from_before_it() {
+    use plan8_core::Action;
+    use plan8_core::scan::ScanConfig;
+    let fsq = Fsq::default_levels();
+    // The locator's first reading puts the goal 1.5 m ahead, 2.5 rad round (a scan starts) or
+    // 0.5 rad round (none does); every later reading says it is where the robot stands.
+    for (scans, remember) in [(true, true), (true, false), (false, true)] {
+        let mut cfg = NodeConfig::new(fsq, TOKENIZER);
+        cfg.scan = Some(ScanConfig {
+            remember_goal: remember,
+            ..ScanConfig::closed_loop()
+        });
+        let time = Rc::new(Cell::new(1_000_000));
+        let first_yaw = if scans { 2.5 } else { 0.5 };
+        let model = LocatedAt {
+            inner: plan8_tests::profiles::analytic(fsq),
+            readings: vec![Action::new(1.5, 0.0, first_yaw), Action::new(0.0, 0.0, 0.1)],
+            asked: Rc::new(Cell::new(0)),
+        };
+        // The closed-loop search: the arc towards the located goal, within a millimetre.
+        let cem = CemConfig {
+            population: 16,
+            ..CemConfig::closed_loop(8)
+        };
+        let mut n = ready((
+            plan8_tests::profiles::test_node_with(cfg, cem, model, &time),
+            time,
+        ))
+        .0;
+        let (goal, far) = ([5; 8], [900; 8]);
+        set_goal(&mut n, 1, goal);
+        for s in 1..=3 {
+            exchange(&mut n, &obs(s, goal));
+        }
+        let forward = |m: &[Message]| match m {
+            [Message::Action(a)] if a.status == PlanStatus::Planned => a.actions[0].dx_m,
+            other => panic!("expected a plan, got {other:?}"),
+        };
+        if scans {
+            // The goal's view, then a worse one: the scan turns there and back, then plans.
+            assert_eq!(turn(&exchange(&mut n, &obs(4, goal))).1, 0.5);
+            assert_eq!(turn(&exchange(&mut n, &obs(5, far))).1, -0.5);
+            // Towards the goal remembered 1.5 m ahead, not where the locator now puts it, and
+            // still after the first step's 0.5 m.
+            let first = forward(&exchange(&mut n, &obs(6, goal)));
+            let second = forward(&exchange(&mut n, &obs(7, goal)));
+            if remember {
+                assert!(first > 0.4 && second > 0.4, "{first} then {second} m");
+            } else {
+                // Without the memory the locator's "here" decides.
+                assert!(
+                    first.abs() < 0.1 && second.abs() < 0.1,
+                    "{first} then {second} m"
+                );
+            }
+        } else {
+            // No scan, no memory: the locator's reading of the view planned from decides.
+            let first = forward(&exchange(&mut n, &obs(4, goal)));
+            assert!(first.abs() < 0.1, "{first} m");
+        }
     }
 }
 

@@ -690,6 +690,8 @@ impl<T: FrameTokenizer> Camera<T> {
                     .scan_cost
                     .frame_distance(&cam.tokenizer.fsq(), now.as_slice(), goal.as_slice())
                     .map_err(SimError::from)?;
+                let at_start = scan.is_at_start();
+                let remember = scan.config().remember_goal;
                 let locate = || {
                     planner
                         .locate_goal(now.as_slice(), goal.as_slice())
@@ -697,8 +699,11 @@ impl<T: FrameTokenizer> Camera<T> {
                 };
                 match scan.step_located(cost, locate) {
                     ScanStep::Turn(turn) => {
-                        let ms = t.elapsed().as_secs_f64() * 1e3;
                         let turn = ActionBounds::ROBOT.clamp(Action::new(0.0, 0.0, turn));
+                        if remember {
+                            planner.scan_turned(now.as_slice(), goal.as_slice(), at_start, turn);
+                        }
+                        let ms = t.elapsed().as_secs_f64() * 1e3;
                         return Ok((Some(vec![turn]), ms, None));
                     }
                     ScanStep::Plan {
@@ -777,6 +782,10 @@ pub trait LocalPlanner {
     fn restart_history(&mut self, _world: &World, _pose: Pose) -> Result<()> {
         Ok(())
     }
+    /// The scan turned the robot in place by `turn` at the view `now` (the scan's first turn
+    /// when `first`): a planner that remembers the goal through a scan, as the planner node
+    /// does ([`plan8_core::memory`]), carries it. Nothing to do for the others (the default).
+    fn scan_turned(&mut self, _now: &[u16], _goal: &[u16], _first: bool, _turn: Action) {}
     /// Where the planner's goal locator puts the goal from the frame `now`
     /// ([`plan8_core::WorldModel::locate_goal`]), for the scan's located-heading trigger;
     /// `None` (the default) for a planner without one, whose scan the cost alone starts.

@@ -117,6 +117,7 @@ fn eval_config(
         seed_salt: 0,
         rollout: None,
         runtime: plan8_onnx::Runtime::Auto,
+        trace: None,
     };
     SyntheticEval {
         cfg,
@@ -301,6 +302,59 @@ fn the_pose_oracle_reaches_its_goals_and_model_dynamics_refuse_image_costs() {
     cfg.cost = CostKind::Pixels;
     let e = run_eval(&cfg, |_, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("model dynamics score tokens"), "{e}");
+}
+
+#[test]
+fn a_trace_holds_every_tick_of_every_episode_and_changes_none() {
+    let mut cfg = eval_config(
+        "none",
+        "trace",
+        Duration::from_secs(10),
+        Duration::from_secs(10),
+    );
+    cfg.world_seeds = 3..=4;
+    cfg.episodes_per_world = 2;
+    let plain = run_eval(&cfg, |_, _, _| {}).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("trace.jsonl");
+    cfg.trace = Some(path.clone());
+    let traced = run_eval(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!(
+        traced.outcomes, plain.outcomes,
+        "the trace changes no episode"
+    );
+    let text = std::fs::read_to_string(&path).unwrap();
+    let ticks: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // One line per pose: the start and one after every step.
+    let expected: u32 = plain.outcomes.iter().map(|o| o.steps + 1).sum();
+    assert_eq!(ticks.len(), expected as usize);
+    let mut at = 0;
+    for o in &plain.outcomes {
+        let world = World::generate(o.world_seed);
+        let spec = EpisodeSpec::new(&world, o.index, cfg.goal_steps).unwrap();
+        let start_goal = spec.goal.relative_to(spec.start).to_array();
+        for step in 0..=o.steps {
+            let t = &ticks[at];
+            at += 1;
+            assert_eq!(t["world_seed"], o.world_seed);
+            assert_eq!(t["index"], o.index);
+            assert_eq!(t["step"], step);
+            assert_eq!(t["success"], o.success);
+            // No locator in this run; a move from every pose but the last.
+            assert!(t["located"].is_null(), "{t}");
+            assert_eq!(t["moved"].is_null(), step == o.steps, "{t}");
+            assert!(t["cost"].as_f64().unwrap() >= 0.0, "{t}");
+            if step == 0 {
+                let goal: Vec<f32> = serde_json::from_value(t["goal"].clone()).unwrap();
+                for (a, b) in goal.iter().zip(start_goal) {
+                    assert!((a - b).abs() < 1e-4, "{goal:?} against {start_goal:?}");
+                }
+            }
+        }
+    }
 }
 
 #[test]
@@ -596,9 +650,13 @@ fn a_scan_turns_alike_through_the_node_and_in_process_and_whatever_ran_before() 
         found_cost: 100.0,
         step_rad: 0.5,
         trigger_located_yaw_rad: f32::INFINITY,
+        remember_goal: true,
     });
     let scanned = run_eval(&cfg, |_, _, _| {}).unwrap();
-    assert_eq!(scanned.scan, "trigger 0, found 100, step 0.5 rad");
+    assert_eq!(
+        scanned.scan,
+        "trigger 0, found 100, step 0.5 rad, goal remembered"
+    );
     assert_ne!(scanned.outcomes, plain, "the scans changed the episodes");
     // The node's scan over the link and the camera's in this process make the same turns and
     // restart the same histories: the ranking audit plans as the lockstep node.

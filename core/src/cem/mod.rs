@@ -308,6 +308,52 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         goal: &TokenFrame<N>,
         scratch: &mut RolloutScratch<N, TAU, B, W>,
         seed: u64,
+        observe: impl FnMut(&Iteration<'_, POP, H>),
+    ) -> Result<Plan<H>, PlanError<M::Error>>
+    where
+        M: WorldModel,
+    {
+        self.plan_observed_towards(model, history, goal, scratch, seed, None, observe)
+    }
+
+    /// As [`CemPlanner::plan`], with the goal prior ([`CemConfig::goal_prior`]) centred on the
+    /// arc towards `located` (the goal's pose in the robot frame of the newest history frame,
+    /// as a locator gives it) instead of where the model's locator puts the goal: how the
+    /// planner node plans from a goal it remembers ([`crate::memory`]). Without a goal prior in
+    /// the configuration, or with a warm start, this plans as [`CemPlanner::plan`].
+    pub fn plan_towards<M, const N: usize, const TAU: usize, const B: usize, const W: usize>(
+        &mut self,
+        model: &mut M,
+        history: &HistoryWindow<N, TAU>,
+        goal: &TokenFrame<N>,
+        scratch: &mut RolloutScratch<N, TAU, B, W>,
+        seed: u64,
+        located: Action,
+    ) -> Result<Plan<H>, PlanError<M::Error>>
+    where
+        M: WorldModel,
+    {
+        self.plan_observed_towards(model, history, goal, scratch, seed, Some(located), |_| {})
+    }
+
+    /// [`CemPlanner::plan_observed`] with the prior of [`CemPlanner::plan_towards`] when
+    /// `located` is given (else as [`CemPlanner::plan_observed`]): how an evaluation that
+    /// audits the node's plans makes the plans the node makes from a remembered goal.
+    #[allow(clippy::too_many_arguments)]
+    pub fn plan_observed_towards<
+        M,
+        const N: usize,
+        const TAU: usize,
+        const B: usize,
+        const W: usize,
+    >(
+        &mut self,
+        model: &mut M,
+        history: &HistoryWindow<N, TAU>,
+        goal: &TokenFrame<N>,
+        scratch: &mut RolloutScratch<N, TAU, B, W>,
+        seed: u64,
+        located: Option<Action>,
         mut observe: impl FnMut(&Iteration<'_, POP, H>),
     ) -> Result<Plan<H>, PlanError<M::Error>>
     where
@@ -341,7 +387,15 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         let bounds = self.param_bounds();
         let (mut mean, mut std) = self.initial_gaussian();
         if let Some(prior_std) = cfg.goal_prior {
-            self.apply_goal_prior(model, history, goal, prior_std, &mut mean, &mut std);
+            // A warm start or a per-step plan takes no prior: no need to locate.
+            let takes_prior = self.warm.is_none() && cfg.params_len() == 1;
+            let located = located.filter(|_| takes_prior).or_else(|| {
+                let now = history.latest().filter(|_| takes_prior)?;
+                model.locate_goal(now, &goal.tokens)
+            });
+            if let Some(located) = located {
+                self.apply_goal_prior(located, prior_std, &mut mean, &mut std);
+            }
         }
         let mut rng = Rng::new(seed);
         let mut calls: u32 = 0;
@@ -478,15 +532,13 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         Ok(self.finish(&mean, &std, plen, 0))
     }
 
-    /// Centres `mean` on the candidate that ends closest to where `model`'s locator puts the
-    /// goal, with spread `prior_std` (see [`CemConfig::goal_prior`]); leaves a warm start, a
-    /// per-step parametrisation, a goal located farther than
-    /// [`CemConfig::goal_prior_max_distance_m`] and a model without a locator alone.
-    fn apply_goal_prior<M: WorldModel, const N: usize, const TAU: usize>(
+    /// Centres `mean` on the candidate that ends closest to `located` (the goal's pose in the
+    /// robot frame), with spread `prior_std` (see [`CemConfig::goal_prior`]); leaves a warm
+    /// start, a per-step parametrisation and a goal located farther than
+    /// [`CemConfig::goal_prior_max_distance_m`] alone.
+    fn apply_goal_prior(
         &self,
-        model: &M,
-        history: &HistoryWindow<N, TAU>,
-        goal: &TokenFrame<N>,
+        located: Action,
         prior_std: Action,
         mean: &mut [Action; H],
         std: &mut [Action; H],
@@ -494,12 +546,6 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         if self.warm.is_some() || self.config.params_len() != 1 {
             return;
         }
-        let Some(now) = history.latest() else {
-            return;
-        };
-        let Some(located) = model.locate_goal(now, &goal.tokens) else {
-            return;
-        };
         if !located.is_finite()
             || libm::hypotf(located.dx_m, located.dy_m) > self.config.goal_prior_max_distance_m
         {

@@ -295,6 +295,12 @@ struct EvalArgs {
     /// displacement and its model, exact-token and pose costs), for analysis.
     #[arg(long, value_name = "FILE", requires = "audit_ranking")]
     audit_candidates: Option<PathBuf>,
+    /// Write every episode's ticks to FILE, one JSON line a tick: the robot's pose, where the
+    /// goal truly lies from it and where the goal locator puts it (robot frame), the view's
+    /// latent cost against the goal, the step taken and whether the episode reached its goal.
+    /// For finding where lost episodes go wrong; the episodes are the same with or without it.
+    #[arg(long, value_name = "FILE", conflicts_with = "decompose")]
+    trace: Option<PathBuf>,
     /// Carry every episode's tick and sequence numbers (which the plan seeds mix in) over from
     /// where the previous episode ended, as runs before session 15 did. Without it (the
     /// default) they and the goal id start at a base set by the episode's world and its index
@@ -339,6 +345,12 @@ struct EvalArgs {
     /// alone.
     #[arg(long, value_name = "RAD")]
     scan_trigger_yaw: Option<f32>,
+    /// With --scan: do not remember where the goal locator put the goal before a scan; after
+    /// it, the locator's reading of each view decides where the plans head, as before session
+    /// 34 (by default the plans after a scan head for the position read before it, carried
+    /// through the scan's turns and the plans' actions, with each view's located heading).
+    #[arg(long)]
+    no_goal_memory: bool,
     /// Print the summary as JSON on the last line.
     #[arg(long)]
     json: bool,
@@ -1119,11 +1131,16 @@ fn cmd_compare(a: &CompareArgs) -> Result<()> {
 /// The scan `eval` asks for, or `None`; refuses thresholds without `--scan` and a scan that
 /// cannot scan.
 fn scan_config(a: &EvalArgs) -> Result<Option<plan8_core::scan::ScanConfig>> {
-    let tuned = a.scan_trigger.is_some() || a.scan_found.is_some() || a.scan_trigger_yaw.is_some();
+    let tuned = a.scan_trigger.is_some()
+        || a.scan_found.is_some()
+        || a.scan_trigger_yaw.is_some()
+        || a.no_goal_memory;
     if !a.scan {
         if tuned {
             return Err(SimError::InvalidConfig(
-                "--scan-trigger, --scan-found and --scan-trigger-yaw need --scan on".into(),
+                "--scan-trigger, --scan-found, --scan-trigger-yaw and --no-goal-memory need \
+                 --scan on"
+                    .into(),
             ));
         }
         return Ok(None);
@@ -1133,6 +1150,7 @@ fn scan_config(a: &EvalArgs) -> Result<Option<plan8_core::scan::ScanConfig>> {
         trigger_cost: a.scan_trigger.unwrap_or(d.trigger_cost),
         found_cost: a.scan_found.unwrap_or(d.found_cost),
         trigger_located_yaw_rad: a.scan_trigger_yaw.unwrap_or(d.trigger_located_yaw_rad),
+        remember_goal: !a.no_goal_memory,
         ..d
     };
     if !c.is_valid() {
@@ -1201,6 +1219,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         seed_salt: a.seed_salt,
         runtime: a.runtime,
         rollout: a.search.rollout,
+        trace: a.trace.clone(),
     };
     let runs: Vec<(Dynamics, CostKind)> = if a.decompose {
         DECOMPOSITION.to_vec()

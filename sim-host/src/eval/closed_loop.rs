@@ -16,7 +16,7 @@
 use std::collections::HashSet;
 use std::io::Write;
 use std::ops::RangeInclusive;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -37,6 +37,7 @@ use crate::error::{Result, SimError};
 use crate::eval::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
 use crate::eval::oracle::{CostKind, Dynamics, OraclePlanner};
 use crate::eval::ranking::{RankingAudit, RankingSummary};
+use crate::eval::trace::{self, Tracer};
 use crate::link::{LinkConfig, LinkSim};
 use crate::render::{CameraConfig, Renderer};
 use crate::world::World;
@@ -111,6 +112,9 @@ pub struct EvalConfig {
     pub seed_salt: u32,
     /// What computes the world model (model dynamics).
     pub runtime: plan8_onnx::Runtime,
+    /// The file to write every episode's ticks to, one JSON line a tick
+    /// ([`crate::eval::trace`]: the true and the located goal, the view's cost); `None`: none.
+    pub trace: Option<PathBuf>,
 }
 
 /// One episode's result, for comparing runs episode by episode.
@@ -439,6 +443,26 @@ fn token_count_err(n: usize) -> SimError {
     SimError::Model(format!("{n} tokens per frame; eval runs 8 or 16"))
 }
 
+/// The trace's tracer (with the run's encoder and, where the run has one, its goal locator)
+/// and its file, created (or emptied) at `path`.
+fn open_trace(
+    cfg: &EvalConfig,
+    path: &Path,
+) -> Result<(Tracer, std::io::BufWriter<std::fs::File>, PathBuf)> {
+    let encoder = Encoder::load(&cfg.encoder).map_err(SimError::from)?;
+    let renderer = Renderer::new(CameraConfig::for_encoder_image(encoder.info().image)?)?;
+    let locator = match &cfg.goal_locator {
+        Some(p) => Some(OnnxGoalLocator::load(p).map_err(SimError::from)?),
+        None => None,
+    };
+    let file = std::fs::File::create(path).map_err(|e| SimError::io(path, e))?;
+    Ok((
+        Tracer::new(renderer, encoder, locator, cfg.cem.cost),
+        std::io::BufWriter::new(file),
+        path.to_path_buf(),
+    ))
+}
+
 /// Runs the evaluation; `progress` gets a line per episode.
 pub fn run_eval(
     cfg: &EvalConfig,
@@ -651,6 +675,10 @@ pub fn run_eval(
     if local.is_none() {
         camera.handshake()?;
     }
+    let mut tracer = match &cfg.trace {
+        Some(path) => Some(open_trace(cfg, path)?),
+        None => None,
+    };
     for &seed in &worlds {
         camera.set_world(World::generate(seed));
         for e in 0..cfg.episodes_per_world {
@@ -665,12 +693,19 @@ pub fn run_eval(
                 Some(p) => camera.run_episode_local(spec, p.as_mut(), |_, _, _| {})?,
                 None => camera.run_episode(spec, |_, _, _| {})?,
             };
+            if let Some((tracer, file, path)) = tracer.as_mut() {
+                let ticks = tracer.episode(camera.world(), &out)?;
+                trace::write_lines(file, path, &ticks)?;
+            }
             progress(&out, outcomes.len() + 1, total);
             outcomes.push(out);
         }
     }
     if let Some(p) = local.as_mut() {
         p.finish()?;
+    }
+    if let Some((_, file, path)) = tracer.as_mut() {
+        file.flush().map_err(|e| SimError::io(path.as_path(), e))?;
     }
     let cam_stats = camera.stats();
     drop(camera); // closes the pipes: a realtime planner sees end of file and returns
@@ -769,7 +804,8 @@ pub fn run_eval(
 }
 
 /// How a report names a scan: `trigger T, found F, step S rad`, with `, located heading
-/// above Y rad` when the locator's trigger is on, or `off`.
+/// above Y rad` when the locator's trigger is on and `, goal remembered` with the goal memory,
+/// or `off`.
 pub fn scan_name(scan: Option<plan8_core::scan::ScanConfig>) -> String {
     match scan {
         Some(c) => {
@@ -778,8 +814,13 @@ pub fn scan_name(scan: Option<plan8_core::scan::ScanConfig>) -> String {
             } else {
                 String::new()
             };
+            let memory = if c.remember_goal {
+                ", goal remembered"
+            } else {
+                ""
+            };
             format!(
-                "trigger {}, found {}, step {} rad{yaw}",
+                "trigger {}, found {}, step {} rad{yaw}{memory}",
                 c.trigger_cost, c.found_cost, c.step_rad
             )
         }

@@ -24,6 +24,7 @@ pub mod ranking;
 pub mod report;
 pub mod split;
 pub mod stats;
+pub mod trace;
 
 pub use closed_loop::{
     EpisodeRecord, EvalConfig, EvalSummary, Percentiles, parse_seed_range, run_eval,

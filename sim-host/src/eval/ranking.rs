@@ -22,6 +22,7 @@
 
 use plan8_core::cem::Iteration;
 use plan8_core::frame::HistoryWindow;
+use plan8_core::memory::GoalMemory;
 use plan8_core::profile::{HISTORY, HostScratch, WidePlanner};
 use plan8_core::{Action, CemConfig, GoalCodes, TokenFrame};
 use plan8_onnx::{Encoder, Ensemble};
@@ -321,6 +322,8 @@ pub struct RankingAudit<const N: usize> {
     rows: Vec<IterationAudit>,
     /// Where to write every iteration's candidates, and the lines so far.
     dump: Option<(std::path::PathBuf, Vec<u8>)>,
+    /// The goal remembered through a scan, as the node remembers it.
+    memory: GoalMemory,
 }
 
 impl<const N: usize> RankingAudit<N> {
@@ -364,6 +367,7 @@ impl<const N: usize> RankingAudit<N> {
             episode: None,
             rows: Vec::new(),
             dump: None,
+            memory: GoalMemory::new(),
         })
     }
 
@@ -396,6 +400,7 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
     fn set_goal(&mut self, world: &World, goal: Pose) -> Result<()> {
         self.cem.reset();
         self.history.clear();
+        self.memory.reset();
         self.episode = Some(self.episode.map_or(0, |e| e + 1));
         let tokens = self.camera_tokens(world, goal)?;
         self.goal_tokens = TokenFrame::new(tokens);
@@ -414,6 +419,16 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
         Ok(())
     }
 
+    fn scan_turned(&mut self, now: &[u16], goal: &[u16], first: bool, turn: Action) {
+        if first {
+            match plan8_core::WorldModel::locate_goal(&self.model, now, goal) {
+                Some(l) => self.memory.remember(l),
+                None => self.memory.reset(),
+            }
+        }
+        self.memory.moved(turn);
+    }
+
     fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>> {
         let now = self.camera_tokens(world, pose)?;
         if self.history.is_empty() {
@@ -427,14 +442,21 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
         let elites = self.cem.config().elites;
         let (exact, rows, dump) = (&mut self.exact, &mut self.rows, &mut self.dump);
         let mut failed: Option<SimError> = None;
+        // After a scan, the node's plans head for the goal it remembered.
+        let located = self.memory.goal().and_then(|_| {
+            let fresh =
+                plan8_core::WorldModel::locate_goal(&self.model, &now, &self.goal_tokens.tokens);
+            self.memory.fused(fresh)
+        });
         let plan = self
             .cem
-            .plan_observed(
+            .plan_observed_towards(
                 &mut self.model,
                 &self.history,
                 &self.goal_tokens,
                 &mut *self.scratch,
                 seed,
+                located,
                 |it| {
                     if failed.is_some() {
                         return;
@@ -460,6 +482,9 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
             .map_err(|e| SimError::Model(format!("the audited plan failed: {e}")))?;
         if let Some(e) = failed {
             return Err(e);
+        }
+        if let Some(first) = plan.actions().first() {
+            self.memory.moved(*first);
         }
         Ok(plan.actions().to_vec())
     }

@@ -1,0 +1,149 @@
+//! Where the goal lies after a scan in place, carried by dead reckoning.
+//!
+//! The goal locator ([`crate::locate`]) was trained on goals an explorer reached ahead of the
+//! robot. After a scan ([`crate::scan`]) has turned the robot to the goal's heading, the goal
+//! often lies beside or behind it (the explorer turned on its way there), and the view, which
+//! matches the goal's, says little about the sideways offset: in the traces of worlds
+//! 900000–900049, 950000–950049 and 960000–960049 (`plan8-sim eval --trace`, 8-step goals,
+//! docs/results.md, session 34) the locator's position error at the first tick after a scan
+//! had a median of 0.95 m, while its reading at the goal's first observation, before the
+//! scan, carried through the scan's turns, was 0.50 m off; its heading was the better one
+//! (0.13 against 0.44 rad).
+//!
+//! A [`GoalMemory`] holds that first reading in the robot's current frame: it is set when a
+//! scan starts, turned by every turn of the scan and moved by every action the robot is told
+//! to carry out after it. [`GoalMemory::fused`] gives the goal the planner's prior heads for:
+//! the remembered position with the fresh reading's heading. No clock, no buffers: the planner
+//! node ([`crate::node`]) keeps one per goal.
+
+use crate::action::Action;
+use crate::scan::wrap;
+
+/// The goal's pose in the robot frame, carried by the actions the robot was told to carry out
+/// (see the module docs). Empty until [`GoalMemory::remember`], and after [`GoalMemory::reset`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct GoalMemory {
+    goal: Option<Action>,
+}
+
+impl GoalMemory {
+    /// An empty memory.
+    pub const fn new() -> Self {
+        Self { goal: None }
+    }
+
+    /// Forgets the goal (a new goal, or one that needs no memory).
+    pub fn reset(&mut self) {
+        self.goal = None;
+    }
+
+    /// Remembers `located`, the goal's pose in the robot's frame now (`dx_m`, `dy_m` and
+    /// `dyaw_rad`, as [`crate::locate::GoalLocator::locate`] gives it). A reading that is not
+    /// finite empties the memory.
+    pub fn remember(&mut self, located: Action) {
+        self.goal = located.is_finite().then_some(located);
+    }
+
+    /// The remembered goal in the robot's frame now; `None` when empty.
+    pub fn goal(&self) -> Option<Action> {
+        self.goal
+    }
+
+    /// The robot carried out `a` (a displacement in its frame, as an [`Action`]): the goal is
+    /// re-expressed in the frame the robot ends in. A non-finite `a` empties the memory.
+    pub fn moved(&mut self, a: Action) {
+        let Some(g) = self.goal else {
+            return;
+        };
+        if !a.is_finite() {
+            self.goal = None;
+            return;
+        }
+        let (s, c) = (libm::sinf(a.dyaw_rad), libm::cosf(a.dyaw_rad));
+        let (dx, dy) = (g.dx_m - a.dx_m, g.dy_m - a.dy_m);
+        self.goal = Some(Action::new(
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            wrap(g.dyaw_rad - a.dyaw_rad),
+        ));
+    }
+
+    /// The goal the planner heads for: the remembered position with the heading of `fresh`
+    /// (a locator's reading of the newest view, when it gave a finite one), else the
+    /// remembered heading; `None` when the memory is empty.
+    pub fn fused(&self, fresh: Option<Action>) -> Option<Action> {
+        let g = self.goal?;
+        let yaw = match fresh {
+            Some(f) if f.dyaw_rad.is_finite() => f.dyaw_rad,
+            _ => g.dyaw_rad,
+        };
+        Some(Action::new(g.dx_m, g.dy_m, yaw))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: Action, b: Action) -> bool {
+        (a.dx_m - b.dx_m).abs() < 1e-5
+            && (a.dy_m - b.dy_m).abs() < 1e-5
+            && (a.dyaw_rad - b.dyaw_rad).abs() < 1e-5
+    }
+
+    #[test]
+    fn a_turn_in_place_rotates_the_goal_the_other_way() {
+        use core::f32::consts::FRAC_PI_2;
+        let mut m = GoalMemory::new();
+        m.remember(Action::new(2.0, 0.0, 0.0));
+        // Turning a quarter left puts a goal that was ahead on the right.
+        m.moved(Action::new(0.0, 0.0, FRAC_PI_2));
+        assert!(close(m.goal().unwrap(), Action::new(0.0, -2.0, -FRAC_PI_2)));
+    }
+
+    #[test]
+    fn moving_by_an_action_undoes_that_action() {
+        let start = Action::new(1.2, -0.4, 0.9);
+        for a in [
+            Action::new(0.5, 0.1, -0.3),
+            Action::new(-0.25, 0.25, 0.5),
+            Action::new(0.0, 0.0, 0.0),
+        ] {
+            let mut m = GoalMemory::new();
+            m.remember(start);
+            m.moved(a);
+            // Where the goal is from the new pose, composed back with the move, is the start.
+            let back = a.then(m.goal().unwrap());
+            assert!(close(back, start), "{a:?}: {back:?}");
+        }
+    }
+
+    #[test]
+    fn the_fused_goal_keeps_the_position_and_takes_the_fresh_heading() {
+        let mut m = GoalMemory::new();
+        assert_eq!(m.fused(Some(Action::new(1.0, 1.0, 1.0))), None);
+        m.remember(Action::new(1.0, -0.5, 0.2));
+        let fresh = Action::new(3.0, 3.0, -0.7);
+        assert_eq!(m.fused(Some(fresh)), Some(Action::new(1.0, -0.5, -0.7)));
+        assert_eq!(m.fused(None), Some(Action::new(1.0, -0.5, 0.2)));
+        let nan = Action::new(0.0, 0.0, f32::NAN);
+        assert_eq!(m.fused(Some(nan)), Some(Action::new(1.0, -0.5, 0.2)));
+    }
+
+    #[test]
+    fn non_finite_readings_and_moves_empty_the_memory() {
+        let mut m = GoalMemory::new();
+        m.remember(Action::new(f32::NAN, 0.0, 0.0));
+        assert_eq!(m.goal(), None);
+        m.remember(Action::new(1.0, 0.0, 0.0));
+        m.moved(Action::new(f32::INFINITY, 0.0, 0.0));
+        assert_eq!(m.goal(), None);
+        m.remember(Action::new(1.0, 0.0, 0.0));
+        m.reset();
+        assert_eq!(m.goal(), None);
+        // An empty memory stays empty when moved.
+        m.moved(Action::new(0.5, 0.0, 0.0));
+        assert_eq!(m.goal(), None);
+    }
+}
