@@ -4,8 +4,9 @@
 //! robot. After a scan ([`crate::scan`]) has turned the robot to the goal's heading, the goal
 //! often lies beside or behind it (the explorer turned on its way there), and the view, which
 //! matches the goal's, says little about the sideways offset: in the traces of worlds
-//! 900000–900049, 950000–950049 and 960000–960049 (`plan8-sim eval --trace`, 8-step goals,
-//! docs/results.md, session 34) the locator's position error at the first tick after a scan
+//! 900000–900049, 950000–950049 and 960000–960049 without the memory (`plan8-sim eval
+//! --no-goal-memory --trace FILE`, 8-step goals, read by `python -m plan8_models.traces`;
+//! docs/results.md, session 33) the locator's position error at the first tick after a scan
 //! had a median of 0.95 m, while its reading at the goal's first observation, before the
 //! scan, carried through the scan's turns, was 0.50 m off; its heading was the better one
 //! (0.13 against 0.44 rad).
@@ -13,11 +14,17 @@
 //! A [`GoalMemory`] holds that first reading in the robot's current frame: it is set when a
 //! scan starts, turned by every turn of the scan and moved by every action the robot is told
 //! to carry out after it. [`GoalMemory::fused`] gives the goal the planner's prior heads for:
-//! the remembered position with the fresh reading's heading. No clock, no buffers: the planner
-//! node ([`crate::node`]) keeps one per goal.
+//! the remembered position with the fresh reading's heading, until the robot stands within
+//! [`REACHED_M`] of that position. No clock, no buffers: the planner node ([`crate::node`])
+//! keeps one per goal.
 
 use crate::action::Action;
 use crate::scan::wrap;
+
+/// Distance to the remembered position at which the memory empties, metres: half the closed
+/// loop's success tolerance. Without it a wrong memory holds the robot where it put the goal
+/// (16-step goals, session 33: 57 against 64 of 180 episodes without the memory; 67 with it).
+pub const REACHED_M: f32 = 0.25;
 
 /// The goal's pose in the robot frame, carried by the actions the robot was told to carry out
 /// (see the module docs). Empty until [`GoalMemory::remember`], and after [`GoalMemory::reset`].
@@ -71,9 +78,15 @@ impl GoalMemory {
 
     /// The goal the planner heads for: the remembered position with the heading of `fresh`
     /// (a locator's reading of the newest view, when it gave a finite one), else the
-    /// remembered heading; `None` when the memory is empty.
-    pub fn fused(&self, fresh: Option<Action>) -> Option<Action> {
+    /// remembered heading; `None` when the memory is empty. Once the robot stands within
+    /// [`REACHED_M`] of the remembered position the memory has done its work (the goal was
+    /// not there, or the episode would have ended): it empties, and the fresh readings decide.
+    pub fn fused(&mut self, fresh: Option<Action>) -> Option<Action> {
         let g = self.goal?;
+        if libm::hypotf(g.dx_m, g.dy_m) <= REACHED_M {
+            self.goal = None;
+            return None;
+        }
         let yaw = match fresh {
             Some(f) if f.dyaw_rad.is_finite() => f.dyaw_rad,
             _ => g.dyaw_rad,
@@ -129,6 +142,17 @@ mod tests {
         assert_eq!(m.fused(None), Some(Action::new(1.0, -0.5, 0.2)));
         let nan = Action::new(0.0, 0.0, f32::NAN);
         assert_eq!(m.fused(Some(nan)), Some(Action::new(1.0, -0.5, 0.2)));
+    }
+
+    #[test]
+    fn the_memory_empties_once_the_robot_stands_where_it_put_the_goal() {
+        let mut m = GoalMemory::new();
+        m.remember(Action::new(0.6, 0.0, 0.3));
+        assert!(m.fused(None).is_some());
+        m.moved(Action::new(0.4, 0.0, 0.0));
+        // 0.2 m from the remembered position: the fresh readings decide from now on.
+        assert_eq!(m.fused(Some(Action::new(1.0, 0.0, 0.0))), None);
+        assert_eq!(m.goal(), None);
     }
 
     #[test]

@@ -46,7 +46,8 @@
 //!    with every turn of the scan and moves with the first action of every plan answered
 //!    `Planned` after it (the robot is assumed to carry out that action, as a camera doing
 //!    model-predictive control does), and those plans head for the remembered position with
-//!    the newest view's located heading. A new goal id restarts the scan and empties the memory.
+//!    the newest view's located heading until the robot stands within
+//!    [`crate::memory::REACHED_M`] of it. A new goal id restarts the scan and empties the memory.
 //!
 //!    An observation whose sequence number equals the newest one's is a retransmission (the
 //!    camera lost the reply) or a duplicate on the link: it does not enter the history again,

@@ -43,7 +43,7 @@ pub struct ScanConfig {
     pub trigger_located_yaw_rad: f32,
     /// Whether the planner remembers where the locator put the goal at the first observation
     /// of a scan, and heads for that position after it ([`crate::memory`]); false: the
-    /// locator's reading of each view decides, as before session 34.
+    /// locator's reading of each view decides, as before session 33.
     pub remember_goal: bool,
 }
 

@@ -8,6 +8,7 @@ import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
+import torch
 
 from plan8_models import export, fsq
 
@@ -47,12 +48,33 @@ def test_fixtures_reproduce_with_onnxruntime():
     _fixture_reproduces("f32", "encoder_8tok.onnx")
 
 
+def _digits(ids):
+    return np.asarray(fsq.indices_to_digits(torch.as_tensor(ids)))
+
+
+def _argmax_agreement(logits, want):
+    """Share of (row, token, FSQ dimension) whose argmax over the dimension's levels agrees."""
+    edges = np.cumsum((0,) + tuple(fsq.LEVELS))
+    return float(np.mean([(logits[..., a:b].argmax(-1) == want[..., a:b].argmax(-1)).mean()
+                          for a, b in zip(edges[:-1], edges[1:])]))
+
+
 @requires_vnni
-def test_int8_fixtures_reproduce_with_onnxruntime():
-    _fixture_reproduces("int8", "encoder_8tok_int8.onnx")
+def test_int8_fixtures_reproduce_with_onnxruntime_within_the_int8_bar():
+    # int8 outputs depend on onnxruntime's CPU kernels even among VNNI CPUs (a Zen 5 EPYC,
+    # session 33: encoder latents within 0.059 of the fixtures made on another machine, 98.96 %
+    # of digits and 98.6 % of the world model's argmaxes alike), so onnxruntime is held to the
+    # int8 bar of onnx/tests/fixtures/README.md, the one tract's int8 is held to
+    # (onnx/tests/parity.rs); the f32 outputs must still match exactly.
+    img = np.load(FIX / "encoder_image.npy")
+    lat = _run(MODELS / "encoder_8tok_int8.onnx", {"image": img})
+    assert np.abs(lat - np.load(FIX / "encoder_latents_int8.npy")).max() <= 0.1
+    digits = _digits(fsq.latents_to_indices(lat).numpy())
+    assert (digits == _digits(np.load(FIX / "encoder_tokens_int8.npy"))).mean() >= 0.95
     feed = {k: np.load(FIX / f"wm_{k}.npy") for k in ("history", "action", "targets")}
-    for tag, name in (("f32", "world_model_8tok.onnx"), ("int8", "world_model_8tok_int8.onnx")):
-        assert np.allclose(_run(MODELS / name, feed), np.load(FIX / f"wm_logits_{tag}.npy"), atol=1e-4)
+    assert np.allclose(_run(MODELS / "world_model_8tok.onnx", feed), np.load(FIX / "wm_logits_f32.npy"), atol=1e-4)
+    int8 = _run(MODELS / "world_model_8tok_int8.onnx", feed)
+    assert _argmax_agreement(int8, np.load(FIX / "wm_logits_int8.npy")) >= 0.95
     if (FIX / "world_model_joint_tiny.onnx").exists():
         one = {k: v[:1] for k, v in feed.items()}
         assert np.allclose(_run(FIX / "world_model_joint_tiny.onnx", one), np.load(FIX / "joint_logits_f32.npy"), atol=1e-4)

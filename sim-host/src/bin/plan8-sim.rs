@@ -347,8 +347,9 @@ struct EvalArgs {
     scan_trigger_yaw: Option<f32>,
     /// With --scan: do not remember where the goal locator put the goal before a scan; after
     /// it, the locator's reading of each view decides where the plans head, as before session
-    /// 34 (by default the plans after a scan head for the position read before it, carried
-    /// through the scan's turns and the plans' actions, with each view's located heading).
+    /// 33 (by default the plans after a scan head for the position read before it, carried
+    /// through the scan's turns and the plans' actions, with each view's located heading,
+    /// until the robot stands within 0.25 m of that position).
     #[arg(long)]
     no_goal_memory: bool,
     /// Print the summary as JSON on the last line.
