@@ -76,6 +76,24 @@ impl GoalMemory {
         ));
     }
 
+    /// The scan turned the robot in place by `turn`. At the scan's first turn (`first`) the
+    /// memory first remembers what `locate` reads at the goal's first view (`None` empties it);
+    /// `locate` runs only then.
+    pub fn scan_turned(
+        &mut self,
+        first: bool,
+        locate: impl FnOnce() -> Option<Action>,
+        turn: Action,
+    ) {
+        if first {
+            match locate() {
+                Some(l) => self.remember(l),
+                None => self.reset(),
+            }
+        }
+        self.moved(turn);
+    }
+
     /// The goal the planner heads for: the remembered position with the heading of `fresh`
     /// (a locator's reading of the newest view, when it gave a finite one), else the
     /// remembered heading; `None` when the memory is empty. Once the robot stands within
@@ -103,6 +121,20 @@ mod tests {
         (a.dx_m - b.dx_m).abs() < 1e-5
             && (a.dy_m - b.dy_m).abs() < 1e-5
             && (a.dyaw_rad - b.dyaw_rad).abs() < 1e-5
+    }
+
+    #[test]
+    fn a_scans_first_turn_remembers_the_reading_and_later_turns_only_turn_it() {
+        let turn = Action::new(0.0, 0.0, 0.5);
+        let mut m = GoalMemory::new();
+        m.scan_turned(true, || Some(Action::new(2.0, 0.0, 1.0)), turn);
+        let after_one = m.goal().unwrap();
+        assert!((after_one.dyaw_rad - 0.5).abs() < 1e-6, "{after_one:?}");
+        m.scan_turned(false, || panic!("read only at the first turn"), turn);
+        assert!(m.goal().unwrap().dyaw_rad.abs() < 1e-6);
+        // A first turn without a reading empties the memory.
+        m.scan_turned(true, || None, turn);
+        assert_eq!(m.goal(), None);
     }
 
     #[test]

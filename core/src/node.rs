@@ -783,23 +783,15 @@ where
             let now = self.history.latest()?;
             self.memory.fused(self.model.locate_goal(now, &goal.tokens))
         });
-        let result = match remembered {
-            Some(located) => self.planner.plan_towards(
-                &mut self.model,
-                &self.history,
-                &goal,
-                self.scratch.borrow_mut(),
-                seed,
-                located,
-            ),
-            None => self.planner.plan(
-                &mut self.model,
-                &self.history,
-                &goal,
-                self.scratch.borrow_mut(),
-                seed,
-            ),
-        };
+        let result = self.planner.plan_observed_towards(
+            &mut self.model,
+            &self.history,
+            &goal,
+            self.scratch.borrow_mut(),
+            seed,
+            remembered,
+            |_| {},
+        );
         let t1 = self.clock.now_us();
         self.stats.last_plan_us = u32::try_from(t1.saturating_sub(t0)).unwrap_or(u32::MAX);
         match result {
@@ -841,10 +833,11 @@ where
         }
     }
 
-    /// Asks the scan, if there is one, what to do at the newest frame: `Some(turn)` (and its
-    /// cost) to turn in place instead of planning; `None` to plan, after restarting the history
-    /// from the newest frame when the scan has just ended.
-    fn scan_step(&mut self, goal: &TokenFrame<N>) -> Option<(f32, f32)> {
+    /// Asks the scan, if there is one, what to do at the newest frame: `Some(turn)` (the
+    /// in-place turn within the planner's action bounds, and the frame's cost) to turn instead
+    /// of planning; `None` to plan, after restarting the history from the newest frame when the
+    /// scan has just ended.
+    fn scan_step(&mut self, goal: &TokenFrame<N>) -> Option<(crate::action::Action, f32)> {
         let scan = self.scan.as_mut()?;
         if scan.is_done() {
             return None;
@@ -866,16 +859,11 @@ where
         };
         match scan.step_located(cost, locate) {
             ScanStep::Turn(turn) => {
-                if at_start {
-                    // A scan starts: remember where the locator puts the goal before it.
-                    match first.or_else(|| model.locate_goal(&newest, &goal.tokens)) {
-                        Some(l) => self.memory.remember(l),
-                        None => self.memory.reset(),
-                    }
-                }
-                let bounds = self.planner.config().bounds;
-                self.memory
-                    .moved(bounds.clamp(crate::action::Action::new(0.0, 0.0, turn)));
+                let turn = (self.planner.config().bounds)
+                    .clamp(crate::action::Action::new(0.0, 0.0, turn));
+                // A scan starts: remember where the locator puts the goal before it.
+                let reading = || first.or_else(|| model.locate_goal(&newest, &goal.tokens));
+                self.memory.scan_turned(at_start, reading, turn);
                 Some((turn, cost))
             }
             ScanStep::Plan { restart_history } => {
@@ -889,20 +877,15 @@ where
         }
     }
 
-    /// Answers observation `seq` with one in-place turn of the scan (`turn`: radians, and the
-    /// observation's cost against the goal), within the planner's action bounds.
+    /// Answers observation `seq` with one in-place turn of the scan (`action`, and the
+    /// observation's cost against the goal).
     fn turn_in_place<Wr: Write>(
         &mut self,
         out: &mut Wr,
         seq: u16,
         goal_id: u16,
-        (turn, cost): (f32, f32),
+        (action, cost): (crate::action::Action, f32),
     ) -> Result<(), NodeError<Wr::Error>> {
-        let action = self
-            .planner
-            .config()
-            .bounds
-            .clamp(crate::action::Action::new(0.0, 0.0, turn));
         let mut actions = heapless::Vec::new();
         let _ = actions.push(action);
         let reply = ActionReply {

@@ -316,29 +316,12 @@ impl<const POP: usize, const H: usize> CemPlanner<POP, H> {
         self.plan_observed_towards(model, history, goal, scratch, seed, None, observe)
     }
 
-    /// As [`CemPlanner::plan`], with the goal prior ([`CemConfig::goal_prior`]) centred on the
-    /// arc towards `located` (the goal's pose in the robot frame of the newest history frame,
-    /// as a locator gives it) instead of where the model's locator puts the goal: how the
-    /// planner node plans from a goal it remembers ([`crate::memory`]). Without a goal prior in
-    /// the configuration, or with a warm start, this plans as [`CemPlanner::plan`].
-    pub fn plan_towards<M, const N: usize, const TAU: usize, const B: usize, const W: usize>(
-        &mut self,
-        model: &mut M,
-        history: &HistoryWindow<N, TAU>,
-        goal: &TokenFrame<N>,
-        scratch: &mut RolloutScratch<N, TAU, B, W>,
-        seed: u64,
-        located: Action,
-    ) -> Result<Plan<H>, PlanError<M::Error>>
-    where
-        M: WorldModel,
-    {
-        self.plan_observed_towards(model, history, goal, scratch, seed, Some(located), |_| {})
-    }
-
-    /// [`CemPlanner::plan_observed`] with the prior of [`CemPlanner::plan_towards`] when
-    /// `located` is given (else as [`CemPlanner::plan_observed`]): how an evaluation that
-    /// audits the node's plans makes the plans the node makes from a remembered goal.
+    /// As [`CemPlanner::plan_observed`], with the goal prior ([`CemConfig::goal_prior`])
+    /// centred on the arc towards `located` when it is given (the goal's pose in the robot
+    /// frame of the newest history frame) instead of where the model's locator puts the goal:
+    /// how the planner node plans from a goal it remembers ([`crate::memory`]). Without a goal
+    /// prior in the configuration, or with a warm start, `located` changes nothing; `None`
+    /// plans as [`CemPlanner::plan_observed`].
     #[allow(clippy::too_many_arguments)]
     pub fn plan_observed_towards<
         M,

@@ -420,13 +420,9 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
     }
 
     fn scan_turned(&mut self, now: &[u16], goal: &[u16], first: bool, turn: Action) {
-        if first {
-            match plan8_core::WorldModel::locate_goal(&self.model, now, goal) {
-                Some(l) => self.memory.remember(l),
-                None => self.memory.reset(),
-            }
-        }
-        self.memory.moved(turn);
+        let model = &self.model;
+        let reading = || plan8_core::WorldModel::locate_goal(model, now, goal);
+        self.memory.scan_turned(first, reading, turn);
     }
 
     fn plan(&mut self, world: &World, pose: Pose, seed: u64) -> Result<Vec<Action>> {
