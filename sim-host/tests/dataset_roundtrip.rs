@@ -3,8 +3,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use plan8_sim_host::dataset::{
-    DatasetConfig, FORMAT_NAME, FORMAT_VERSION, read_manifest, read_trajectory, record_goal_views,
-    record_trajectory, write_dataset,
+    DatasetConfig, FORMAT_NAME, FORMAT_VERSION, NEAR_VIEW_YAW_RAD, read_manifest, read_trajectory,
+    record_goal_views, record_near_views, record_trajectory, write_dataset,
 };
 use plan8_sim_host::eval::split::{EvalSplit, EvalSplitConfig, split_from_dataset};
 use plan8_sim_host::{CameraConfig, Renderer, World};
@@ -42,6 +42,46 @@ fn npy_header(bytes: &[u8]) -> (String, bool, Vec<u64>, usize) {
     (descr, fortran, shape, start + len)
 }
 
+/// `.npy` file `name` in `folder`: (descr, shape, data bytes).
+fn npy_file(folder: &std::path::Path, name: &str) -> (String, Vec<u64>, Vec<u8>) {
+    let b = std::fs::read(folder.join(name)).unwrap();
+    let (descr, _, shape, offset) = npy_header(&b);
+    (descr, shape, b[offset..].to_vec())
+}
+
+/// Each file of `names` is byte for byte the same in folders `a` and `b`.
+fn same_files(a: &std::path::Path, b: &std::path::Path, names: &[&str]) {
+    for name in names {
+        assert_eq!(
+            std::fs::read(a.join(name)).unwrap(),
+            std::fs::read(b.join(name)).unwrap(),
+            "{name}"
+        );
+    }
+}
+
+/// One 24-frame trajectory of world 11 at 16 x 12, with these goal and near views.
+fn small_config(goal_view_steps: u32, near_view_radius_m: f32) -> DatasetConfig {
+    DatasetConfig {
+        seeds: 11..12,
+        trajectories_per_world: 1,
+        frames_per_trajectory: 24,
+        camera: CameraConfig::with_resolution(16, 12),
+        threads: 1,
+        mode_mix: Default::default(),
+        goal_view_steps,
+        near_view_radius_m,
+    }
+}
+
+/// Little-endian f32s.
+fn f32s(bytes: &[u8]) -> Vec<f32> {
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+
 #[test]
 fn written_dataset_reads_back_identically_and_has_numpy_headers() {
     let scratch = tempfile::tempdir().unwrap();
@@ -54,6 +94,7 @@ fn written_dataset_reads_back_identically_and_has_numpy_headers() {
         threads: 2,
         mode_mix: Default::default(),
         goal_view_steps: 0,
+        near_view_radius_m: 0.0,
     };
     let mut calls = std::sync::atomic::AtomicU64::new(0);
     let manifest = write_dataset(&config, &dir, &|n| {
@@ -131,15 +172,7 @@ fn reading_a_folder_without_a_manifest_names_the_missing_file() {
 
 #[test]
 fn goal_views_are_the_renders_of_their_poses_and_leave_the_trajectory_as_it_was() {
-    let config = |goal_view_steps| DatasetConfig {
-        seeds: 11..12,
-        trajectories_per_world: 1,
-        frames_per_trajectory: 24,
-        camera: CameraConfig::with_resolution(16, 12),
-        threads: 1,
-        mode_mix: Default::default(),
-        goal_view_steps,
-    };
+    let config = |goal_view_steps| small_config(goal_view_steps, 0.0);
     let scratch = tempfile::tempdir().unwrap();
     let (plain, with) = (
         scratch.path().join("no-goal-views"),
@@ -150,20 +183,10 @@ fn goal_views_are_the_renders_of_their_poses_and_leave_the_trajectory_as_it_was(
     assert_eq!((m0.goal_view_steps, m6.goal_view_steps), (None, Some(6)));
     let entry = &m6.trajectories[0];
     let (f0, f6) = (plain.join(&entry.path), with.join(&entry.path));
-    for name in ["frames.npy", "poses.npy", "actions.npy"] {
-        assert_eq!(
-            std::fs::read(f0.join(name)).unwrap(),
-            std::fs::read(f6.join(name)).unwrap(),
-            "{name}"
-        );
-    }
+    same_files(&f0, &f6, &["frames.npy", "poses.npy", "actions.npy"]);
     assert!(!f0.join("goal_frames.npy").exists());
 
-    let bytes = |name: &str| {
-        let b = std::fs::read(f6.join(name)).unwrap();
-        let (descr, _, shape, offset) = npy_header(&b);
-        (descr, shape, b[offset..].to_vec())
-    };
+    let bytes = |name: &str| npy_file(&f6, name);
     let (descr, shape, frames) = bytes("goal_frames.npy");
     assert_eq!((descr.as_str(), shape), ("|u1", vec![24, 12, 16, 3]));
     let (descr, shape, poses) = bytes("goal_poses.npy");
@@ -184,10 +207,7 @@ fn goal_views_are_the_renders_of_their_poses_and_leave_the_trajectory_as_it_was(
     let views = record_goal_views(&world, &mut renderer, &traj, 6).unwrap();
     assert_eq!(views.frames, frames);
     assert_eq!(views.steps, steps);
-    let poses: Vec<f32> = poses
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-        .collect();
+    let poses = f32s(&poses);
     let n = renderer.config().frame_bytes();
     let mut image = vec![0; n];
     let mut moved = 0;
@@ -200,4 +220,74 @@ fn goal_views_are_the_renders_of_their_poses_and_leave_the_trajectory_as_it_was(
     // The views' explorers drive away from where they start.
     assert!(moved > 12, "{moved} of 24 views left their pose");
     assert!(record_goal_views(&world, &mut renderer, &traj, 0).is_err());
+}
+
+#[test]
+fn near_views_lie_within_their_radius_of_their_goal_views_and_are_the_renders_of_their_poses() {
+    let config = |near_view_radius_m| small_config(6, near_view_radius_m);
+    let scratch = tempfile::tempdir().unwrap();
+    let (plain, with) = (
+        scratch.path().join("goal-views"),
+        scratch.path().join("near-views"),
+    );
+    let m0 = write_dataset(&config(0.0), &plain, &|_| {}).unwrap();
+    let m1 = write_dataset(&config(1.25), &with, &|_| {}).unwrap();
+    assert_eq!(
+        (m0.near_view_radius_m, m1.near_view_radius_m),
+        (None, Some(1.25))
+    );
+    let entry = &m1.trajectories[0];
+    let (f0, f1) = (plain.join(&entry.path), with.join(&entry.path));
+    // Near views change none of the other files.
+    same_files(
+        &f0,
+        &f1,
+        &[
+            "frames.npy",
+            "poses.npy",
+            "actions.npy",
+            "goal_frames.npy",
+            "goal_poses.npy",
+        ],
+    );
+    assert!(!f0.join("near_frames.npy").exists());
+    let read = |name: &str| npy_file(&f1, name);
+    let (descr, shape, frames) = read("near_frames.npy");
+    assert_eq!((descr.as_str(), shape), ("|u1", vec![24, 12, 16, 3]));
+    let (descr, shape, poses) = read("near_poses.npy");
+    assert_eq!((descr.as_str(), shape), ("<f4", vec![24, 3]));
+    let poses = f32s(&poses);
+
+    let world = World::generate(11);
+    let mut renderer = Renderer::new(config(1.25).camera).unwrap();
+    let traj = record_trajectory(&world, &mut renderer, 0, 24).unwrap();
+    let goals = record_goal_views(&world, &mut renderer, &traj, 6).unwrap();
+    let near = record_near_views(&world, &mut renderer, 0, &goals, 1.25).unwrap();
+    assert_eq!(near.frames, frames);
+    let n = renderer.config().frame_bytes();
+    let mut image = vec![0; n];
+    let mut apart = 0;
+    for (i, (pose, goal)) in near.poses.iter().zip(&goals.poses).enumerate() {
+        assert_eq!(pose.to_array()[..], poses[3 * i..3 * i + 3]);
+        renderer.render_into(&world, *pose, &mut image).unwrap();
+        assert_eq!(image, frames[i * n..(i + 1) * n], "view {i}");
+        let d = (pose.x_m - goal.x_m).hypot(pose.y_m - goal.y_m);
+        let turn = (pose.yaw_rad - goal.yaw_rad)
+            .sin()
+            .atan2((pose.yaw_rad - goal.yaw_rad).cos());
+        assert!(d <= 1.25 + 1e-4, "view {i} lies {d} m from its goal view");
+        assert!(
+            turn.abs() <= NEAR_VIEW_YAW_RAD + 1e-4,
+            "view {i} turned {turn} rad"
+        );
+        apart += usize::from(d > 0.1);
+    }
+    assert!(apart > 18, "{apart} of 24 near views left their goal view");
+    for bad in [-0.5, 5.5, f32::NAN] {
+        assert!(record_near_views(&world, &mut renderer, 0, &goals, bad).is_err());
+    }
+    // Near views need goal views.
+    let mut c = config(1.0);
+    c.goal_view_steps = 0;
+    assert!(c.validate().is_err());
 }

@@ -70,6 +70,7 @@ fn same_config_writes_byte_identical_datasets_with_any_thread_count() {
         threads,
         mode_mix: Default::default(),
         goal_view_steps: 0,
+        near_view_radius_m: 0.0,
     };
     // A folder that removes itself, with the two datasets (not yet made) in it.
     let scratch = tempfile::tempdir().unwrap();

@@ -60,13 +60,15 @@ class DataSpec:
     frames_per_trajectory: int
     mode_mix: str | None = None   # plan8-sim dataset --mode-mix; None: the default mix
     goal_view_steps: int = 0      # plan8-sim dataset --goal-view-steps; 0: no goal views
+    near_view_radius: float = 0.0  # plan8-sim dataset --near-view-radius (m); 0: no near views
 
     def name(self):
         mix = "" if self.mode_mix is None else "_mix" + "-".join(
             kv.split("=")[1] for kv in self.mode_mix.split(","))
         goal = f"_g{self.goal_view_steps}" if self.goal_view_steps else ""
+        near = f"_n{self.near_view_radius:g}" if self.near_view_radius else ""
         return (f"s{self.seed_start}-{self.seed_end}_t{self.trajectories_per_world}"
-                f"_f{self.frames_per_trajectory}{mix}{goal}")
+                f"_f{self.frames_per_trajectory}{mix}{goal}{near}")
 
 
 def make_dataset(spec: DataSpec, root=None):
@@ -83,6 +85,7 @@ def make_dataset(spec: DataSpec, root=None):
                     "--frames-per-trajectory", str(spec.frames_per_trajectory),
                     *(["--mode-mix", spec.mode_mix] if spec.mode_mix else []),
                     *(["--goal-view-steps", str(spec.goal_view_steps)] if spec.goal_view_steps else []),
+                    *(["--near-view-radius", repr(float(spec.near_view_radius))] if spec.near_view_radius else []),
                     "--threads", "2", "--out", str(out)], check=True, stdout=subprocess.DEVNULL)
     return out
 
@@ -100,6 +103,10 @@ class Trajectories:
     # explorer of its own reached 1..K steps from pose j (goal_poses[j] where), else None.
     goal_frames: np.ndarray | None = None   # (F, H, W, 3) uint8
     goal_poses: np.ndarray | None = None    # (F, 3) float32
+    # With near views as well (plan8-sim dataset --near-view-radius R): near_frames[j] is a view
+    # within R m of goal view j (near_poses[j] where), else None.
+    near_frames: np.ndarray | None = None   # (F, H, W, 3) uint8
+    near_poses: np.ndarray | None = None    # (F, 3) float32
 
     def windows(self, span):
         """Indices f such that frames f..f+span-1 lie in one trajectory."""
@@ -111,7 +118,8 @@ def load(folder):
     m = json.loads((folder / "manifest.json").read_text())
     frames, poses, actions, start, length = [], [], [], [], []
     goal = bool(m.get("goal_view_steps"))
-    goal_frames, goal_poses = [], []
+    near = bool(m.get("near_view_radius_m"))
+    goal_frames, goal_poses, near_frames, near_poses = [], [], [], []
     n = 0
     for t in m["trajectories"]:
         p = Path(t["path"])
@@ -120,6 +128,9 @@ def load(folder):
         if goal:
             goal_frames.append(np.load(p / "goal_frames.npy"))
             goal_poses.append(np.load(p / "goal_poses.npy"))
+        if near:
+            near_frames.append(np.load(p / "near_frames.npy"))
+            near_poses.append(np.load(p / "near_poses.npy"))
         a = np.load(p / "actions.npy")
         frames.append(f)
         poses.append(np.load(p / "poses.npy"))
@@ -130,4 +141,6 @@ def load(folder):
     return Trajectories(np.concatenate(frames), np.concatenate(poses), np.concatenate(actions),
                         np.array(start), np.array(length),
                         np.concatenate(goal_frames) if goal else None,
-                        np.concatenate(goal_poses) if goal else None)
+                        np.concatenate(goal_poses) if goal else None,
+                        np.concatenate(near_frames) if near else None,
+                        np.concatenate(near_poses) if near else None)

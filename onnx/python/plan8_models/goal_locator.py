@@ -90,18 +90,32 @@ def relative_pose(p0, p1):
     return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], yaw], 1).astype(np.float32)
 
 
-def pairs(ids, data, goal_ids, max_steps):
-    """(now ids, goal ids, relative pose [K, 3], goal-view count): every frame with its goal
-    view (the dataset's goal_frames, from an explorer of its own), then every pair of one
-    trajectory's frames 1..max_steps apart."""
-    a, b, p = [np.arange(len(ids))], [goal_ids], [data.goal_poses]
+def pairs(ids, data, goal_ids, max_steps, near_ids=None):
+    """(now ids, goal ids, relative pose [K, 3], sections): every frame with its goal view (the
+    dataset's goal_frames, from an explorer of its own); with `near_ids` (the tokens of the
+    dataset's near_frames), every near view with the goal view it was drawn around; then every
+    pair of one trajectory's frames 1..max_steps apart. `sections` maps "goal_views",
+    "near_views" (when given) and "pairs" to their row counts, in that order."""
+    now, goal = [ids], [goal_ids]
+    p0, p1 = [data.poses], [data.goal_poses]
+    sections = {"goal_views": len(ids)}
+    if near_ids is not None:
+        now.append(near_ids)
+        goal.append(goal_ids)
+        p0.append(data.near_poses)
+        p1.append(data.goal_poses)
+        sections["near_views"] = len(near_ids)
+    n = 0
     for k in range(1, max_steps + 1):
         i = data.windows(k + 1)
-        a.append(i)
-        b.append(ids[i + k])
-        p.append(data.poses[i + k])
-    a = np.concatenate(a)
-    return ids[a], np.concatenate(b), relative_pose(data.poses[a], np.concatenate(p)), len(ids)
+        now.append(ids[i])
+        goal.append(ids[i + k])
+        p0.append(data.poses[i])
+        p1.append(data.poses[i + k])
+        n += len(i)
+    sections["pairs"] = n
+    return (np.concatenate(now), np.concatenate(goal),
+            relative_pose(np.concatenate(p0), np.concatenate(p1)), sections)
 
 
 def loss_fn(out, target):
@@ -135,17 +149,24 @@ def train(cfg, tc, now, goal, pose, log=print):
 
 
 @torch.no_grad()
-def errors(m, now, goal, pose, goal_views):
-    """Held-out errors: median / mean position error (m) and heading error (rad), for the goal
-    views and for the in-trajectory pairs, beside a locator that always says the mean goal
-    (position) and no turn (heading)."""
+def errors(m, now, goal, pose, sections):
+    """Held-out errors: median / mean position error (m) and heading error (rad), for each of
+    `pairs`' sections (goal views, near views when there are any, in-trajectory pairs), beside a
+    locator that always says the goal views' mean goal (position) and no turn (heading); and
+    how often it puts a goal close beside the robot (0.3-1 m away, more to the side than ahead
+    or behind) on the right side."""
     out = m(torch.as_tensor(now), torch.as_tensor(goal)).numpy()
     yaw = np.arctan2(out[:, 3], out[:, 2])
     pe = np.linalg.norm(out[:, :2] - pose[:, :2], axis=1)
     ye = np.abs(np.arctan2(np.sin(yaw - pose[:, 2]), np.cos(yaw - pose[:, 2])))
-    mean_xy = pose[:goal_views, :2].mean(0)
-    res = {}
-    for name, sl in (("goal_views", slice(0, goal_views)), ("pairs", slice(goal_views, None))):
+    dist = np.linalg.norm(pose[:, :2], axis=1)
+    beside = (np.abs(pose[:, 1]) > np.abs(pose[:, 0])) & (dist >= 0.3) & (dist <= 1.0)
+    side_ok = np.sign(out[:, 1]) == np.sign(pose[:, 1])
+    mean_xy = pose[:sections["goal_views"], :2].mean(0)
+    res, start = {}, 0
+    for name, n in sections.items():
+        sl = slice(start, start + n)
+        start += n
         res[name] = {
             "n": int(len(pe[sl])),
             "distance_mean_m": float(np.linalg.norm(pose[sl, :2], axis=1).mean()),
@@ -155,6 +176,8 @@ def errors(m, now, goal, pose, goal_views):
             "heading_error_median_rad": float(np.median(ye[sl])),
             "heading_error_mean_rad": float(ye[sl].mean()),
             "heading_error_mean_baseline_rad": float(np.abs(pose[sl, 2]).mean()),
+            "beside_n": int(beside[sl].sum()),
+            "beside_side_correct": float(side_ok[sl][beside[sl]].mean()) if beside[sl].any() else None,
         }
     return res
 
@@ -204,7 +227,17 @@ def card(run):
     data, held = run["data"]
     # Runs recorded before the flag existed trained in bf16 (they have no "bf16" key).
     bf16 = tc.get("bf16", True)
-    flag = " --bf16" if bf16 else ""
+    # Runs recorded before near views existed had none (no "near_view_radius" key).
+    near_r = data.get("near_view_radius", 0.0)
+    flag = (f" --near-views {near_r:g}" if near_r else "") + (" --bf16" if bf16 else "")
+    near_data = (f", each goal view with a view near it (`--near-view-radius {near_r:g}`: within {near_r:g} m, "
+                 f"turned up to 0.8 rad)" if near_r else "")
+    nv = run["heldout"].get("near_views")
+    near_row = (f'\n| near views (within {near_r:g} m of the goal view) | {nv["n"]:,} | {nv["distance_mean_m"]:.2f} m | '
+                f'{nv["position_error_median_m"]:.2f} / {nv["position_error_mean_m"]:.2f} m | '
+                f'{nv["position_error_mean_baseline_m"]:.2f} m | {nv["heading_error_median_rad"]:.3f} / '
+                f'{nv["heading_error_mean_rad"]:.3f} rad | {nv["heading_error_mean_baseline_rad"]:.3f} rad |'
+                if nv else "")
     return f"""# goal_locator_{n}tok — plan8 goal locator, {n} tokens
 
 Trained by `python -m plan8_models.goal_locator --encoder onnx/models/encoder_{n}tok.onnx --out onnx/models{flag}`
@@ -218,7 +251,7 @@ tokenizer_id `{run["encoder_tokenizer_id"]}` (`encoder_{n}tok*.onnx`).
 | contract | onnx/CONTRACT.md, "Goal locator": `now` i64 [B,{n}], `goal` i64 [B,{n}] -> `pose` f32 [B,4] = (x m ahead, y m left, cos ψ, sin ψ) of the goal's camera pose in the robot frame of `now` |
 | size | ReLU MLP {" → ".join(str(w) for w in widths)} on the two frames' FSQ codes (`digit · 2 / (L − 1) − 1`); {params:,} parameters ({params * 4 / 1000:.0f} KB of f32) |
 | runtime | native (`plan8_core::locate::GoalLocator`, once per plan), checked at load against the outputs the exporter recorded on a probe batch (`plan8.reference_pose`) |
-| training data | world seeds {data["seed_start"]}..{data["seed_end"]} with goal views (`plan8-sim dataset --goal-view-steps {data["goal_view_steps"]}`: from every pose, the view an explorer of its own reached 1..{data["goal_view_steps"]} steps on) and every pair of one trajectory's frames 1..{tc["max_pair_steps"]} steps apart: {run["train_pairs"]:,} pairs |
+| training data | world seeds {data["seed_start"]}..{data["seed_end"]} with goal views (`plan8-sim dataset --goal-view-steps {data["goal_view_steps"]}`: from every pose, the view an explorer of its own reached 1..{data["goal_view_steps"]} steps on){near_data} and every pair of one trajectory's frames 1..{tc["max_pair_steps"]} steps apart: {run["train_pairs"]:,} pairs |
 | objective | smooth L1 (β 0.2) on (x, y) in metres plus smooth L1 on (cos ψ, sin ψ) |
 | steps | {tc["steps"]} x batch {tc["batch"]}, AdamW lr {tc["lr"]} (warm-up 150, cosine decay), {"bf16 autocast" if bf16 else "fp32"}, seed {tc["seed"]} |
 | wall time | {run["locator_wall_s"]:.0f} s of training (x86_64, 2 threads of torch on a shared 2-core machine), after encoding the frames |
@@ -227,7 +260,7 @@ tokenizer_id `{run["encoder_tokenizer_id"]}` (`encoder_{n}tok*.onnx`).
 
 | pairs | n | mean distance | position error median / mean | always the mean goal (mean) | heading error median / mean | no turn (mean) |
 |---|---|---|---|---|---|---|
-| goal views (another explorer) | {g["n"]:,} | {g["distance_mean_m"]:.2f} m | **{g["position_error_median_m"]:.2f} / {g["position_error_mean_m"]:.2f} m** | {g["position_error_mean_baseline_m"]:.2f} m | **{g["heading_error_median_rad"]:.3f} / {g["heading_error_mean_rad"]:.3f} rad** | {g["heading_error_mean_baseline_rad"]:.3f} rad |
+| goal views (another explorer) | {g["n"]:,} | {g["distance_mean_m"]:.2f} m | **{g["position_error_median_m"]:.2f} / {g["position_error_mean_m"]:.2f} m** | {g["position_error_mean_baseline_m"]:.2f} m | **{g["heading_error_median_rad"]:.3f} / {g["heading_error_mean_rad"]:.3f} rad** | {g["heading_error_mean_baseline_rad"]:.3f} rad |{near_row}
 | one trajectory's frames | {p["n"]:,} | {p["distance_mean_m"]:.2f} m | {p["position_error_median_m"]:.2f} / {p["position_error_mean_m"]:.2f} m | {p["position_error_mean_baseline_m"]:.2f} m | {p["heading_error_median_rad"]:.3f} / {p["heading_error_mean_rad"]:.3f} rad | {p["heading_error_mean_baseline_rad"]:.3f} rad |
 
 ## How the planner uses it
@@ -274,6 +307,10 @@ def main(argv=None):
     ap.add_argument("--goal-view", type=int, default=12, metavar="K",
                     help="goal views 1..K steps from each pose (default 12, the datasets of "
                          "train_world_model --goal-view 12)")
+    ap.add_argument("--near-views", type=float, default=0.0, metavar="R",
+                    help="also train on a view near each goal view, within R metres of it "
+                         "(plan8-sim dataset --near-view-radius), paired with that goal view; "
+                         "0: none (default 0)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the initialisation and batches (default 0)")
     ap.add_argument("--bf16", action="store_true",
                     help="bf16 autocast (off by default: ~33x slower than fp32 on a CPU without AMX, "
@@ -282,6 +319,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.steps < 1:
         raise SystemExit(f"--steps must be at least 1, got {args.steps}")
+    if not 0.0 <= args.near_views <= 5.0:
+        raise SystemExit(f"--near-views must be in 0..=5 m, got {args.near_views}")
     if not 1 <= args.goal_view <= 1000:
         raise SystemExit(f"--goal-view must be in 1..=1000, got {args.goal_view}")
     meta = ex.encoder_metadata(args.encoder)
@@ -291,13 +330,16 @@ def main(argv=None):
     preset = PRESETS[args.preset]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    specs = [replace(s, goal_view_steps=args.goal_view) for s in (preset.train, preset.heldout)]
+    specs = [replace(s, goal_view_steps=args.goal_view, near_view_radius=args.near_views)
+             for s in (preset.train, preset.heldout)]
     sets = []
     for spec in specs:
         d = simdata.load(simdata.make_dataset(spec))
-        ids, gids = (latents_to_ids(run_encoder(args.encoder, f), levels) for f in (d.frames, d.goal_frames))
-        print(f"encoded {spec.name()}: {len(ids)} frames and their goal views", flush=True)
-        sets.append(pairs(ids, d, gids, LocatorTrainConfig.max_pair_steps))
+        views = [d.frames, d.goal_frames] + ([d.near_frames] if args.near_views else [])
+        ids, gids, *nids = (latents_to_ids(run_encoder(args.encoder, f), levels) for f in views)
+        near = " and near views" if nids else ""
+        print(f"encoded {spec.name()}: {len(ids)} frames, their goal views{near}", flush=True)
+        sets.append(pairs(ids, d, gids, LocatorTrainConfig.max_pair_steps, *nids))
     cfg = LocatorConfig(tokens=N, levels=levels)
     tc = LocatorTrainConfig(steps=args.steps, seed=args.seed, bf16=args.bf16)
     now, goal, pose, _ = sets[0]

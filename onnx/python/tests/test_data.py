@@ -35,3 +35,18 @@ def test_a_spec_with_goal_views_gets_its_own_name():
     assert DataSpec(0, 500, 2, 64, goal_view_steps=12).name() == "s0-500_t2_f64_g12"
     assert DataSpec(0, 500, 2, 64, "cruise=45,turn=20,stop=5,strafe=25,reverse=5",
                     12).name() == "s0-500_t2_f64_mix45-20-5-25-5_g12"
+
+
+def test_near_views_get_their_own_name_and_load_beside_their_goal_views(tmp_path):
+    import numpy as np
+
+    from plan8_models.data import load
+    spec = DataSpec(0, 1, 1, 6, goal_view_steps=3, near_view_radius=1.0)
+    assert spec.name() == "s0-1_t1_f6_g3_n1"
+    d = load(make_dataset(spec, root=tmp_path))
+    assert d.near_frames.shape == d.goal_frames.shape and d.near_poses.shape == (6, 3)
+    gap = np.linalg.norm(d.near_poses[:, :2] - d.goal_poses[:, :2], axis=1)
+    assert np.all(gap <= 1.0 + 1e-5) and np.any(gap > 0.05)
+    # A dataset without them loads without them.
+    plain = load(make_dataset(DataSpec(0, 1, 1, 6, goal_view_steps=3), root=tmp_path))
+    assert plain.near_frames is None and np.array_equal(plain.goal_frames, d.goal_frames)

@@ -36,21 +36,29 @@ def test_relative_poses_are_in_the_robot_frame_and_wrap_the_heading():
     assert np.isclose(r[1, 2], 2 * np.pi - 6.0, atol=1e-5)
 
 
-def test_pairs_are_goal_views_then_frames_of_one_trajectory():
+def test_pairs_are_goal_views_then_near_views_then_frames_of_one_trajectory():
     poses = np.array([[i * 0.1, 0, 0] for i in range(5)] + [[5, 5, 0]] * 3, np.float32)
+    goal_poses = poses + np.array([0.5, 0, 0], np.float32)
     d = Trajectories(frames=np.zeros((8, 2, 2, 3), np.uint8), poses=poses,
                      actions=np.zeros((8, 3), np.float32), start=np.array([0, 5]),
                      length=np.array([5, 3]), goal_frames=np.zeros((8, 2, 2, 3), np.uint8),
-                     goal_poses=poses + np.array([0.5, 0, 0], np.float32))
+                     goal_poses=goal_poses, near_frames=np.zeros((8, 2, 2, 3), np.uint8),
+                     near_poses=goal_poses + np.array([0, -0.3, 0], np.float32))
     ids = np.arange(8)[:, None].repeat(2, 1)
-    now, goal, pose, views = gl.pairs(ids, d, ids + 100, 2)
-    assert views == 8
+    now, goal, pose, sections = gl.pairs(ids, d, ids + 100, 2)
+    assert sections == {"goal_views": 8, "pairs": 10}
     assert np.array_equal(goal[:8], ids + 100) and np.allclose(pose[:8, 0], 0.5)
     # One step apart: 4 + 2 pairs, never across the trajectories' boundary; two: 3 + 1.
     assert len(pose) == 8 + 6 + 4
     assert np.array_equal(now[8:14, 0], [0, 1, 2, 3, 5, 6])
     assert np.array_equal(goal[8:14, 0], [1, 2, 3, 4, 6, 7])
     assert np.allclose(pose[8:12, 0], 0.1)
+    # With near views: each near view with its goal view, which lies 0.3 m to its left.
+    now, goal, pose, sections = gl.pairs(ids, d, ids + 100, 2, ids + 200)
+    assert list(sections.items()) == [("goal_views", 8), ("near_views", 8), ("pairs", 10)]
+    assert np.array_equal(now[8:16], ids + 200) and np.array_equal(goal[8:16], ids + 100)
+    assert np.allclose(pose[8:16], [0, 0.3, 0], atol=1e-6)
+    assert np.array_equal(now[16:22, 0], [0, 1, 2, 3, 5, 6])
 
 
 def test_the_export_records_its_outputs_on_the_probe_batch(tmp_path):
@@ -91,12 +99,24 @@ def test_the_shipped_card_is_what_the_command_writes_from_its_run():
     assert f"{sum(v.numel() for v in sd.values()):,} parameters" in gl.card(run)
 
 
-def test_a_few_training_steps_run_and_the_errors_split_goal_views_from_pairs():
+def test_a_few_training_steps_run_and_the_errors_split_the_sections():
     r = np.random.default_rng(0)
     now, goal = r.integers(0, 64000, (100, 8)), r.integers(0, 64000, (100, 8))
     pose = r.normal(size=(100, 3)).astype(np.float32)
     m, stats = gl.train(gl.LocatorConfig(hidden=(16,)), gl.LocatorTrainConfig(steps=3, batch=8, log_every=1),
                         now, goal, pose, log=lambda s: None)
-    err = gl.errors(m, now, goal, pose, 60)
-    assert (err["goal_views"]["n"], err["pairs"]["n"]) == (60, 40)
+    err = gl.errors(m, now, goal, pose, {"goal_views": 50, "near_views": 20, "pairs": 30})
+    assert [(k, v["n"]) for k, v in err.items()] == [("goal_views", 50), ("near_views", 20), ("pairs", 30)]
     assert np.isfinite(err["goal_views"]["position_error_median_m"]) and stats["locator_wall_s"] >= 0
+
+
+def test_the_side_of_a_goal_close_beside_is_scored_on_those_goals_only():
+    # Goals 0.5 m left, 0.5 m right and 0.5 m ahead; the last is not beside.
+    pose = np.array([[0, 0.5, 0], [0, -0.5, 0], [0.5, 0, 0]], np.float32)
+
+    class Says(torch.nn.Module):
+        def forward(self, now, goal):
+            return torch.tensor([[0, 0.2, 1, 0], [0, 0.2, 1, 0], [0, -0.2, 1, 0]], dtype=torch.float32)
+    ids = np.zeros((3, 8), np.int64)
+    e = gl.errors(Says(), ids, ids, pose, {"goal_views": 3})["goal_views"]
+    assert (e["beside_n"], e["beside_side_correct"]) == (2, 0.5)

@@ -590,6 +590,13 @@ struct DatasetArgs {
     /// goal image (train_world_model --goal-view). 0: none.
     #[arg(long, default_value_t = 0)]
     goal_view_steps: u32,
+    /// R > 0 (metres, needs --goal-view-steps): also write a view near each goal view
+    /// (near_frames.npy, near_poses.npy), taken where the robot fits at a pose drawn uniformly
+    /// within R of the goal view's position, turned up to 0.8 rad from its heading. For goal
+    /// locators that must place a goal close beside the robot (goal_locator --near-views). 0:
+    /// none.
+    #[arg(long, default_value_t = 0.0, value_name = "R")]
+    near_view_radius: f32,
     /// Output folder (created; files of the same names are overwritten).
     #[arg(long)]
     out: PathBuf,
@@ -787,6 +794,7 @@ fn cmd_dataset(a: &DatasetArgs) -> Result<()> {
         threads: a.threads,
         mode_mix: a.mode_mix,
         goal_view_steps: a.goal_view_steps,
+        near_view_radius_m: a.near_view_radius,
     };
     config.validate()?;
     let bar = indicatif::ProgressBar::new(config.total_frames());

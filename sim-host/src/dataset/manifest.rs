@@ -115,6 +115,10 @@ pub struct Manifest {
     /// (`goal_frames.npy`, `goal_poses.npy`, `goal_steps.npy`); absent when none were recorded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub goal_view_steps: Option<u32>,
+    /// R when every trajectory has a view within R metres of each goal view (`near_frames.npy`,
+    /// `near_poses.npy`); absent when none were recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub near_view_radius_m: Option<f32>,
 }
 
 /// Reads and checks `manifest.json` of a dataset folder.
@@ -180,5 +184,6 @@ pub(super) fn manifest_for(config: &DatasetConfig, trajectories: Vec<TrajectoryE
         trajectories,
         explorer_mode_mix: (!config.mode_mix.is_default()).then(|| config.mode_mix.to_string()),
         goal_view_steps: (config.goal_view_steps > 0).then_some(config.goal_view_steps),
+        near_view_radius_m: (config.near_view_radius_m > 0.0).then_some(config.near_view_radius_m),
     }
 }

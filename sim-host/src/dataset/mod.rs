@@ -20,6 +20,14 @@
 //! <dir>/trajectories/<id>/goal_steps.npy   uint32  (T,)          how many steps away
 //! ```
 //!
+//! With near views as well (`near_view_radius_m` R > 0, recorded in the manifest; needs goal
+//! views), ([`record::NearViews`]: a view drawn within R of each goal view's position):
+//!
+//! ```text
+//! <dir>/trajectories/<id>/near_frames.npy  uint8   (T, H, W, 3)  the view near goal view i
+//! <dir>/trajectories/<id>/near_poses.npy   float32 (T, 3)        where it was taken
+//! ```
+//!
 //! `<id>` is `w<seed, 7 digits>_t<index, 3 digits>`, e.g. `w0000042_t001`. Frame `i` is the
 //! camera image at pose `i`; action `i` is the command executed between pose `i` and pose
 //! `i + 1` (0.25 s), in the robot frame at pose `i` (dx forward, dy left, dyaw counter-
@@ -50,10 +58,12 @@ use manifest::manifest_for;
 pub use manifest::{
     CameraInfo, Conventions, Manifest, Resolution, SeedRange, TrajectoryEntry, read_manifest,
 };
-pub use npy::{read_trajectory, read_trajectory_motion, write_goal_views, write_trajectory};
+pub use npy::{
+    read_trajectory, read_trajectory_motion, write_goal_views, write_near_views, write_trajectory,
+};
 pub use record::{
-    GoalViews, Motion, Trajectory, record_goal_views, record_motion, record_motion_with,
-    record_trajectory, record_trajectory_with,
+    GoalViews, Motion, NEAR_VIEW_YAW_RAD, NearViews, Trajectory, record_goal_views, record_motion,
+    record_motion_with, record_near_views, record_trajectory, record_trajectory_with,
 };
 
 use crate::error::{Result, SimError};
@@ -86,6 +96,9 @@ pub struct DatasetConfig {
     /// K > 0: also record each pose's goal view, 1..=K explorer steps away
     /// ([`record_goal_views`]); 0: none.
     pub goal_view_steps: u32,
+    /// R > 0: also record a view near each goal view, within R metres of it
+    /// ([`record_near_views`]; needs goal views); 0: none.
+    pub near_view_radius_m: f32,
 }
 
 impl DatasetConfig {
@@ -119,6 +132,16 @@ impl DatasetConfig {
                 "goal view steps must be in 0..=1000, got {}",
                 self.goal_view_steps
             ));
+        }
+        if !(self.near_view_radius_m.is_finite() && (0.0..=5.0).contains(&self.near_view_radius_m))
+        {
+            return bad(format!(
+                "near view radius must be in 0..=5 m, got {}",
+                self.near_view_radius_m
+            ));
+        }
+        if self.near_view_radius_m > 0.0 && self.goal_view_steps == 0 {
+            return bad("near views need goal views (goal view steps > 0)".to_string());
         }
         Ok(())
     }
@@ -172,6 +195,16 @@ pub fn write_dataset(
                     let views =
                         record_goal_views(&world, &mut renderer, &traj, config.goal_view_steps)?;
                     write_goal_views(&dir.join(&path), &traj, &views)?;
+                    if config.near_view_radius_m > 0.0 {
+                        let near = record_near_views(
+                            &world,
+                            &mut renderer,
+                            index,
+                            &views,
+                            config.near_view_radius_m,
+                        )?;
+                        write_near_views(&dir.join(&path), &traj, &near)?;
+                    }
                 }
                 let entry = TrajectoryEntry {
                     id,
@@ -243,6 +276,7 @@ mod tests {
             threads: 1,
             mode_mix: ModeMix::default(),
             goal_view_steps: 0,
+            near_view_radius_m: 0.0,
         };
         assert!(matches!(c.validate(), Err(SimError::InvalidConfig(_))));
         c.seeds = 5..6;

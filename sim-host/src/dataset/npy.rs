@@ -6,7 +6,7 @@ use std::path::Path;
 use npyz::{WriteOptions, WriterBuilder};
 use plan8_core::Action;
 
-use super::{GoalViews, Trajectory};
+use super::{GoalViews, NearViews, Trajectory};
 use super::{Manifest, TrajectoryEntry};
 use crate::error::{Result, SimError};
 use crate::world::Pose;
@@ -70,6 +70,23 @@ pub fn write_goal_views(folder: &Path, traj: &Trajectory, views: &GoalViews) -> 
     )?;
     let steps: Vec<u8> = views.steps.iter().flat_map(|s| s.to_le_bytes()).collect();
     write_npy::<u32>(&folder.join("goal_steps.npy"), &[t], &steps)
+}
+
+/// Writes a trajectory's near views into `folder` (beside its other files): `near_frames.npy`
+/// (T, H, W, 3) uint8 and `near_poses.npy` (T, 3) float32.
+pub fn write_near_views(folder: &Path, traj: &Trajectory, views: &NearViews) -> Result<()> {
+    std::fs::create_dir_all(folder).map_err(|e| SimError::io(folder, e))?;
+    let t = views.poses.len() as u64;
+    write_npy::<u8>(
+        &folder.join("near_frames.npy"),
+        &[t, u64::from(traj.height), u64::from(traj.width), 3],
+        &views.frames,
+    )?;
+    write_npy::<f32>(
+        &folder.join("near_poses.npy"),
+        &[t, 3],
+        &f32_le_bytes(views.poses.iter().flat_map(|p| p.to_array())),
+    )
 }
 
 /// An array read back from a `.npy` file.

@@ -13,6 +13,14 @@ use crate::world::{Pose, World};
 const STREAM_TRAJECTORY: u64 = 0x7472_616a;
 /// Sub-stream of a world seed for the explorers of goal views.
 const STREAM_GOAL_VIEW: u64 = 0x676f_616c;
+/// Sub-stream of a world seed for the poses of near views.
+const STREAM_NEAR_VIEW: u64 = 0x6e65_6172;
+/// Near views turn at most this far from their goal view's heading (radians, either way): in the
+/// closed-loop episodes that came within 1 m of the goal and missed it, the robot's heading was a
+/// median 0.2 rad and a 75th percentile 0.67 rad from the goal's (docs/results.md, "Session 34").
+pub const NEAR_VIEW_YAW_RAD: f32 = 0.8;
+/// Draws of a free pose before a near view falls back to its goal view's own pose.
+const NEAR_VIEW_TRIES: u32 = 16;
 
 /// One recorded trajectory in memory.
 #[derive(Clone, Debug, PartialEq)]
@@ -204,6 +212,68 @@ pub fn record_goal_views(
         renderer.render_into(world, robot.pose(), out)?;
         views.poses.push(robot.pose());
         views.steps.push(steps);
+    }
+    Ok(views)
+}
+
+/// Views near each goal view: for goal view `i`, the camera image at a pose drawn uniformly in
+/// the disk of `radius_m` around the goal view's position, turned uniformly up to
+/// [`NEAR_VIEW_YAW_RAD`] either way from its heading, where the robot fits (after
+/// `NEAR_VIEW_TRIES` draws that do not, the goal view's own pose). A goal locator trained on
+/// (near view, goal view) pairs learns where a goal close beside the robot lies, which
+/// explorer pairs seldom show.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NearViews {
+    /// `T` frames, HWC RGB, concatenated.
+    pub frames: Vec<u8>,
+    /// `T` poses, where each view was taken.
+    pub poses: Vec<Pose>,
+}
+
+/// Records the [`NearViews`] of trajectory `traj_index`'s goal views `goals` (recorded in
+/// `world`) within `radius_m` (finite, in `0..=5`). Deterministic in the world seed, the
+/// trajectory index and the pose index.
+pub fn record_near_views(
+    world: &World,
+    renderer: &mut Renderer,
+    traj_index: u32,
+    goals: &GoalViews,
+    radius_m: f32,
+) -> Result<NearViews> {
+    if !(radius_m.is_finite() && (0.0..=5.0).contains(&radius_m)) {
+        return Err(SimError::InvalidConfig(format!(
+            "near view radius must be in 0..=5 m, got {radius_m}"
+        )));
+    }
+    let frame_bytes = renderer.config().frame_bytes();
+    let t = goals.poses.len();
+    let mut views = NearViews {
+        frames: vec![0; frame_bytes * t],
+        poses: Vec::with_capacity(t),
+    };
+    for ((i, &goal), out) in goals
+        .poses
+        .iter()
+        .enumerate()
+        .zip(views.frames.chunks_exact_mut(frame_bytes))
+    {
+        let stream = STREAM_NEAR_VIEW ^ mix64(u64::from(traj_index)) ^ mix64(!(i as u64));
+        let mut rng = SplitMix64::for_stream(world.seed(), stream);
+        let pose = (0..NEAR_VIEW_TRIES)
+            .map(|_| {
+                let r = radius_m * libm::sqrtf(rng.unit_f32());
+                let bearing = rng.range_f32(0.0, core::f32::consts::TAU);
+                let turn = rng.range_f32(-NEAR_VIEW_YAW_RAD, NEAR_VIEW_YAW_RAD);
+                Pose {
+                    x_m: goal.x_m + r * libm::cosf(bearing),
+                    y_m: goal.y_m + r * libm::sinf(bearing),
+                    yaw_rad: goal.yaw_rad + turn,
+                }
+            })
+            .find_map(|p| Robot::new(world, p).ok())
+            .map_or(goal, |robot| robot.pose());
+        renderer.render_into(world, pose, out)?;
+        views.poses.push(pose);
     }
     Ok(views)
 }
