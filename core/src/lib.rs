@@ -11,7 +11,7 @@
 //! ([`node`]: world model, CEM and rollout buffers behind the protocol, over any `embedded-io`
 //! writer), a small seedable
 //! PRNG ([`rng`]), the scan in place for a goal out of view ([`scan`]) and the goal it remembers
-//! through the scan ([`memory`]), the MaskGIT sampler ([`maskgit`]), a vectorisable exponential that
+//! from the goal's first view ([`memory`]), the MaskGIT sampler ([`maskgit`]), a vectorisable exponential that
 //! gives the same bits on every target ([`exp`]), the world-model interface
 //! ([`world_model`]), the goal locator that the planner's prior reads ([`locate`]), the cross-entropy-method planner ([`cem`]), its capacity profiles ([`profile`]) and the logging shim that
 //! routes to defmt or log ([`fmt`]).

@@ -1,4 +1,4 @@
-//! Where the goal lies after a scan in place, carried by dead reckoning.
+//! Where the goal lies, read at the goal's first view and carried by dead reckoning.
 //!
 //! The goal locator ([`crate::locate`]) was trained on goals an explorer reached ahead of the
 //! robot. After a scan ([`crate::scan`]) has turned the robot to the goal's heading, the goal
@@ -11,12 +11,21 @@
 //! scan, carried through the scan's turns, was 0.50 m off; its heading was the better one
 //! (0.13 against 0.44 rad).
 //!
+//! Close to the goal the views say little about the sideways offset either: in the traces of
+//! the planner with the memory after scans only (session 33's), a robot that passed 0.6 m
+//! beside its goal saw a view whose 8 tokens were the goal's own (latent cost 0), and the
+//! locator put the goal 0.1 m ahead; its reading at the goal's first view, 2.4 m away, had the
+//! side right. So the memory is set at the goal's first view in every episode (session 34:
+//! 1,145 against 1,123 of 1,350 8-step episodes, 148 against 125 of 360 16-step ones).
+//!
 //! A [`GoalMemory`] holds that first reading in the robot's current frame: it is set when a
-//! scan starts, turned by every turn of the scan and moved by every action the robot is told
-//! to carry out after it. [`GoalMemory::fused`] gives the goal the planner's prior heads for:
-//! the remembered position with the fresh reading's heading, until the robot stands within
-//! [`REACHED_M`] of that position. No clock, no buffers: the planner node ([`crate::node`])
-//! keeps one per goal.
+//! scan starts ([`GoalMemory::scan_turned`]), or at the goal's first plan when no scan came
+//! first ([`GoalMemory::first_plan`]), turned by every turn of the scan and moved by every
+//! action the robot is told to carry out after it. [`GoalMemory::fused`] gives the goal the
+//! planner's prior heads for: the remembered position with the fresh reading's heading, until
+//! the robot stands within [`REACHED_M`] of that position; then the fresh readings decide for
+//! the rest of the goal. No clock, no buffers: the planner node ([`crate::node`]) keeps one
+//! per goal.
 
 use crate::action::Action;
 use crate::scan::wrap;
@@ -32,17 +41,22 @@ pub const REACHED_M: f32 = 0.25;
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct GoalMemory {
     goal: Option<Action>,
+    /// A reading was taken for this goal (it may have emptied since).
+    read: bool,
 }
 
 impl GoalMemory {
     /// An empty memory.
     pub const fn new() -> Self {
-        Self { goal: None }
+        Self {
+            goal: None,
+            read: false,
+        }
     }
 
-    /// Forgets the goal (a new goal, or one that needs no memory).
+    /// Forgets the goal and that it was read (a new goal).
     pub fn reset(&mut self) {
-        self.goal = None;
+        *self = Self::new();
     }
 
     /// Remembers `located`, the goal's pose in the robot's frame now (`dx_m`, `dy_m` and
@@ -50,6 +64,21 @@ impl GoalMemory {
     /// finite empties the memory.
     pub fn remember(&mut self, located: Action) {
         self.goal = located.is_finite().then_some(located);
+        self.read = true;
+    }
+
+    /// The goal's plan is about to be made: the first time for this goal (no scan's first
+    /// turn and no earlier plan read it, whether or not the memory has emptied since), it
+    /// remembers what `locate` reads of the newest view, and `None` leaves it empty; later it
+    /// does nothing, and `locate` runs only the first time.
+    pub fn first_plan(&mut self, locate: impl FnOnce() -> Option<Action>) {
+        if self.read {
+            return;
+        }
+        match locate() {
+            Some(l) => self.remember(l),
+            None => self.read = true,
+        }
     }
 
     /// The remembered goal in the robot's frame now; `None` when empty.
@@ -134,6 +163,31 @@ mod tests {
         assert!(m.goal().unwrap().dyaw_rad.abs() < 1e-6);
         // A first turn without a reading empties the memory.
         m.scan_turned(true, || None, turn);
+        assert_eq!(m.goal(), None);
+    }
+
+    #[test]
+    fn the_first_plan_remembers_once_per_goal_and_not_over_a_scans_reading() {
+        let mut m = GoalMemory::new();
+        m.first_plan(|| Some(Action::new(2.0, -0.8, 0.1)));
+        assert_eq!(m.goal(), Some(Action::new(2.0, -0.8, 0.1)));
+        // Later plans keep the first reading, and do not read.
+        m.first_plan(|| panic!("read only at the first plan"));
+        assert_eq!(m.goal(), Some(Action::new(2.0, -0.8, 0.1)));
+        // Once it has emptied at the remembered position, it stays empty for this goal.
+        m.moved(Action::new(2.0, -0.8, 0.0));
+        assert_eq!(m.fused(None), None);
+        m.first_plan(|| Some(Action::new(1.0, 0.0, 0.0)));
+        assert_eq!(m.goal(), None);
+        // A new goal reads again; a scan's reading comes first and stays.
+        m.reset();
+        m.scan_turned(true, || Some(Action::new(0.0, 1.5, 0.0)), Action::STOP);
+        m.first_plan(|| Some(Action::new(1.0, 0.0, 0.0)));
+        assert_eq!(m.goal(), Some(Action::new(0.0, 1.5, 0.0)));
+        // A first plan without a reading leaves the memory empty and does not read again.
+        m.reset();
+        m.first_plan(|| None);
+        m.first_plan(|| panic!("read once"));
         assert_eq!(m.goal(), None);
     }
 

@@ -41,13 +41,15 @@
 //!    model's goal locator gives, [`WorldModel::locate_goal`]) starts one: until it ends, each
 //!    observation owed an answer gets `Planned` with one in-place turn (the plan's cost field
 //!    carries the observation's cost against the goal) instead of a plan, and when it ends the
-//!    history restarts from the frame it ended on. A scan that starts also remembers where the
-//!    locator put the goal at that first observation ([`crate::memory`]): the memory turns
-//!    with every turn of the scan and moves with the first action of every plan answered
-//!    `Planned` after it (the robot is assumed to carry out that action, as a camera doing
-//!    model-predictive control does), and those plans head for the remembered position with
-//!    the newest view's located heading until the robot stands within
-//!    [`crate::memory::REACHED_M`] of it. A new goal id restarts the scan and empties the memory.
+//!    history restarts from the frame it ended on. With the scan's goal memory on
+//!    ([`crate::scan::ScanConfig::remember_goal`]) the node remembers where the locator put the
+//!    goal at its first observation ([`crate::memory`]): when a scan starts, or else at the
+//!    goal's first plan. The memory turns with every turn of the scan and moves with the first
+//!    action of every plan answered `Planned` (the robot is assumed to carry out that action,
+//!    as a camera doing model-predictive control does), and the plans head for the remembered
+//!    position with the newest view's located heading until the robot stands within
+//!    [`crate::memory::REACHED_M`] of it; then each view's reading decides. A new goal id
+//!    restarts the scan and empties the memory.
 //!
 //!    An observation whose sequence number equals the newest one's is a retransmission (the
 //!    camera lost the reply) or a duplicate on the link: it does not enter the history again,
@@ -315,8 +317,9 @@ pub struct PlannerNode<
     obs_count: u32,
     stats: NodeStats,
     scan: Option<Scan>,
-    /// The goal as the locator read it before a scan, carried through the scan and the plans
-    /// after it ([`crate::memory`]); empty without a scan.
+    /// The goal as the locator read it at the goal's first observation (before a scan, or at
+    /// the first plan), carried through the scan and the plans ([`crate::memory`]); empty
+    /// without a scan configuration that remembers.
     memory: GoalMemory,
 }
 
@@ -778,7 +781,13 @@ where
             return self.turn_in_place(out, n.seq, goal_id, turn);
         }
         let seed = plan_seed(goal_id, n.seq, n.timestamp_ms);
-        // After a scan: towards the remembered goal, with the newest view's heading.
+        // The goal's first plan remembers where the locator puts it, unless a scan did first.
+        if self.scan.as_ref().is_some_and(|s| s.config().remember_goal) {
+            let (model, now) = (&self.model, self.history.latest());
+            self.memory
+                .first_plan(|| now.and_then(|now| model.locate_goal(now, &goal.tokens)));
+        }
+        // Towards the remembered goal, with the newest view's heading.
         let remembered = self.memory.goal().and_then(|_| {
             let now = self.history.latest()?;
             self.memory.fused(self.model.locate_goal(now, &goal.tokens))

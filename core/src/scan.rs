@@ -41,9 +41,10 @@ pub struct ScanConfig {
     /// heading more than this from the robot's (radians, on `|ψ|`); infinity: the cost alone
     /// decides, as it does for a caller without a locator.
     pub trigger_located_yaw_rad: f32,
-    /// Whether the planner remembers where the locator put the goal at the first observation
-    /// of a scan, and heads for that position after it ([`crate::memory`]); false: the
-    /// locator's reading of each view decides, as before session 33.
+    /// Whether the planner remembers where the locator put the goal at the goal's first
+    /// observation (when a scan starts, or else at the goal's first plan) and heads for that
+    /// position ([`crate::memory`]); false: the locator's reading of each view decides, as
+    /// before session 33. Session 33 remembered only when a scan started.
     pub remember_goal: bool,
 }
 
@@ -53,7 +54,7 @@ const RETURN_TOLERANCE_RAD: f32 = 0.05;
 impl ScanConfig {
     /// The closed-loop planner's scan (docs/experiments/scan-in-place): start above a cost of
     /// 3.0 or where the locator puts the goal's heading more than 2.0 rad away, stop at a view
-    /// of 0.9 or less, turn 0.5 rad a tick, and remember the goal through it. The thresholds
+    /// of 0.9 or less, turn 0.5 rad a tick, and remember the goal from its first view. The thresholds
     /// were chosen on worlds 900000–900049 with the shipped 8-token code (the located-heading
     /// one in session 31).
     pub const fn closed_loop() -> Self {

@@ -614,13 +614,15 @@ fn a_goal_the_locator_puts_behind_is_scanned_for_though_its_view_looks_near() {
 }
 
 #[test]
-fn after_a_scan_plans_head_for_the_goal_remembered_from_before_it() {
+fn plans_head_for_the_goal_remembered_from_its_first_view_with_or_without_a_scan() {
     use plan8_core::Action;
     use plan8_core::scan::ScanConfig;
     let fsq = Fsq::default_levels();
-    // The locator's first reading puts the goal 1.5 m ahead, 2.5 rad round (a scan starts) or
-    // 0.5 rad round (none does); every later reading says it is where the robot stands.
-    for (scans, remember) in [(true, true), (true, false), (false, true)] {
+    // The locator's readings of the goal's first view put it 1.5 m ahead, 2.5 rad round (a
+    // scan starts) or 0.5 rad round (none does); every later reading says it is where the
+    // robot stands. Without a scan the first view is read twice (the scan's trigger, then the
+    // plan), as the node reads it.
+    for (scans, remember) in [(true, true), (true, false), (false, true), (false, false)] {
         let mut cfg = NodeConfig::new(fsq, TOKENIZER);
         cfg.scan = Some(ScanConfig {
             remember_goal: remember,
@@ -630,7 +632,15 @@ fn after_a_scan_plans_head_for_the_goal_remembered_from_before_it() {
         let first_yaw = if scans { 2.5 } else { 0.5 };
         let model = LocatedAt {
             inner: plan8_tests::profiles::analytic(fsq),
-            readings: vec![Action::new(1.5, 0.0, first_yaw), Action::new(0.0, 0.0, 0.1)],
+            readings: if scans {
+                vec![Action::new(1.5, 0.0, first_yaw), Action::new(0.0, 0.0, 0.1)]
+            } else {
+                vec![
+                    Action::new(1.5, 0.0, first_yaw),
+                    Action::new(1.5, 0.0, first_yaw),
+                    Action::new(0.0, 0.0, 0.1),
+                ]
+            },
             asked: Rc::new(Cell::new(0)),
         };
         // The closed-loop search: the arc towards the located goal, within a millimetre.
@@ -670,9 +680,16 @@ fn after_a_scan_plans_head_for_the_goal_remembered_from_before_it() {
                 );
             }
         } else {
-            // No scan, no memory: the locator's reading of the view planned from decides.
+            // No scan: the first plan heads for the first view's reading either way; then the
+            // remembered goal, still 1 m ahead, or without the memory the locator's "here".
             let first = forward(&exchange(&mut n, &obs(4, goal)));
-            assert!(first.abs() < 0.1, "{first} m");
+            let second = forward(&exchange(&mut n, &obs(5, goal)));
+            assert!(first > 0.4, "{first} m");
+            if remember {
+                assert!(second > 0.4, "{second} m");
+            } else {
+                assert!(second.abs() < 0.1, "{second} m");
+            }
         }
     }
 }

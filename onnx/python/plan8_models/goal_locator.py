@@ -268,10 +268,12 @@ tokenizer_id `{run["encoder_tokenizer_id"]}` (`encoder_{n}tok*.onnx`).
 `CemConfig::goal_prior`: a plan's Gaussian is centred on the arc whose end pose is closest to the
 located goal (`plan8_core::locate::best_towards`), with the configured spread; the world model
 then ranks the candidates. docs/results.md, "Session 29", has what it measured in closed loop.
-After a scan in place (`plan8_core::scan`) the planner heads for where the locator put the goal at
-the goal's first view, carried through the scan and the plans after it (`plan8_core::memory`), and
-takes only the heading from its reading of each later view: after a scan its position reading
-was about twice as far off as the carried one (docs/results.md, "Session 33").
+The planner heads for where the locator put the goal at the goal's first view (before a scan in
+place, `plan8_core::scan`, or at the first plan), carried through the scan and the plans after it
+(`plan8_core::memory`), and takes only the heading from its reading of each later view, until the
+robot stands within 0.25 m of the carried position: after a scan its position reading was about
+twice as far off as the carried one (docs/results.md, "Session 33"), and close beside the goal its
+reading says "ahead" (docs/results.md, "Session 34").
 
 ## Limits
 

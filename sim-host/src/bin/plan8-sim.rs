@@ -345,11 +345,12 @@ struct EvalArgs {
     /// alone.
     #[arg(long, value_name = "RAD")]
     scan_trigger_yaw: Option<f32>,
-    /// With --scan: do not remember where the goal locator put the goal before a scan; after
-    /// it, the locator's reading of each view decides where the plans head, as before session
-    /// 33 (by default the plans after a scan head for the position read before it, carried
-    /// through the scan's turns and the plans' actions, with each view's located heading,
-    /// until the robot stands within 0.25 m of that position).
+    /// With --scan: do not remember where the goal locator put the goal at the goal's first
+    /// view; the locator's reading of each view decides where the plans head, as before
+    /// session 33. By default the planner remembers that first reading (when a scan starts, or
+    /// else at the first plan), carries it through the scan's turns and the plans' actions,
+    /// and heads for it with each view's located heading until the robot stands within 0.25 m
+    /// of it.
     #[arg(long)]
     no_goal_memory: bool,
     /// Print the summary as JSON on the last line.

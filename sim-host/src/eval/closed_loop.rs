@@ -377,6 +377,7 @@ fn ranking_audit<const N: usize>(
     scorer: Encoder,
 ) -> Result<Box<dyn LocalPlanner>> {
     let mut audit = RankingAudit::<N>::new(cem, wm, renderer, camera_encoder, scorer)?;
+    audit.remember_goal(cfg.loop_options.scan.is_some_and(|s| s.remember_goal));
     if let Some(path) = &cfg.audit_candidates {
         audit.write_candidates(path);
     }

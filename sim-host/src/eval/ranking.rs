@@ -322,8 +322,11 @@ pub struct RankingAudit<const N: usize> {
     rows: Vec<IterationAudit>,
     /// Where to write every iteration's candidates, and the lines so far.
     dump: Option<(std::path::PathBuf, Vec<u8>)>,
-    /// The goal remembered through a scan, as the node remembers it.
+    /// The goal remembered from its first view, as the node remembers it.
     memory: GoalMemory,
+    /// Whether the goal's first plan remembers the goal when no scan did
+    /// ([`RankingAudit::remember_goal`]).
+    remember_goal: bool,
 }
 
 impl<const N: usize> RankingAudit<N> {
@@ -368,7 +371,14 @@ impl<const N: usize> RankingAudit<N> {
             rows: Vec::new(),
             dump: None,
             memory: GoalMemory::new(),
+            remember_goal: false,
         })
+    }
+
+    /// Remember the goal at its first plan when no scan did, as the node does with
+    /// [`plan8_core::scan::ScanConfig::remember_goal`] (off until called with `true`).
+    pub fn remember_goal(&mut self, on: bool) {
+        self.remember_goal = on;
     }
 
     /// Writes every iteration's candidates (their displacements and three costs, one JSON
@@ -438,7 +448,12 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
         let elites = self.cem.config().elites;
         let (exact, rows, dump) = (&mut self.exact, &mut self.rows, &mut self.dump);
         let mut failed: Option<SimError> = None;
-        // After a scan, the node's plans head for the goal it remembered.
+        // The node's plans head for the goal it remembered, at a scan's start or here.
+        if self.remember_goal {
+            let (model, goal) = (&self.model, &self.goal_tokens.tokens);
+            self.memory
+                .first_plan(|| plan8_core::WorldModel::locate_goal(model, &now, goal));
+        }
         let located = self.memory.goal().and_then(|_| {
             let fresh =
                 plan8_core::WorldModel::locate_goal(&self.model, &now, &self.goal_tokens.tokens);
