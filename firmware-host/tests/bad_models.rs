@@ -53,3 +53,23 @@ fn bad_world_models_exit_with_status_1_and_a_named_error() {
         "tensor `history`: expected input of type int64 and shape [B, 4, 8]",
     );
 }
+
+#[test]
+fn a_negative_goal_prior_after_a_space_is_refused_by_its_own_parser() {
+    // Without `allow_hyphen_values` clap took `-1,0,0` for a flag and said nothing of spreads.
+    let out = Command::new(env!("CARGO_BIN_EXE_plan8-planner"))
+        .args([
+            "--link",
+            "stdio",
+            "--run-seconds",
+            "1",
+            "--goal-prior",
+            "-1,0,0",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("cannot be negative"), "{stderr}");
+    assert!(!stderr.contains("unexpected argument"), "{stderr}");
+}

@@ -48,7 +48,8 @@ struct Args {
     /// --goal-prior-max-distance-m away, centre the candidates on the arc towards where the goal locator
     /// says the goal is, with this spread `DX,DY,DYAW`; `off`: the search's own Gaussian.
     /// Default: `CemConfig::closed_loop`'s.
-    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_goal_prior)]
+    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_goal_prior,
+          allow_hyphen_values = true)]
     goal_prior: Option<GoalPrior>,
     /// The located distance (metres) up to which the goal prior applies (default:
     /// `CemConfig::closed_loop`'s).
@@ -107,6 +108,15 @@ struct Args {
     #[arg(long, default_value = "on", action = clap::ArgAction::Set,
           value_parser = clap::builder::BoolishValueParser::new())]
     scan: bool,
+    /// With --scan on: remember where the goal locator put the goal at the goal's first view
+    /// (when a scan starts, or else at the first plan), turn and move that position with the
+    /// scan's turns and the plans' first actions, and head the plans for it, with each view's
+    /// located heading, until the robot stands within 0.25 m of it (on, `plan8_core::memory`);
+    /// or plan from each view's own reading (off, as before session 33). The memory counts
+    /// every reply as carried out, as the scan does, and knows nothing of collisions.
+    #[arg(long, default_value = "on", action = clap::ArgAction::Set,
+          value_parser = clap::builder::BoolishValueParser::new())]
+    goal_memory: bool,
     /// Exit after this many seconds (0 = run until killed).
     #[arg(long, default_value_t = 0)]
     run_seconds: u64,
@@ -177,7 +187,10 @@ fn main() {
     cfg.stale_after_ms = args.stale_ms;
     cfg.link_timeout_ms = args.link_timeout_ms;
     cfg.reply_steps = args.reply_steps;
-    cfg.scan = args.scan.then(plan8_core::scan::ScanConfig::closed_loop);
+    cfg.scan = args.scan.then(|| plan8_core::scan::ScanConfig {
+        remember_goal: args.goal_memory,
+        ..plan8_core::scan::ScanConfig::closed_loop()
+    });
     match (info.tokens, wm.head()) {
         (8, HeadKind::Factorized) => run::<8, HOST_BATCH, FACTORIZED_WIDTH>(&args, cfg, wm),
         (16, HeadKind::Factorized) => run::<16, HOST_BATCH, FACTORIZED_WIDTH>(&args, cfg, wm),

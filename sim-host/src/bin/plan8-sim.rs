@@ -421,13 +421,16 @@ struct SearchArgs {
     /// Standard deviation of the candidates' Gaussian, `DX,DY,DYAW` (each at least 0), in the
     /// units of --init-mean (default: the search's, 1.5,1,1.5 for the closed loop and 1.5,1,0.3
     /// for the NWM protocol; the robot's bounds clip every candidate).
-    #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_spread)]
+    #[arg(long, value_name = "DX,DY,DYAW", value_parser = parse_spread, allow_hyphen_values = true)]
     init_std: Option<plan8_core::Action>,
     /// Centre each plan's candidates on the arc that ends closest to where the goal locator
     /// (`goal_locator_<N>tok.onnx` beside the models, or --goal-locator) says the goal lies,
     /// with this standard deviation `DX,DY,DYAW` in the units of --init-std; the world model
-    /// still ranks every candidate. `off`: the search's own Gaussian (default).
-    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_goal_prior)]
+    /// still ranks every candidate. `off`: the search's own Gaussian. Default: the search's
+    /// (0.001,0.001,0.001 at any located distance for the closed loop, so the locator chooses
+    /// the plan; off for the NWM protocol).
+    #[arg(long, value_name = "DX,DY,DYAW|off", value_parser = parse_goal_prior,
+          allow_hyphen_values = true)]
     goal_prior: Option<GoalPrior>,
     /// Apply the goal prior only while the locator puts the goal at most this many metres
     /// away; farther, the search's own Gaussian. `inf`: always.
