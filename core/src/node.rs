@@ -43,8 +43,8 @@
 //!    carries the observation's cost against the goal) instead of a plan, and when it ends the
 //!    history restarts from the frame it ended on. With the scan's goal memory on
 //!    ([`crate::scan::ScanConfig::remember_goal`]) the node remembers where the locator put the
-//!    goal at its first observation ([`crate::memory`]): when a scan starts, or else at the
-//!    goal's first plan. The memory turns with every turn of the scan and moves with the first
+//!    goal at its first observation ([`crate::memory`]): when a scan starts, or else, with a
+//!    goal prior to read it ([`crate::CemConfig::goal_prior`]), at the goal's first plan. The memory turns with every turn of the scan and moves with the first
 //!    action of every plan answered `Planned` (the robot is assumed to carry out that action,
 //!    as a camera doing model-predictive control does), and the plans head for the remembered
 //!    position with the newest view's located heading until the robot stands within
@@ -781,8 +781,11 @@ where
             return self.turn_in_place(out, n.seq, goal_id, turn);
         }
         let seed = plan_seed(goal_id, n.seq, n.timestamp_ms);
-        // The goal's first plan remembers where the locator puts it, unless a scan did first.
-        if self.scan.as_ref().is_some_and(|s| s.config().remember_goal) {
+        // The goal's first plan remembers where the locator puts it, unless a scan did first;
+        // only the goal prior reads the memory.
+        if self.planner.config().goal_prior.is_some()
+            && self.scan.as_ref().is_some_and(|s| s.config().remember_goal)
+        {
             let (model, now) = (&self.model, self.history.latest());
             self.memory
                 .first_plan(|| now.and_then(|now| model.locate_goal(now, &goal.tokens)));

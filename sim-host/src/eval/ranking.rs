@@ -449,7 +449,7 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
         let (exact, rows, dump) = (&mut self.exact, &mut self.rows, &mut self.dump);
         let mut failed: Option<SimError> = None;
         // The node's plans head for the goal it remembered, at a scan's start or here.
-        if self.remember_goal {
+        if self.remember_goal && self.cem.config().goal_prior.is_some() {
             let (model, goal) = (&self.model, &self.goal_tokens.tokens);
             self.memory
                 .first_plan(|| plan8_core::WorldModel::locate_goal(model, &now, goal));
