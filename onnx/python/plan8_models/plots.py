@@ -55,8 +55,12 @@ def success_vs_goal(results: Path, out: Path, plt) -> Path | None:
     scan = "" if any_run.get("scan", "off") == "off" else ", scan in place first"
     # Since session 29 the search names the goal locator's prior when it planned with one.
     prior = ", goal-locator prior" if "goal prior" in any_run.get("search", "") else ""
-    ax.set_title(f"closed loop, worlds {any_run['world_seeds']}, {any_run['tokens']} tokens "
-                 f"{any_run['precision']}, {any_run['parametrisation']}{scan}{prior}", fontsize=8)
+    # Since session 33 the scan's description says when the goal memory was on.
+    memory = ", goal memory" if "goal remembered" in any_run.get("scan", "") else ""
+    title = (f"closed loop, worlds {any_run['world_seeds']}, {any_run['tokens']} tokens "
+             f"{any_run['precision']}, {any_run['parametrisation']}")
+    features = f"{scan}{prior}{memory}".removeprefix(", ")
+    ax.set_title(f"{title}\n{features}" if features else title, fontsize=8)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
