@@ -9,12 +9,12 @@
 //! ([`cost`]), token frames and the serial wire protocol ([`frame`], [`wire`]), the camera's end
 //! of that protocol as a state machine without I/O ([`camera`]), the planner's end
 //! ([`node`]: world model, CEM and rollout buffers behind the protocol, over any `embedded-io`
-//! writer), a small seedable
-//! PRNG ([`rng`]), the scan in place for a goal out of view ([`scan`]) and the goal it remembers
-//! from the goal's first view ([`memory`]), the MaskGIT sampler ([`maskgit`]), a vectorisable exponential that
-//! gives the same bits on every target ([`exp`]), the world-model interface
-//! ([`world_model`]), the goal locator that the planner's prior reads ([`locate`]), the cross-entropy-method planner ([`cem`]), its capacity profiles ([`profile`]) and the logging shim that
-//! routes to defmt or log ([`fmt`]).
+//! writer), a small seedable PRNG ([`rng`]), the scan in place for a goal out of view
+//! ([`scan`]) and the goal it remembers from the goal's first view ([`memory`]), the MaskGIT
+//! sampler ([`maskgit`]), a vectorisable exponential that gives the same bits on every target
+//! ([`exp`]), the world-model interface ([`world_model`]), the goal locator that the planner's
+//! prior reads ([`locate`]), the cross-entropy-method planner ([`cem`]), its capacity profiles
+//! ([`profile`]) and the logging shim that routes to defmt or log ([`fmt`]).
 //!
 //! What is not here: running neural networks (that is `plan8-onnx`, on tract), serial ports and
 //! processes (`plan8-firmware-host`, `plan8-sim-host`), and anything that reads a clock: callers

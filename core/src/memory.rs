@@ -20,12 +20,12 @@
 //!
 //! A [`GoalMemory`] holds that first reading in the robot's current frame: it is set when a
 //! scan starts ([`GoalMemory::scan_turned`]), or at the goal's first plan when no scan came
-//! first ([`GoalMemory::first_plan`]; only a search with a goal prior reads the memory), turned by every turn of the scan and moved by every
-//! action the robot is told to carry out after it. [`GoalMemory::fused`] gives the goal the
-//! planner's prior heads for: the remembered position with the fresh reading's heading, until
-//! the robot stands within [`REACHED_M`] of that position; then the fresh readings decide for
-//! the rest of the goal. No clock, no buffers: the planner node ([`crate::node`]) keeps one
-//! per goal.
+//! first ([`GoalMemory::first_plan`]; only a search with a goal prior reads the memory),
+//! turned by every turn of the scan and moved by every action the robot is told to carry out
+//! after it. [`GoalMemory::fused`] gives the goal the planner's prior heads for: the
+//! remembered position with the fresh reading's heading, until the robot stands within
+//! [`REACHED_M`] of that position; then the fresh readings decide for the rest of the goal. No
+//! clock, no buffers: the planner node ([`crate::node`]) keeps one per goal.
 
 use crate::action::Action;
 use crate::scan::wrap;

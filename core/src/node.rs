@@ -44,10 +44,11 @@
 //!    history restarts from the frame it ended on. With the scan's goal memory on
 //!    ([`crate::scan::ScanConfig::remember_goal`]) the node remembers where the locator put the
 //!    goal at its first observation ([`crate::memory`]): when a scan starts, or else, with a
-//!    goal prior to read it ([`crate::CemConfig::goal_prior`]), at the goal's first plan. The memory turns with every turn of the scan and moves with the first
-//!    action of every plan answered `Planned` (the robot is assumed to carry out that action,
-//!    as a camera doing model-predictive control does), and the plans head for the remembered
-//!    position with the newest view's located heading until the robot stands within
+//!    goal prior to read it ([`crate::CemConfig::goal_prior`]), at the goal's first plan. The
+//!    memory turns with every turn of the scan and moves with the first action of every plan
+//!    answered `Planned` (the robot is assumed to carry out that action, as a camera doing
+//!    model-predictive control does), and the plans head for the remembered position with the
+//!    newest view's located heading until the robot stands within
 //!    [`crate::memory::REACHED_M`] of it; then each view's reading decides. A new goal id
 //!    restarts the scan and empties the memory.
 //!

@@ -54,9 +54,9 @@ const RETURN_TOLERANCE_RAD: f32 = 0.05;
 impl ScanConfig {
     /// The closed-loop planner's scan (docs/experiments/scan-in-place): start above a cost of
     /// 3.0 or where the locator puts the goal's heading more than 2.0 rad away, stop at a view
-    /// of 0.9 or less, turn 0.5 rad a tick, and remember the goal from its first view. The thresholds
-    /// were chosen on worlds 900000–900049 with the shipped 8-token code (the located-heading
-    /// one in session 31).
+    /// of 0.9 or less, turn 0.5 rad a tick, and remember the goal from its first view. The
+    /// thresholds were chosen on worlds 900000–900049 with the shipped 8-token code (the
+    /// located-heading one in session 31).
     pub const fn closed_loop() -> Self {
         Self {
             trigger_cost: 3.0,
