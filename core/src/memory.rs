@@ -20,7 +20,7 @@
 //!
 //! A [`GoalMemory`] holds that first reading in the robot's current frame: it is set when a
 //! scan starts ([`GoalMemory::scan_turned`]), or at the goal's first plan when no scan came
-//! first ([`GoalMemory::first_plan`]; only a search with a goal prior reads the memory),
+//! first ([`GoalMemory::plan_goal`]; only a search with a goal prior reads the memory),
 //! turned by every turn of the scan and moved by every action the robot is told to carry out
 //! after it. [`GoalMemory::fused`] gives the goal the planner's prior heads for: the
 //! remembered position with the fresh reading's heading, until the robot stands within
@@ -67,18 +67,29 @@ impl GoalMemory {
         self.read = true;
     }
 
-    /// The goal's plan is about to be made: the first time for this goal (no scan's first
-    /// turn and no earlier plan read it, whether or not the memory has emptied since), it
-    /// remembers what `locate` reads of the newest view, and `None` leaves it empty; later it
-    /// does nothing, and `locate` runs only the first time.
-    pub fn first_plan(&mut self, locate: impl FnOnce() -> Option<Action>) {
-        if self.read {
-            return;
+    /// The goal a plan about to be made heads for, from one reading of the newest view
+    /// (`locate`): with `remember`, at the goal's first plan (no scan's first turn and no
+    /// earlier plan read it, whether or not the memory has emptied since) the memory first
+    /// remembers that reading (`None` leaves it empty); then, while it holds a goal, it gives
+    /// [`GoalMemory::fused`] with the same reading. `locate` runs at most once, and not at all
+    /// when the memory is empty and does not remember now.
+    pub fn plan_goal(
+        &mut self,
+        remember: bool,
+        locate: impl FnOnce() -> Option<Action>,
+    ) -> Option<Action> {
+        let first = remember && !self.read;
+        if !first && self.goal.is_none() {
+            return None;
         }
-        match locate() {
-            Some(l) => self.remember(l),
-            None => self.read = true,
+        let fresh = locate();
+        if first {
+            match fresh {
+                Some(l) => self.remember(l),
+                None => self.read = true,
+            }
         }
+        self.fused(fresh)
     }
 
     /// The remembered goal in the robot's frame now; `None` when empty.
@@ -169,25 +180,43 @@ mod tests {
     #[test]
     fn the_first_plan_remembers_once_per_goal_and_not_over_a_scans_reading() {
         let mut m = GoalMemory::new();
-        m.first_plan(|| Some(Action::new(2.0, -0.8, 0.1)));
-        assert_eq!(m.goal(), Some(Action::new(2.0, -0.8, 0.1)));
-        // Later plans keep the first reading, and do not read.
-        m.first_plan(|| panic!("read only at the first plan"));
-        assert_eq!(m.goal(), Some(Action::new(2.0, -0.8, 0.1)));
-        // Once it has emptied at the remembered position, it stays empty for this goal.
+        let first = Action::new(2.0, -0.8, 0.1);
+        let reads = core::cell::Cell::new(0);
+        let read = |a: Action| {
+            let reads = &reads;
+            move || {
+                reads.set(reads.get() + 1);
+                Some(a)
+            }
+        };
+        assert_eq!(m.plan_goal(true, read(first)), Some(first));
+        assert_eq!(m.goal(), Some(first));
+        // Later plans keep the first position and take each reading's heading.
+        let later = m.plan_goal(true, read(Action::new(1.0, 0.0, -0.4)));
+        assert_eq!(later, Some(Action::new(2.0, -0.8, -0.4)));
+        assert_eq!(m.goal(), Some(first));
+        // Once it has emptied at the remembered position, it stays empty for this goal and
+        // reads nothing more.
         m.moved(Action::new(2.0, -0.8, 0.0));
-        assert_eq!(m.fused(None), None);
-        m.first_plan(|| Some(Action::new(1.0, 0.0, 0.0)));
+        assert_eq!(m.plan_goal(true, read(Action::new(1.0, 0.0, 0.0))), None);
+        assert_eq!(
+            m.plan_goal(true, || panic!("an empty memory does not read")),
+            None
+        );
         assert_eq!(m.goal(), None);
+        assert_eq!(reads.get(), 3, "one reading a plan, none once empty");
         // A new goal reads again; a scan's reading comes first and stays.
         m.reset();
         m.scan_turned(true, || Some(Action::new(0.0, 1.5, 0.0)), Action::STOP);
-        m.first_plan(|| Some(Action::new(1.0, 0.0, 0.0)));
-        assert_eq!(m.goal(), Some(Action::new(0.0, 1.5, 0.0)));
+        let after_scan = m.plan_goal(true, || Some(Action::new(1.0, 0.0, 0.2)));
+        assert_eq!(after_scan, Some(Action::new(0.0, 1.5, 0.2)));
         // A first plan without a reading leaves the memory empty and does not read again.
         m.reset();
-        m.first_plan(|| None);
-        m.first_plan(|| panic!("read once"));
+        assert_eq!(m.plan_goal(true, || None), None);
+        assert_eq!(m.plan_goal(true, || panic!("read once")), None);
+        // Without `remember` an empty memory stays empty and reads nothing.
+        m.reset();
+        assert_eq!(m.plan_goal(false, || panic!("not remembering")), None);
         assert_eq!(m.goal(), None);
     }
 

@@ -782,20 +782,16 @@ where
             return self.turn_in_place(out, n.seq, goal_id, turn);
         }
         let seed = plan_seed(goal_id, n.seq, n.timestamp_ms);
-        // The goal's first plan remembers where the locator puts it, unless a scan did first;
-        // only the goal prior reads the memory.
-        if self.planner.config().goal_prior.is_some()
-            && self.scan.as_ref().is_some_and(|s| s.config().remember_goal)
-        {
-            let (model, now) = (&self.model, self.history.latest());
-            self.memory
-                .first_plan(|| now.and_then(|now| model.locate_goal(now, &goal.tokens)));
-        }
-        // Towards the remembered goal, with the newest view's heading.
-        let remembered = self.memory.goal().and_then(|_| {
-            let now = self.history.latest()?;
-            self.memory.fused(self.model.locate_goal(now, &goal.tokens))
-        });
+        // Towards the remembered goal, with the newest view's heading; the goal's first plan
+        // remembers where the locator puts it, unless a scan did first (only the goal prior
+        // reads the memory).
+        let remember = self.planner.config().goal_prior.is_some()
+            && self.scan.as_ref().is_some_and(|s| s.config().remember_goal);
+        let (memory, model) = (&mut self.memory, &self.model);
+        let remembered = self
+            .history
+            .latest()
+            .and_then(|now| memory.plan_goal(remember, || model.locate_goal(now, &goal.tokens)));
         let result = self.planner.plan_observed_towards(
             &mut self.model,
             &self.history,

@@ -449,15 +449,10 @@ impl<const N: usize> LocalPlanner for RankingAudit<N> {
         let (exact, rows, dump) = (&mut self.exact, &mut self.rows, &mut self.dump);
         let mut failed: Option<SimError> = None;
         // The node's plans head for the goal it remembered, at a scan's start or here.
-        if self.remember_goal && self.cem.config().goal_prior.is_some() {
-            let (model, goal) = (&self.model, &self.goal_tokens.tokens);
-            self.memory
-                .first_plan(|| plan8_core::WorldModel::locate_goal(model, &now, goal));
-        }
-        let located = self.memory.goal().and_then(|_| {
-            let fresh =
-                plan8_core::WorldModel::locate_goal(&self.model, &now, &self.goal_tokens.tokens);
-            self.memory.fused(fresh)
+        let remember = self.remember_goal && self.cem.config().goal_prior.is_some();
+        let (model, goal) = (&self.model, &self.goal_tokens.tokens);
+        let located = self.memory.plan_goal(remember, || {
+            plan8_core::WorldModel::locate_goal(model, &now, goal)
         });
         let plan = self
             .cem
