@@ -285,6 +285,7 @@ fn near_views_lie_within_their_radius_of_their_goal_views_and_are_the_renders_of
     assert!(apart > 18, "{apart} of 24 near views left their goal view");
     for bad in [-0.5, 5.5, f32::NAN] {
         assert!(record_near_views(&world, &mut renderer, 0, &goals, bad).is_err());
+        assert!(config(bad).validate().is_err(), "{bad}");
     }
     // Near views need goal views.
     let mut c = config(1.0);

@@ -133,13 +133,7 @@ impl DatasetConfig {
                 self.goal_view_steps
             ));
         }
-        if !(self.near_view_radius_m.is_finite() && (0.0..=5.0).contains(&self.near_view_radius_m))
-        {
-            return bad(format!(
-                "near view radius must be in 0..=5 m, got {}",
-                self.near_view_radius_m
-            ));
-        }
+        record::check_near_view_radius(self.near_view_radius_m)?;
         if self.near_view_radius_m > 0.0 && self.goal_view_steps == 0 {
             return bad("near views need goal views (goal view steps > 0)".to_string());
         }

@@ -230,6 +230,17 @@ pub struct NearViews {
     pub poses: Vec<Pose>,
 }
 
+/// The near views' radius must be finite and in `0..=5` metres (0: none).
+pub(super) fn check_near_view_radius(radius_m: f32) -> Result<()> {
+    if radius_m.is_finite() && (0.0..=5.0).contains(&radius_m) {
+        Ok(())
+    } else {
+        Err(SimError::InvalidConfig(format!(
+            "near view radius must be in 0..=5 m, got {radius_m}"
+        )))
+    }
+}
+
 /// Records the [`NearViews`] of trajectory `traj_index`'s goal views `goals` (recorded in
 /// `world`) within `radius_m` (finite, in `0..=5`). Deterministic in the world seed, the
 /// trajectory index and the pose index.
@@ -240,11 +251,7 @@ pub fn record_near_views(
     goals: &GoalViews,
     radius_m: f32,
 ) -> Result<NearViews> {
-    if !(radius_m.is_finite() && (0.0..=5.0).contains(&radius_m)) {
-        return Err(SimError::InvalidConfig(format!(
-            "near view radius must be in 0..=5 m, got {radius_m}"
-        )));
-    }
+    check_near_view_radius(radius_m)?;
     let frame_bytes = renderer.config().frame_bytes();
     let t = goals.poses.len();
     let mut views = NearViews {
