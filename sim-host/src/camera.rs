@@ -25,6 +25,7 @@ use plan8_firmware_host::node::plan_seed;
 use crate::episode::EpisodeSpec;
 use crate::episode::{closed_loop_success, position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
+use crate::eval::oracle_locator::PoseTap;
 use crate::link::LinkSim;
 use crate::render::Renderer;
 use crate::robot::Robot;
@@ -394,6 +395,8 @@ pub struct Camera<T: FrameTokenizer> {
     tokens: Vec<u16>,
     /// The last rendered frame (RGB), for pictures.
     pub last_frame: Vec<u8>,
+    /// Where observation and goal poses are published for an oracle locator; `None`: nowhere.
+    pose_tap: Option<PoseTap>,
 }
 
 /// Control ticks reserved per episode by [`Camera::start_episode_at`] (an episode of goals `K`
@@ -471,7 +474,15 @@ impl<T: FrameTokenizer> Camera<T> {
             numbered: false,
             tokens: Vec::new(),
             last_frame: Vec::new(),
+            pose_tap: None,
         }
+    }
+
+    /// Publishes every observation's pose and every episode's goal pose into `tap` from now
+    /// on, for a planner that locates the goal from them
+    /// ([`crate::eval::oracle_locator::OracleLocated`]).
+    pub fn set_pose_tap(&mut self, tap: PoseTap) {
+        self.pose_tap = Some(tap);
     }
 
     /// Link counters, with the protocol's (retries, goal resends, reply timeouts).
@@ -590,6 +601,9 @@ impl<T: FrameTokenizer> Camera<T> {
     /// or a lost goal, greets and sends the goal again (the session does).
     fn observe(&mut self, pose: Pose) -> Result<(Option<ActionReply>, f64)> {
         let tokens = self.tokens_of(pose)?;
+        if let Some(tap) = &self.pose_tap {
+            tap.set_robot(pose);
+        }
         // The simulated camera's clock: one control tick of 250 ms per observation, so that
         // the planner's seeds (which mix in the timestamp) repeat from run to run and match
         // between a clean and a faulty link.
@@ -636,6 +650,9 @@ impl<T: FrameTokenizer> Camera<T> {
         }
         self.goal_id = self.goal_id.wrapping_add(1);
         let goal_tokens = self.tokens_of(spec.goal)?;
+        if let Some(tap) = &self.pose_tap {
+            tap.set_goal(spec.goal);
+        }
         self.session
             .set_goal(self.goal_id, goal_tokens)
             .map_err(SimError::from)?;

@@ -1,5 +1,6 @@
-//! `plan8-sim`'s spreads given after a space start with `-` when negative: its own parser
-//! refuses them and says why, where clap alone would take them for a flag.
+//! `plan8-sim`'s command line: spreads given after a space start with `-` when negative, and its
+//! own parser refuses them and says why, where clap alone would take them for a flag; the oracle
+//! locator's options are refused where they cannot apply.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::process::Command;
@@ -15,5 +16,31 @@ fn negative_spreads_after_a_space_are_refused_by_their_own_parser() {
         assert_eq!(out.status.code(), Some(2), "{flag}: {stderr}");
         assert!(stderr.contains("cannot be negative"), "{flag}: {stderr}");
         assert!(!stderr.contains("unexpected argument"), "{flag}: {stderr}");
+    }
+}
+
+#[test]
+fn the_oracle_locators_noise_and_where_it_cannot_run_are_refused_with_the_reason() {
+    let cases: [(&[&str], &str); 4] = [
+        (&["--locator-noise", "0.3"], "add --locator oracle"),
+        (
+            &["--locator", "oracle", "--locator-noise", "-1"],
+            "0..=10 m",
+        ),
+        (
+            &["--locator", "oracle", "--locator-noise", "NaN"],
+            "0..=10 m",
+        ),
+        (&["--locator", "oracle", "--realtime"], "in lockstep"),
+    ];
+    for (flags, why) in cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_plan8-sim"))
+            .args(["eval", "--world-seeds", "0-0"])
+            .args(flags)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{flags:?}: {stderr}");
+        assert!(stderr.contains(why), "{flags:?}: {stderr}");
     }
 }

@@ -91,6 +91,8 @@ fn eval_config(
         world_model,
         ensemble: Vec::new(),
         goal_locator: None,
+        oracle_locator: None,
+        oracle_readings: plan8_sim_host::eval::oracle_locator::OracleReadings::All,
         link: LinkConfig {
             faults: faults.parse::<LinkFaults>().unwrap(),
             ..LinkConfig::DEFAULT
@@ -302,6 +304,51 @@ fn the_pose_oracle_reaches_its_goals_and_model_dynamics_refuse_image_costs() {
     cfg.cost = CostKind::Pixels;
     let e = run_eval(&cfg, |_, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("model dynamics score tokens"), "{e}");
+}
+
+#[test]
+fn an_exact_oracle_locator_steers_the_node_to_its_goals_and_a_wrong_one_away() {
+    let mut cfg = eval_config(
+        "none",
+        "oracle-locator",
+        Duration::from_secs(5),
+        Duration::from_secs(5),
+    );
+    cfg.world_seeds = 3..=4;
+    cfg.episodes_per_world = 2;
+    // The synthetic world model ranks at random: the search follows its goal prior, centred
+    // where the oracle says the goal is.
+    cfg.oracle_locator = Some(0.0);
+    let exact = run_eval(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!((exact.locator.as_str(), exact.episodes), ("oracle", 4));
+    cfg.oracle_locator = Some(3.0);
+    let wrong = run_eval(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!(wrong.locator, "oracle, noise 3 m");
+    // Without the oracle the synthetic models have no locator, and the search no prior.
+    cfg.oracle_locator = None;
+    let blind = run_eval(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!(blind.locator, "model");
+    let err = |s: &plan8_sim_host::eval::EvalSummary| s.mean_final_position_error_m;
+    eprintln!(
+        "exact {} of 4, {:.3} m; noise 3 m {} of 4, {:.3} m; blind {} of 4, {:.3} m",
+        exact.successes,
+        err(&exact),
+        wrong.successes,
+        err(&wrong),
+        blind.successes,
+        err(&blind)
+    );
+    assert_eq!(exact.successes, 4, "{exact:?}");
+    assert!(err(&exact) < err(&wrong), "{exact:?}\n{wrong:?}");
+    assert!(err(&exact) < err(&blind), "{exact:?}\n{blind:?}");
+    cfg.oracle_locator = Some(0.0);
+    for (dynamics, realtime) in [(Dynamics::Oracle, false), (Dynamics::Model, true)] {
+        cfg.dynamics = dynamics;
+        cfg.cost = CostKind::Tokens;
+        cfg.realtime = realtime;
+        let e = run_eval(&cfg, |_, _, _| {}).unwrap_err().to_string();
+        assert!(e.contains("oracle locator"), "{e}");
+    }
 }
 
 #[test]

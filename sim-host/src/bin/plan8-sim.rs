@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use plan8_firmware_host::args::{GoalPrior, parse_action, parse_goal_prior, parse_spread};
 use plan8_sim_host::dataset::{self, DatasetConfig};
+use plan8_sim_host::eval::oracle_locator::OracleReadings;
 use plan8_sim_host::robot::ROBOT_RADIUS_M;
 use plan8_sim_host::view::{self, MapLayers, StripFrame};
 use plan8_sim_host::world::{Pattern, Shape};
@@ -159,6 +160,20 @@ struct BenchArgs {
     overrides: SearchArgs,
 }
 
+/// Where `eval`'s planner reads the goal's position from (`--locator`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum LocatorSource {
+    /// The goal locator on the view's and the goal's tokens (as deployed).
+    Model,
+    /// The true goal, from the camera's poses, for every reading.
+    Oracle,
+    /// The true goal for the readings of the goal's first view (the goal memory's), the goal
+    /// locator for the later ones.
+    OracleFirst,
+    /// The goal locator for the goal's first view, the true goal for the later views.
+    OracleLater,
+}
+
 /// The searches `bench-plan` starts from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 enum BenchSearch {
@@ -270,6 +285,27 @@ struct EvalArgs {
     /// folder).
     #[arg(long, value_name = "FILE")]
     goal_locator: Option<PathBuf>,
+    /// Where the planner's goal prior and goal memory read the goal from: model (the goal
+    /// locator on the tokens; default) or oracle (the true goal from the camera's poses, for
+    /// the decomposition: how many episodes a locator that is never wrong would reach, all
+    /// else as deployed); oracle-first (the truth at the goal's first view, the one the goal
+    /// memory remembers, the locator after it) or oracle-later (the locator at the first view,
+    /// the truth after it) say which readings lose the episodes. The oracles: model dynamics in
+    /// lockstep, no ranking audit; --trace's `located` column still shows the goal locator's
+    /// reading.
+    #[arg(long, value_enum, default_value_t = LocatorSource::Model)]
+    locator: LocatorSource,
+    /// With --locator oracle: each reading's position is off by a Gaussian error of M metres
+    /// in each component (the same for the same poses, so a run repeats); the heading stays
+    /// exact. The shipped locator's median position error on held-out goal views is about
+    /// 0.45 m (onnx/models/goal_locator_8tok.md). Default 0.
+    #[arg(
+        long,
+        value_name = "M",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    locator_noise: f32,
     /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
     /// oracle/pixels and oracle/pose on the same episodes and seeds; prints a Markdown table
     /// (and with --json one JSON object per row).
@@ -1141,6 +1177,48 @@ fn cmd_compare(a: &CompareArgs) -> Result<()> {
     Ok(())
 }
 
+/// `eval --locator`'s oracle as [`EvalConfig::oracle_locator`]: `Some(noise)` for the oracle,
+/// `None` for the model; refuses a noise that is not a finite non-negative number of metres,
+/// or one given to the model's locator, and the oracle where no planner node reads it.
+fn oracle_locator(a: &EvalArgs) -> Result<Option<f32>> {
+    let bad = |why: String| Err(SimError::InvalidConfig(why));
+    if !(a.locator_noise.is_finite() && (0.0..=10.0).contains(&a.locator_noise)) {
+        return bad(format!(
+            "--locator-noise must be in 0..=10 m, got {}",
+            a.locator_noise
+        ));
+    }
+    match a.locator {
+        LocatorSource::Model if a.locator_noise > 0.0 => {
+            bad("--locator-noise is the oracle locator's error: add --locator oracle".into())
+        }
+        LocatorSource::Model => Ok(None),
+        _ if a.dynamics != plan8_sim_host::eval::oracle::Dynamics::Model
+            || a.decompose
+            || a.realtime
+            || a.audit_ranking =>
+        {
+            bad(
+                "--locator oracle runs the planner node on model dynamics in lockstep \
+                 (no --dynamics oracle, --decompose, --realtime or --audit-ranking)"
+                    .into(),
+            )
+        }
+        LocatorSource::Oracle | LocatorSource::OracleFirst | LocatorSource::OracleLater => {
+            Ok(Some(a.locator_noise))
+        }
+    }
+}
+
+/// Which readings `eval --locator` gives the oracle.
+fn oracle_readings(a: &EvalArgs) -> OracleReadings {
+    match a.locator {
+        LocatorSource::OracleFirst => OracleReadings::FirstView,
+        LocatorSource::OracleLater => OracleReadings::LaterViews,
+        LocatorSource::Model | LocatorSource::Oracle => OracleReadings::All,
+    }
+}
+
 /// The scan `eval` asks for, or `None`; refuses thresholds without `--scan` and a scan that
 /// cannot scan.
 fn scan_config(a: &EvalArgs) -> Result<Option<plan8_core::scan::ScanConfig>> {
@@ -1233,6 +1311,8 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         runtime: a.runtime,
         rollout: a.search.rollout,
         trace: a.trace.clone(),
+        oracle_locator: oracle_locator(a)?,
+        oracle_readings: oracle_readings(a),
     };
     let runs: Vec<(Dynamics, CostKind)> = if a.decompose {
         DECOMPOSITION.to_vec()

@@ -25,7 +25,7 @@ use plan8_core::{CemConfig, HeadKind, WorldModel};
 use plan8_firmware_host::link::Link;
 use plan8_firmware_host::serve::{ServeOptions, StdClock, serve};
 use plan8_firmware_host::{HostNode, NodeConfig};
-use plan8_onnx::{Encoder, Ensemble, OnnxGoalLocator, OnnxWorldModel};
+use plan8_onnx::{Encoder, Ensemble, ModelError, ModelInfo, OnnxGoalLocator, OnnxWorldModel};
 use serde::Serialize;
 
 use crate::camera::{
@@ -36,6 +36,7 @@ use crate::episode::{EpisodeSpec, position_error_m, yaw_error_rad};
 use crate::error::{Result, SimError};
 use crate::eval::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
 use crate::eval::oracle::{CostKind, Dynamics, OraclePlanner};
+use crate::eval::oracle_locator::{OracleLocated, OracleReadings, PoseTap};
 use crate::eval::ranking::{RankingAudit, RankingSummary};
 use crate::eval::trace::{self, Tracer};
 use crate::link::{LinkConfig, LinkSim};
@@ -68,6 +69,14 @@ pub struct EvalConfig {
     /// ([`CemConfig::goal_prior`]; model dynamics); `None`: none, and the search runs without
     /// the prior (its report's search says no prior).
     pub goal_locator: Option<PathBuf>,
+    /// Locate the goal from the true poses instead of the goal locator's reading (model
+    /// dynamics, lockstep; [`crate::eval::oracle_locator`]): `Some(σ)`, each reading's position
+    /// off by a Gaussian error of σ metres per component, for the readings of
+    /// [`EvalConfig::oracle_readings`] (the goal locator answers the others); `None`: the goal
+    /// locator.
+    pub oracle_locator: Option<f32>,
+    /// Which readings the oracle locator answers (with [`EvalConfig::oracle_locator`]).
+    pub oracle_readings: OracleReadings,
     /// Link speed and faults.
     pub link: LinkConfig,
     /// Sleep for the link's transit time (real time); off for fast evaluations.
@@ -261,6 +270,8 @@ pub struct EvalSummary {
     pub dynamics: &'static str,
     /// `tokens`, `pixels` or `pose`.
     pub cost: &'static str,
+    /// Where the goal prior read the goal from ([`locator_name`]).
+    pub locator: String,
     /// `lockstep` or `realtime`.
     pub timing: &'static str,
     /// Whether every episode's plan seeds started from a base set by its world and index
@@ -316,14 +327,15 @@ impl<W: Write> Write for RecordingWriter<W> {
 /// and the scan it runs ([`plan8_core::node::NodeConfig::scan`]).
 type NodeOptions = (usize, Option<plan8_core::scan::ScanConfig>);
 
-/// The planner node of the evaluation on `clock`, with `NodeOptions`.
-fn host_node<const N: usize, C: plan8_firmware_host::Clock>(
-    wm: Ensemble,
+/// The planner node of the evaluation on `clock`, with `NodeOptions`, planning with `wm`
+/// (the loaded models, or those models wrapped, e.g. in [`OracleLocated`]) described by `info`.
+fn host_node<const N: usize, M: WorldModel<Error = ModelError>, C: plan8_firmware_host::Clock>(
+    wm: M,
+    info: &ModelInfo,
     cem: CemConfig,
     (reply_steps, scan): NodeOptions,
     clock: C,
-) -> Result<HostNode<Ensemble, C, N, WIDE_POPULATION>> {
-    let info = wm.info();
+) -> Result<HostNode<M, C, N, WIDE_POPULATION>> {
     let mut cfg = NodeConfig::new(info.fsq, info.tokenizer_id);
     // The camera executes this many actions of each plan: send no more.
     cfg.reply_steps = u8::try_from(reply_steps.max(1)).unwrap_or(0);
@@ -337,14 +349,27 @@ fn host_node<const N: usize, C: plan8_firmware_host::Clock>(
     )?)
 }
 
-/// A planner node for the lockstep transport, on `clock`.
+/// A planner node for the lockstep transport, on `clock`; with `oracle` (the camera's pose tap,
+/// the reading's error in metres and which readings), one that locates the goal from the true
+/// poses.
 fn lockstep_node<const N: usize>(
     wm: Ensemble,
     cem: CemConfig,
     node_opts: NodeOptions,
     clock: SimClock,
+    oracle: Option<(PoseTap, f32, OracleReadings)>,
 ) -> Result<Box<dyn LockstepNode>> {
-    Ok(Box::new(host_node::<N, _>(wm, cem, node_opts, clock)?))
+    let info = wm.info().clone();
+    Ok(match oracle {
+        Some((tap, noise_m, readings)) => Box::new(host_node::<N, _, _>(
+            OracleLocated::for_readings(wm, tap, noise_m, readings),
+            &info,
+            cem,
+            node_opts,
+            clock,
+        )?),
+        None => Box::new(host_node::<N, _, _>(wm, &info, cem, node_opts, clock)?),
+    })
 }
 
 /// An oracle-dynamics planner for `N`-token frames, with the search and cost of `cfg`.
@@ -390,7 +415,8 @@ fn planner_thread<const N: usize>(
     cem: CemConfig,
     node_opts: NodeOptions,
 ) -> Result<std::thread::JoinHandle<Vec<f64>>> {
-    let mut node = host_node::<N, _>(wm, cem, node_opts, StdClock::new())?;
+    let info = wm.info().clone();
+    let mut node = host_node::<N, _, _>(wm, &info, cem, node_opts, StdClock::new())?;
     Ok(std::thread::spawn(move || {
         let mut link = Some(link);
         let mut times = Vec::new();
@@ -509,6 +535,38 @@ pub fn run_eval(
                 .into(),
         ));
     }
+    if cfg.oracle_locator.is_some()
+        && (cfg.dynamics != Dynamics::Model || cfg.realtime || cfg.audit_ranking)
+    {
+        return Err(SimError::InvalidConfig(
+            "the oracle locator answers the planner node on model dynamics in lockstep \
+             (--dynamics model, no --realtime, no --audit-ranking)"
+                .into(),
+        ));
+    }
+    if cfg.oracle_locator.is_some() && cfg.cem.goal_prior.is_none() {
+        return Err(SimError::InvalidConfig(
+            "the oracle locator centres the search's goal prior, and this search has none \
+             (drop --goal-prior none)"
+                .into(),
+        ));
+    }
+    if cfg.oracle_locator.is_some()
+        && cfg.oracle_readings != OracleReadings::All
+        && cfg.goal_locator.is_none()
+    {
+        return Err(SimError::InvalidConfig(
+            "an oracle locator for some of the readings needs the goal locator for the others \
+             (--goal-locator)"
+                .into(),
+        ));
+    }
+    // The camera's poses, for an oracle locator.
+    let tap = PoseTap::new();
+    let oracle_tap = || {
+        cfg.oracle_locator
+            .map(|noise| (tap.clone(), noise, cfg.oracle_readings))
+    };
     let node_opts = (cfg.loop_options.execute, cfg.loop_options.scan);
     // The search as run: the rollout is resolved once the world model is loaded.
     let mut cem = cfg.cem;
@@ -562,6 +620,9 @@ pub fn run_eval(
             }
             let mut wm = Ensemble::new(members).map_err(SimError::from)?;
             match (&cfg.goal_locator, cem.goal_prior.is_some()) {
+                // The oracle answers every reading: the model's locator is not loaded.
+                _ if cfg.oracle_locator.is_some() && cfg.oracle_readings == OracleReadings::All => {
+                }
                 (Some(path), true) => {
                     let locator = OnnxGoalLocator::load(path).map_err(SimError::from)?;
                     wm = wm.with_goal_locator(locator).map_err(SimError::from)?;
@@ -621,8 +682,8 @@ pub fn run_eval(
                 } else {
                     let clock = SimClock::new();
                     let node = match info.tokens {
-                        8 => lockstep_node::<8>(wm, cem, node_opts, clock.clone())?,
-                        16 => lockstep_node::<16>(wm, cem, node_opts, clock.clone())?,
+                        8 => lockstep_node::<8>(wm, cem, node_opts, clock.clone(), oracle_tap())?,
+                        16 => lockstep_node::<16>(wm, cem, node_opts, clock.clone(), oracle_tap())?,
                         n => return Err(token_count_err(n)),
                     };
                     let times = PlanTimes::default();
@@ -673,6 +734,9 @@ pub fn run_eval(
             ..cfg.loop_options
         },
     );
+    if cfg.oracle_locator.is_some() {
+        camera.set_pose_tap(tap.clone());
+    }
     if local.is_none() {
         camera.handshake()?;
     }
@@ -789,6 +853,7 @@ pub fn run_eval(
         ) + &ensemble_note(cfg),
         dynamics: cfg.dynamics.name(),
         cost: cfg.cost.name(),
+        locator: locator_name(cfg),
         timing: match (cfg.dynamics, cfg.realtime) {
             (Dynamics::Model, true) => "realtime",
             _ => "lockstep",
@@ -802,6 +867,25 @@ pub fn run_eval(
         ranking,
         wall_s: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// How a report names where the goal prior's readings came from: `model` (the goal locator,
+/// or none where the search has no prior), `oracle`, `oracle at the first view` or `oracle
+/// after the first view`, with `, noise M m` where the oracle's readings have an error.
+pub fn locator_name(cfg: &EvalConfig) -> String {
+    let Some(n) = cfg.oracle_locator else {
+        return "model".into();
+    };
+    let which = match cfg.oracle_readings {
+        OracleReadings::All => "oracle",
+        OracleReadings::FirstView => "oracle at the first view",
+        OracleReadings::LaterViews => "oracle after the first view",
+    };
+    if n > 0.0 {
+        format!("{which}, noise {n} m")
+    } else {
+        which.into()
+    }
 }
 
 /// How a report names a scan: `trigger T, found F, step S rad`, with `, located heading

@@ -4,7 +4,8 @@
 //! - [`closed_loop`]: camera and planner joined by a (faulty) link, MPC episodes to goals `K`
 //!   steps away, in [`lockstep`] or real time, or on [`oracle`] dynamics for the decomposition
 //!   of a miss into search, cost and world model, on the tasks of [`crate::episode`]; with
-//!   [`ranking`], an audit of how the world model's costs rank each plan's candidates.
+//!   [`ranking`], an audit of how the world model's costs rank each plan's candidates; with
+//!   [`oracle_locator`], the search centred on where the goal truly lies.
 //! - [`nwm`] and [`split`]: the paper's open-loop NWM protocol (history 4, horizon 8) on
 //!   exploration trajectories of unseen worlds.
 //! - [`stats`]: ATE, RPE and closed-loop success.
@@ -20,6 +21,7 @@ pub mod learned_cost;
 pub mod lockstep;
 pub mod nwm;
 pub mod oracle;
+pub mod oracle_locator;
 pub mod ranking;
 pub mod report;
 pub mod split;

@@ -92,9 +92,14 @@ impl fmt::Display for EvalSummary {
         );
         write!(
             f,
-            "{} dynamics, {} cost: success {}/{} ({:.0} %, 95 % interval {:.0}–{:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
+            "{} dynamics, {} cost{}: success {}/{} ({:.0} %, 95 % interval {:.0}–{:.0} %), final error {:.2} m / {:.2} rad, plan latency median {:.1} ms p95 {:.1} ms, reply median {:.1} ms",
             self.dynamics,
             self.cost,
+            if self.locator == "model" {
+                String::new()
+            } else {
+                format!(", {} locator", self.locator)
+            },
             self.successes,
             self.episodes,
             self.success_rate * 100.0,
