@@ -224,12 +224,18 @@ def card(run):
     n = cfg["tokens"]
     widths = [2 * n * len(cfg["levels"])] + list(cfg["hidden"]) + [4]
     params = sum((a + 1) * b for a, b in zip(widths[:-1], widths[1:]))
-    data, held = run["data"]
+    *train, held = run["data"]
+    data = train[0]
     # Runs recorded before the flag existed trained in bf16 (they have no "bf16" key).
     bf16 = tc.get("bf16", True)
     # Runs recorded before near views existed had none (no "near_view_radius" key).
     near_r = data.get("near_view_radius", 0.0)
-    flag = (f" --near-views {near_r:g}" if near_r else "") + (" --bf16" if bf16 else "")
+    ranges = [(d["seed_start"], d["seed_end"]) for d in train]
+    worlds_flag = ("" if ranges == [(0, 500)] else
+                   " --train-worlds " + ",".join(f"{a}-{b - 1}" for a, b in ranges))
+    flag = (worlds_flag + (f" --near-views {near_r:g}" if near_r else "")
+            + (" --bf16" if bf16 else ""))
+    seeds = " and ".join(f"{a}..{b}" for a, b in ranges)
     near_data = (f", each goal view with a view near it (`--near-view-radius {near_r:g}`: within {near_r:g} m, "
                  f"turned up to 0.8 rad)" if near_r else "")
     nv = run["heldout"].get("near_views")
@@ -251,7 +257,7 @@ tokenizer_id `{run["encoder_tokenizer_id"]}` (`encoder_{n}tok*.onnx`).
 | contract | onnx/CONTRACT.md, "Goal locator": `now` i64 [B,{n}], `goal` i64 [B,{n}] -> `pose` f32 [B,4] = (x m ahead, y m left, cos ψ, sin ψ) of the goal's camera pose in the robot frame of `now` |
 | size | ReLU MLP {" → ".join(str(w) for w in widths)} on the two frames' FSQ codes (`digit · 2 / (L − 1) − 1`); {params:,} parameters ({params * 4 / 1000:.0f} KB of f32) |
 | runtime | native (`plan8_core::locate::GoalLocator`, once per plan), checked at load against the outputs the exporter recorded on a probe batch (`plan8.reference_pose`) |
-| training data | world seeds {data["seed_start"]}..{data["seed_end"]} with goal views (`plan8-sim dataset --goal-view-steps {data["goal_view_steps"]}`: from every pose, the view an explorer of its own reached 1..{data["goal_view_steps"]} steps on){near_data} and every pair of one trajectory's frames 1..{tc["max_pair_steps"]} steps apart: {run["train_pairs"]:,} pairs |
+| training data | world seeds {seeds} with goal views (`plan8-sim dataset --goal-view-steps {data["goal_view_steps"]}`: from every pose, the view an explorer of its own reached 1..{data["goal_view_steps"]} steps on){near_data} and every pair of one trajectory's frames 1..{tc["max_pair_steps"]} steps apart: {run["train_pairs"]:,} pairs |
 | objective | smooth L1 (β 0.2) on (x, y) in metres plus smooth L1 on (cos ψ, sin ψ) |
 | steps | {tc["steps"]} x batch {tc["batch"]}, AdamW lr {tc["lr"]} (warm-up 150, cosine decay), {"bf16 autocast" if bf16 else "fp32"}, seed {tc["seed"]} |
 | wall time | {run["locator_wall_s"]:.0f} s of training (x86_64, 2 threads of torch on a shared 2-core machine), after encoding the frames |
@@ -297,6 +303,7 @@ def main(argv=None):
     from . import export as ex
     from .pipeline import PRESETS, run_encoder
     from .train_tokenizer import latents_to_ids
+    from .train_world_model import data_range_text, parse_train_worlds
     ap = argparse.ArgumentParser(
         description="Train plan8's goal locator (where the goal's camera pose lies from the robot's, "
                     "from the two frames' tokens) on the tokens of an exported encoder and write "
@@ -313,6 +320,11 @@ def main(argv=None):
                     help="also train on a view near each goal view, within R metres of it "
                          "(plan8-sim dataset --near-view-radius), paired with that goal view; "
                          "0: none (default 0)")
+    ap.add_argument("--train-worlds", metavar="FIRST-LAST[,FIRST-LAST...]",
+                    help="training world seeds, both ends of each range included, one recorded dataset "
+                         "a range (default: the preset's, 0-499 for full; within the training range "
+                         f"{data_range_text()}); the trajectories per world and frames per trajectory "
+                         "stay the preset's")
     ap.add_argument("--seed", type=int, default=0, help="seed of the initialisation and batches (default 0)")
     ap.add_argument("--bf16", action="store_true",
                     help="bf16 autocast (off by default: ~33x slower than fp32 on a CPU without AMX, "
@@ -325,6 +337,8 @@ def main(argv=None):
         raise SystemExit(f"--near-views must be in 0..=5 m, got {args.near_views}")
     if not 1 <= args.goal_view <= 1000:
         raise SystemExit(f"--goal-view must be in 1..=1000, got {args.goal_view}")
+    train_worlds = ([parse_train_worlds(r.strip()) for r in args.train_worlds.split(",")]
+                    if args.train_worlds else None)
     meta = ex.encoder_metadata(args.encoder)
     torch.set_num_threads(2)
     N, tok_id = int(meta["plan8.tokens"]), meta["plan8.tokenizer_id"]
@@ -332,8 +346,10 @@ def main(argv=None):
     preset = PRESETS[args.preset]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    train_specs = ([preset.train] if train_worlds is None else
+                   [replace(preset.train, seed_start=a, seed_end=b) for a, b in train_worlds])
     specs = [replace(s, goal_view_steps=args.goal_view, near_view_radius=args.near_views)
-             for s in (preset.train, preset.heldout)]
+             for s in (*train_specs, preset.heldout)]
     sets = []
     for spec in specs:
         d = simdata.load(simdata.make_dataset(spec))
@@ -344,11 +360,11 @@ def main(argv=None):
         sets.append(pairs(ids, d, gids, LocatorTrainConfig.max_pair_steps, *nids))
     cfg = LocatorConfig(tokens=N, levels=levels)
     tc = LocatorTrainConfig(steps=args.steps, seed=args.seed, bf16=args.bf16)
-    now, goal, pose, _ = sets[0]
+    now, goal, pose = (np.concatenate(parts) for parts in zip(*(t[:3] for t in sets[:-1])))
     print(f"training on {len(pose)} pairs", flush=True)
     stats_pairs = len(pose)
     m, stats = train(cfg, tc, now, goal, pose, log=lambda s: print(s, flush=True))
-    err = errors(m, *sets[1])
+    err = errors(m, *sets[-1])
     path = out / f"goal_locator_{N}tok.onnx"
     torch.save({"config": asdict(cfg), "state_dict": m.state_dict(), "tokenizer_id": tok_id},
                out / f"goal_locator_{N}tok.pt")

@@ -99,6 +99,24 @@ def test_the_shipped_card_is_what_the_command_writes_from_its_run():
     assert f"{sum(v.numel() for v in sd.values()):,} parameters" in gl.card(run)
 
 
+def test_a_card_of_several_training_ranges_names_them_and_the_flag_that_trains_on_them():
+    import json
+    run = json.loads((MODELS / "goal_locator_8tok_train.json").read_text())
+    train, held = run["data"]
+    run["data"] = [train, {**train, "seed_start": 500, "seed_end": 1500}, held]
+    card = gl.card(run)
+    assert "--train-worlds 0-499,500-1499" in card
+    assert "world seeds 0..500 and 500..1500 with goal views" in card
+    # The shipped run trained on the preset's worlds: no flag.
+    assert "--train-worlds" not in (MODELS / "goal_locator_8tok.md").read_text()
+
+
+def test_train_worlds_outside_the_training_seeds_are_refused_before_any_work(tmp_path):
+    with pytest.raises(SystemExit, match="within the training seeds"):
+        gl.main(["--encoder", str(tmp_path / "none.onnx"), "--train-worlds", "0-499,900000-900010",
+                 "--out", str(tmp_path / "out")])
+
+
 def test_a_few_training_steps_run_and_the_errors_split_the_sections():
     r = np.random.default_rng(0)
     now, goal = r.integers(0, 64000, (100, 8)), r.integers(0, 64000, (100, 8))
