@@ -547,7 +547,7 @@ pub fn run_eval(
     if cfg.oracle_locator.is_some() && cfg.cem.goal_prior.is_none() {
         return Err(SimError::InvalidConfig(
             "the oracle locator centres the search's goal prior, and this search has none \
-             (drop --goal-prior none)"
+             (--goal-prior off, or no goal locator beside the models turned it off)"
                 .into(),
         ));
     }
