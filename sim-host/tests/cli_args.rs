@@ -21,8 +21,12 @@ fn negative_spreads_after_a_space_are_refused_by_their_own_parser() {
 
 #[test]
 fn the_oracle_locators_noise_and_where_it_cannot_run_are_refused_with_the_reason() {
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 5] = [
         (&["--locator-noise", "0.3"], "add --locator oracle"),
+        (
+            &["--locator", "oracle", "--decompose"],
+            "evaluate the model row alone",
+        ),
         (
             &["--locator", "oracle", "--locator-noise", "-1"],
             "0..=10 m",

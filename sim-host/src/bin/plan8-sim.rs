@@ -1178,32 +1178,20 @@ fn cmd_compare(a: &CompareArgs) -> Result<()> {
 }
 
 /// `eval --locator`'s oracle as [`EvalConfig::oracle_locator`]: `Some(noise)` for the oracle,
-/// `None` for the model; refuses a noise that is not a finite non-negative number of metres,
-/// or one given to the model's locator, and the oracle where no planner node reads it.
+/// `None` for the model. Refuses what only the command line can get wrong: a noise given to the
+/// model's locator, and an oracle for --decompose (whose oracle-dynamics rows no node plans);
+/// `run_eval` refuses the rest (the noise's range, the dynamics and timing it needs).
 fn oracle_locator(a: &EvalArgs) -> Result<Option<f32>> {
-    let bad = |why: String| Err(SimError::InvalidConfig(why));
-    if !(a.locator_noise.is_finite() && (0.0..=10.0).contains(&a.locator_noise)) {
-        return bad(format!(
-            "--locator-noise must be in 0..=10 m, got {}",
-            a.locator_noise
-        ));
-    }
+    let bad = |why: &str| Err(SimError::InvalidConfig(why.into()));
     match a.locator {
-        LocatorSource::Model if a.locator_noise > 0.0 => {
-            bad("--locator-noise is the oracle locator's error: add --locator oracle".into())
+        LocatorSource::Model if a.locator_noise != 0.0 => {
+            bad("--locator-noise is the oracle locator's error: add --locator oracle")
         }
         LocatorSource::Model => Ok(None),
-        _ if a.dynamics != plan8_sim_host::eval::oracle::Dynamics::Model
-            || a.decompose
-            || a.realtime
-            || a.audit_ranking =>
-        {
-            bad(
-                "--locator oracle runs the planner node on model dynamics in lockstep \
-                 (no --dynamics oracle, --decompose, --realtime or --audit-ranking)"
-                    .into(),
-            )
-        }
+        _ if a.decompose => bad(
+            "--locator oracle runs the planner node on model dynamics in lockstep, and \
+             --decompose's oracle-dynamics rows run none: evaluate the model row alone",
+        ),
         LocatorSource::Oracle | LocatorSource::OracleFirst | LocatorSource::OracleLater => {
             Ok(Some(a.locator_noise))
         }

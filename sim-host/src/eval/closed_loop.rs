@@ -535,6 +535,13 @@ pub fn run_eval(
                 .into(),
         ));
     }
+    if let Some(noise) = cfg.oracle_locator
+        && !(noise.is_finite() && (0.0..=10.0).contains(&noise))
+    {
+        return Err(SimError::InvalidConfig(format!(
+            "the oracle locator's error (--locator-noise) must be in 0..=10 m, got {noise}"
+        )));
+    }
     if cfg.oracle_locator.is_some()
         && (cfg.dynamics != Dynamics::Model || cfg.realtime || cfg.audit_ranking)
     {
