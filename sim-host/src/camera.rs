@@ -603,6 +603,7 @@ impl<T: FrameTokenizer> Camera<T> {
         let tokens = self.tokens_of(pose)?;
         if let Some(tap) = &self.pose_tap {
             tap.set_robot(pose);
+            tap.set_robot_view(&self.last_frame);
         }
         // The simulated camera's clock: one control tick of 250 ms per observation, so that
         // the planner's seeds (which mix in the timestamp) repeat from run to run and match
@@ -652,6 +653,7 @@ impl<T: FrameTokenizer> Camera<T> {
         let goal_tokens = self.tokens_of(spec.goal)?;
         if let Some(tap) = &self.pose_tap {
             tap.set_goal(spec.goal);
+            tap.set_goal_view(&self.last_frame);
         }
         self.session
             .set_goal(self.goal_id, goal_tokens)

@@ -93,6 +93,7 @@ fn eval_config(
         goal_locator: None,
         oracle_locator: None,
         oracle_readings: plan8_sim_host::eval::oracle_locator::OracleReadings::All,
+        pixel_locator: None,
         link: LinkConfig {
             faults: faults.parse::<LinkFaults>().unwrap(),
             ..LinkConfig::DEFAULT
@@ -394,6 +395,19 @@ fn a_trace_holds_every_tick_of_every_episode_and_changes_none() {
             assert!(t["located"].is_null(), "{t}");
             assert_eq!(t["moved"].is_null(), step == o.steps, "{t}");
             assert!(t["cost"].as_f64().unwrap() >= 0.0, "{t}");
+            // The view's and the goal's tokens: the cost was taken between them (zero exactly
+            // when they are equal), and the goal's are the same at every tick of an episode.
+            let n = t["tokens"].as_array().unwrap().len();
+            assert!(n == 8 || n == 16, "{t}");
+            assert_eq!(t["goal_tokens"].as_array().unwrap().len(), n, "{t}");
+            assert_eq!(
+                t["cost"].as_f64().unwrap() == 0.0,
+                t["tokens"] == t["goal_tokens"],
+                "{t}"
+            );
+            if step > 0 {
+                assert_eq!(t["goal_tokens"], ticks[at - 2]["goal_tokens"], "{t}");
+            }
             if step == 0 {
                 let goal: Vec<f32> = serde_json::from_value(t["goal"].clone()).unwrap();
                 for (a, b) in goal.iter().zip(start_goal) {

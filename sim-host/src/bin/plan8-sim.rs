@@ -306,6 +306,13 @@ struct EvalArgs {
         allow_negative_numbers = true
     )]
     locator_noise: f32,
+    /// With --locator oracle, oracle-first or oracle-later: the oracle's readings come from
+    /// this pixel goal locator (ONNX: now, goal u8 [1,H,W,3] -> pose f32 [1,4]) run on the
+    /// camera's rendered frames of the view and the goal, instead of the true poses. An
+    /// attribution row (how much of the goal locator's loss is the tokens'), not a planner:
+    /// docs/experiments/locator-probes/pixel_locator.py trains one.
+    #[arg(long, value_name = "FILE")]
+    locator_pixels: Option<PathBuf>,
     /// Run the decomposition instead of one configuration: model/tokens, oracle/tokens,
     /// oracle/pixels and oracle/pose on the same episodes and seeds; prints a Markdown table
     /// (and with --json one JSON object per row).
@@ -575,6 +582,20 @@ struct CameraArgs {
     /// Image height in pixels.
     #[arg(long, default_value_t = 64)]
     height: u32,
+    /// Horizontal field of view in degrees (the shipped models' camera: 90). Recorded in a
+    /// dataset's manifest; the closed-loop evaluations keep the shipped camera.
+    #[arg(long, default_value_t = 90.0, value_name = "DEG")]
+    hfov_deg: f32,
+}
+
+impl CameraArgs {
+    /// The camera these flags describe (checked by `Renderer::new`).
+    fn config(&self) -> CameraConfig {
+        CameraConfig {
+            hfov_rad: self.hfov_deg.to_radians(),
+            ..CameraConfig::with_resolution(self.width, self.height)
+        }
+    }
 }
 
 #[derive(Args, Debug)]
@@ -806,10 +827,7 @@ fn cmd_render(a: &RenderArgs) -> Result<()> {
         a.y_m.unwrap_or(spawn.y_m),
         a.yaw_rad.unwrap_or(spawn.yaw_rad),
     );
-    let mut renderer = Renderer::new(CameraConfig::with_resolution(
-        a.camera.width,
-        a.camera.height,
-    ))?;
+    let mut renderer = Renderer::new(a.camera.config())?;
     let frame = renderer.render(&world, pose)?;
     frame.upscaled(a.scale).write_png(&a.out)?;
     println!(
@@ -830,7 +848,7 @@ fn cmd_dataset(a: &DatasetArgs) -> Result<()> {
         seeds: a.seeds.clone(),
         trajectories_per_world: a.trajectories_per_world,
         frames_per_trajectory: a.frames_per_trajectory,
-        camera: CameraConfig::with_resolution(a.camera.width, a.camera.height),
+        camera: a.camera.config(),
         threads: a.threads,
         mode_mix: a.mode_mix,
         goal_view_steps: a.goal_view_steps,
@@ -874,7 +892,7 @@ fn read_poses_json(path: &Path) -> Result<Vec<Pose>> {
 }
 
 fn cmd_view(a: &ViewArgs) -> Result<()> {
-    let camera = CameraConfig::with_resolution(a.camera.width, a.camera.height);
+    let camera = a.camera.config();
     let mut renderer = Renderer::new(camera)?;
     let (world, truth, title) = match (&a.dataset, &a.trajectory) {
         (Some(dir), Some(id)) => {
@@ -1301,6 +1319,7 @@ fn cmd_eval(a: &EvalArgs) -> Result<()> {
         trace: a.trace.clone(),
         oracle_locator: oracle_locator(a)?,
         oracle_readings: oracle_readings(a),
+        pixel_locator: a.locator_pixels.clone(),
     };
     let runs: Vec<(Dynamics, CostKind)> = if a.decompose {
         DECOMPOSITION.to_vec()

@@ -37,6 +37,7 @@ use crate::error::{Result, SimError};
 use crate::eval::lockstep::{LockstepNode, LockstepTransport, PlanTimes, SimClock, Unconnected};
 use crate::eval::oracle::{CostKind, Dynamics, OraclePlanner};
 use crate::eval::oracle_locator::{OracleLocated, OracleReadings, PoseTap};
+use crate::eval::pixel_locator::PixelLocator;
 use crate::eval::ranking::{RankingAudit, RankingSummary};
 use crate::eval::trace::{self, Tracer};
 use crate::link::{LinkConfig, LinkSim};
@@ -77,6 +78,10 @@ pub struct EvalConfig {
     pub oracle_locator: Option<f32>,
     /// Which readings the oracle locator answers (with [`EvalConfig::oracle_locator`]).
     pub oracle_readings: OracleReadings,
+    /// With [`EvalConfig::oracle_locator`]: the oracle's readings come from this pixel goal
+    /// locator ([`crate::eval::pixel_locator`]) on the camera's frames instead of the true
+    /// poses (the noise must then be 0); `None`: the true poses.
+    pub pixel_locator: Option<PathBuf>,
     /// Link speed and faults.
     pub link: LinkConfig,
     /// Sleep for the link's transit time (real time); off for fast evaluations.
@@ -349,20 +354,27 @@ fn host_node<const N: usize, M: WorldModel<Error = ModelError>, C: plan8_firmwar
     )?)
 }
 
-/// A planner node for the lockstep transport, on `clock`; with `oracle` (the camera's pose tap,
-/// the reading's error in metres and which readings), one that locates the goal from the true
-/// poses.
+/// What an oracle locator reads: the camera's pose tap, the reading's error in metres, which
+/// readings it answers, and the pixel locator that answers them from the tap's frames (else the
+/// true poses do).
+type OracleTap = (PoseTap, f32, OracleReadings, Option<PixelLocator>);
+
+/// A planner node for the lockstep transport, on `clock`; with `oracle`, one that locates the
+/// goal from the camera's tap (see [`OracleTap`]).
 fn lockstep_node<const N: usize>(
     wm: Ensemble,
     cem: CemConfig,
     node_opts: NodeOptions,
     clock: SimClock,
-    oracle: Option<(PoseTap, f32, OracleReadings)>,
+    oracle: Option<OracleTap>,
 ) -> Result<Box<dyn LockstepNode>> {
     let info = wm.info().clone();
     Ok(match oracle {
-        Some((tap, noise_m, readings)) => Box::new(host_node::<N, _, _>(
-            OracleLocated::for_readings(wm, tap, noise_m, readings),
+        Some((tap, noise_m, readings, pixels)) => Box::new(host_node::<N, _, _>(
+            match pixels {
+                Some(px) => OracleLocated::for_readings(wm, tap, noise_m, readings).with_pixels(px),
+                None => OracleLocated::for_readings(wm, tap, noise_m, readings),
+            },
             &info,
             cem,
             node_opts,
@@ -568,11 +580,29 @@ pub fn run_eval(
                 .into(),
         ));
     }
-    // The camera's poses, for an oracle locator.
+    if cfg.pixel_locator.is_some() && cfg.oracle_locator != Some(0.0) {
+        return Err(SimError::InvalidConfig(
+            "a pixel locator answers the oracle locator's readings, without noise \
+             (--locator oracle, oracle-first or oracle-later, no --locator-noise)"
+                .into(),
+        ));
+    }
+    // The camera's poses, for an oracle locator, and the pixel locator that reads its frames.
     let tap = PoseTap::new();
-    let oracle_tap = || {
+    let mut pixels = match &cfg.pixel_locator {
+        Some(path) => {
+            let image = Encoder::load(&cfg.encoder)
+                .map_err(SimError::from)?
+                .info()
+                .image
+                .unwrap_or((64, 64));
+            Some(PixelLocator::load(path, image.1, image.0)?)
+        }
+        None => None,
+    };
+    let mut oracle_tap = || {
         cfg.oracle_locator
-            .map(|noise| (tap.clone(), noise, cfg.oracle_readings))
+            .map(|noise| (tap.clone(), noise, cfg.oracle_readings, pixels.take()))
     };
     let node_opts = (cfg.loop_options.execute, cfg.loop_options.scan);
     // The search as run: the rollout is resolved once the world model is loaded.
@@ -883,10 +913,13 @@ pub fn locator_name(cfg: &EvalConfig) -> String {
     let Some(n) = cfg.oracle_locator else {
         return "model".into();
     };
-    let which = match cfg.oracle_readings {
-        OracleReadings::All => "oracle",
-        OracleReadings::FirstView => "oracle at the first view",
-        OracleReadings::LaterViews => "oracle after the first view",
+    let which = match (cfg.oracle_readings, &cfg.pixel_locator) {
+        (OracleReadings::All, None) => "oracle",
+        (OracleReadings::FirstView, None) => "oracle at the first view",
+        (OracleReadings::LaterViews, None) => "oracle after the first view",
+        (OracleReadings::All, Some(_)) => "pixels",
+        (OracleReadings::FirstView, Some(_)) => "pixels at the first view",
+        (OracleReadings::LaterViews, Some(_)) => "pixels after the first view",
     };
     if n > 0.0 {
         format!("{which}, noise {n} m")

@@ -5,7 +5,8 @@
 //!   steps away, in [`lockstep`] or real time, or on [`oracle`] dynamics for the decomposition
 //!   of a miss into search, cost and world model, on the tasks of [`crate::episode`]; with
 //!   [`ranking`], an audit of how the world model's costs rank each plan's candidates; with
-//!   [`oracle_locator`], the search centred on where the goal truly lies.
+//!   [`oracle_locator`], the search centred on where the goal truly lies, or where a locator
+//!   on the camera's pixels ([`pixel_locator`]) puts it.
 //! - [`nwm`] and [`split`]: the paper's open-loop NWM protocol (history 4, horizon 8) on
 //!   exploration trajectories of unseen worlds.
 //! - [`stats`]: ATE, RPE and closed-loop success.
@@ -22,6 +23,7 @@ pub mod lockstep;
 pub mod nwm;
 pub mod oracle;
 pub mod oracle_locator;
+pub mod pixel_locator;
 pub mod ranking;
 pub mod report;
 pub mod split;

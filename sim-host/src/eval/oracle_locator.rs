@@ -9,6 +9,10 @@
 //! [`WorldModel::locate_goal`] from the tap. Lockstep only: there the node plans in the
 //! camera's thread while the camera waits for the reply, so the tap holds the pose of the very
 //! observation being planned from.
+//!
+//! The camera also publishes the frames it rendered there, so that the oracle's readings can
+//! come from a locator on pixels instead ([`OracleLocated::with_pixels`],
+//! [`crate::eval::pixel_locator`]; `--locator-pixels FILE`).
 
 use std::sync::{Arc, Mutex};
 
@@ -17,6 +21,7 @@ use plan8_core::action::Action;
 use plan8_core::rng::{Rng, mix64};
 use plan8_core::world_model::HeadKind;
 
+use crate::eval::pixel_locator::PixelLocator;
 use crate::world::Pose;
 
 /// The poses an oracle locator reads: the newest observation's and the goal's.
@@ -28,9 +33,25 @@ pub struct TappedPoses {
     pub goal: Option<Pose>,
 }
 
-/// The camera's true poses, shared with an [`OracleLocated`] world model.
+/// The camera's frames at those poses (RGB bytes; empty until recorded), for a pixel locator.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TappedViews {
+    /// The newest observation's frame.
+    pub robot: Vec<u8>,
+    /// The current episode's goal frame.
+    pub goal: Vec<u8>,
+}
+
+#[derive(Debug, Default)]
+struct Tapped {
+    poses: TappedPoses,
+    views: TappedViews,
+}
+
+/// The camera's true poses (and the frames it rendered there), shared with an
+/// [`OracleLocated`] world model.
 #[derive(Clone, Debug, Default)]
-pub struct PoseTap(Arc<Mutex<TappedPoses>>);
+pub struct PoseTap(Arc<Mutex<Tapped>>);
 
 impl PoseTap {
     /// A tap that holds no pose yet.
@@ -41,20 +62,41 @@ impl PoseTap {
     /// Records the pose of the observation about to be sent.
     pub fn set_robot(&self, pose: Pose) {
         if let Ok(mut p) = self.0.lock() {
-            p.robot = Some(pose);
+            p.poses.robot = Some(pose);
         }
     }
 
     /// Records a new episode's goal pose.
     pub fn set_goal(&self, pose: Pose) {
         if let Ok(mut p) = self.0.lock() {
-            p.goal = Some(pose);
+            p.poses.goal = Some(pose);
+        }
+    }
+
+    /// Records the frame of the observation about to be sent (with [`PoseTap::set_robot`]).
+    pub fn set_robot_view(&self, rgb: &[u8]) {
+        if let Ok(mut p) = self.0.lock() {
+            p.views.robot.clear();
+            p.views.robot.extend_from_slice(rgb);
+        }
+    }
+
+    /// Records a new episode's goal frame (with [`PoseTap::set_goal`]).
+    pub fn set_goal_view(&self, rgb: &[u8]) {
+        if let Ok(mut p) = self.0.lock() {
+            p.views.goal.clear();
+            p.views.goal.extend_from_slice(rgb);
         }
     }
 
     /// The poses recorded last (none where the lock was poisoned).
     pub fn poses(&self) -> TappedPoses {
-        self.0.lock().map(|p| *p).unwrap_or_default()
+        self.0.lock().map(|p| p.poses).unwrap_or_default()
+    }
+
+    /// The frames recorded last (empty where the lock was poisoned).
+    pub fn views(&self) -> TappedViews {
+        self.0.lock().map(|p| p.views.clone()).unwrap_or_default()
     }
 }
 
@@ -85,6 +127,8 @@ pub struct OracleLocated<M> {
     readings: OracleReadings,
     /// The goal of the last reading and the robot's pose at that goal's first reading.
     first: Mutex<Option<(Pose, Pose)>>,
+    /// Answers the oracle's readings from the tap's frames instead of its poses.
+    pixels: Option<PixelLocator>,
 }
 
 impl<M> OracleLocated<M> {
@@ -107,7 +151,15 @@ impl<M> OracleLocated<M> {
             noise_m,
             readings,
             first: Mutex::new(None),
+            pixels: None,
         }
+    }
+
+    /// The oracle's readings answered by `pixels` on the tap's frames (the newest
+    /// observation's and the goal's) instead of the true poses; the noise is not added.
+    pub fn with_pixels(mut self, pixels: PixelLocator) -> Self {
+        self.pixels = Some(pixels);
+        self
     }
 
     /// Whether a reading at `robot` for `goal` is of the goal's first view (and records the
@@ -177,7 +229,10 @@ impl<M: WorldModel> WorldModel for OracleLocated<M> {
             OracleReadings::FirstView => first,
             OracleReadings::LaterViews => !first,
         };
-        if oracle {
+        if let (true, Some(px)) = (oracle, &self.pixels) {
+            let v = self.tap.views();
+            px.locate(&v.robot, &v.goal)
+        } else if oracle {
             Some(self.reading(robot, goal_pose))
         } else {
             self.inner.locate_goal(now, goal)
@@ -245,6 +300,25 @@ mod tests {
         let a = m.locate_goal(&[0; 8], &[0; 8]).unwrap();
         assert!((a.dx_m - 2.0).abs() < 1e-5 && a.dy_m.abs() < 1e-5, "{a:?}");
         assert!((a.dyaw_rad - (0.5 - core::f32::consts::FRAC_PI_2)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn with_a_pixel_locator_the_oracles_readings_come_from_the_tapped_frames() {
+        let px =
+            PixelLocator::load(&crate::eval::pixel_locator::tests::mean_fixture(), 64, 64).unwrap();
+        let tap = PoseTap::new();
+        let m = OracleLocated::new(BLIND, tap.clone(), 0.0).with_pixels(px);
+        tap.set_goal(pose(5.0, 0.0, 0.0));
+        tap.set_robot(pose(0.0, 0.0, 0.0));
+        // No frames yet: the pixel locator refuses frames of the wrong size.
+        assert_eq!(m.locate_goal(&[0; 8], &[0; 8]), None);
+        tap.set_robot_view(&[255; 64 * 64 * 3]);
+        tap.set_goal_view(&[0; 64 * 64 * 3]);
+        // The fixture says (2 · mean(now) / 255, −mean(goal) / 255, 0.5 rad), not the true
+        // (5, 0, 0).
+        let a = m.locate_goal(&[0; 8], &[0; 8]).unwrap();
+        assert!((a.dx_m - 2.0).abs() < 1e-5 && a.dy_m.abs() < 1e-5, "{a:?}");
+        assert!((a.dyaw_rad - 0.5).abs() < 1e-5, "{a:?}");
     }
 
     #[test]

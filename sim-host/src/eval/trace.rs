@@ -5,7 +5,8 @@
 //! A trace is computed after an episode from the poses it executed: each pose is rendered and
 //! encoded again, as the camera did, and the locator (when given) reads that view and the
 //! goal's, as the planner node does at a plan (its newest observation is that view). Nothing
-//! in the episode changes; `plan8-sim eval --trace FILE` writes one JSON line per tick.
+//! in the episode changes; `plan8-sim eval --trace FILE` writes one JSON line per tick, with
+//! the view's and the goal's tokens.
 
 use std::io::Write;
 use std::path::Path;
@@ -42,6 +43,11 @@ pub struct TickRecord {
     pub moved: Option<[f32; 3]>,
     /// Whether the episode reached its goal.
     pub success: bool,
+    /// This pose's view's tokens, as the camera sent them (with `goal_tokens` and `goal`, a
+    /// goal locator's training row from the planner's own episodes).
+    pub tokens: Vec<u16>,
+    /// The goal's tokens.
+    pub goal_tokens: Vec<u16>,
 }
 
 /// What a trace reads views with.
@@ -105,6 +111,8 @@ impl Tracer {
                 cost,
                 moved,
                 success: out.success,
+                tokens: self.tokens.clone(),
+                goal_tokens: self.goal.clone(),
             });
         }
         Ok(ticks)
