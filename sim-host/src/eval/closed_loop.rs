@@ -371,10 +371,7 @@ fn lockstep_node<const N: usize>(
     let info = wm.info().clone();
     Ok(match oracle {
         Some((tap, noise_m, readings, pixels)) => Box::new(host_node::<N, _, _>(
-            match pixels {
-                Some(px) => OracleLocated::for_readings(wm, tap, noise_m, readings).with_pixels(px),
-                None => OracleLocated::for_readings(wm, tap, noise_m, readings),
-            },
+            OracleLocated::for_readings(wm, tap, noise_m, readings).with_pixels(pixels),
             &info,
             cem,
             node_opts,
@@ -587,22 +584,11 @@ pub fn run_eval(
                 .into(),
         ));
     }
-    // The camera's poses, for an oracle locator, and the pixel locator that reads its frames.
+    // The camera's poses, for an oracle locator (with the pixel locator that reads its frames).
     let tap = PoseTap::new();
-    let mut pixels = match &cfg.pixel_locator {
-        Some(path) => {
-            let image = Encoder::load(&cfg.encoder)
-                .map_err(SimError::from)?
-                .info()
-                .image
-                .unwrap_or((64, 64));
-            Some(PixelLocator::load(path, image.1, image.0)?)
-        }
-        None => None,
-    };
-    let mut oracle_tap = || {
+    let oracle_tap = |pixels: Option<PixelLocator>| {
         cfg.oracle_locator
-            .map(|noise| (tap.clone(), noise, cfg.oracle_readings, pixels.take()))
+            .map(|noise| (tap.clone(), noise, cfg.oracle_readings, pixels))
     };
     let node_opts = (cfg.loop_options.execute, cfg.loop_options.scan);
     // The search as run: the rollout is resolved once the world model is loaded.
@@ -718,9 +704,18 @@ pub fn run_eval(
                     (link, PlanClock::Thread(handle))
                 } else {
                     let clock = SimClock::new();
+                    // A pixel locator reads the camera's frames, of the encoder's size.
+                    let pixels = match &cfg.pixel_locator {
+                        Some(path) => {
+                            let (h, w) = encoder.info().image.unwrap_or((64, 64));
+                            Some(PixelLocator::load(path, w, h)?)
+                        }
+                        None => None,
+                    };
+                    let located = oracle_tap(pixels);
                     let node = match info.tokens {
-                        8 => lockstep_node::<8>(wm, cem, node_opts, clock.clone(), oracle_tap())?,
-                        16 => lockstep_node::<16>(wm, cem, node_opts, clock.clone(), oracle_tap())?,
+                        8 => lockstep_node::<8>(wm, cem, node_opts, clock.clone(), located)?,
+                        16 => lockstep_node::<16>(wm, cem, node_opts, clock.clone(), located)?,
                         n => return Err(token_count_err(n)),
                     };
                     let times = PlanTimes::default();

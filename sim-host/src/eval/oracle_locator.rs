@@ -155,10 +155,10 @@ impl<M> OracleLocated<M> {
         }
     }
 
-    /// The oracle's readings answered by `pixels` on the tap's frames (the newest
+    /// The oracle's readings answered by `pixels`, when given, on the tap's frames (the newest
     /// observation's and the goal's) instead of the true poses; the noise is not added.
-    pub fn with_pixels(mut self, pixels: PixelLocator) -> Self {
-        self.pixels = Some(pixels);
+    pub fn with_pixels(mut self, pixels: Option<PixelLocator>) -> Self {
+        self.pixels = pixels;
         self
     }
 
@@ -307,7 +307,7 @@ mod tests {
         let px =
             PixelLocator::load(&crate::eval::pixel_locator::tests::mean_fixture(), 64, 64).unwrap();
         let tap = PoseTap::new();
-        let m = OracleLocated::new(BLIND, tap.clone(), 0.0).with_pixels(px);
+        let m = OracleLocated::new(BLIND, tap.clone(), 0.0).with_pixels(Some(px));
         tap.set_goal(pose(5.0, 0.0, 0.0));
         tap.set_robot(pose(0.0, 0.0, 0.0));
         // No frames yet: the pixel locator refuses frames of the wrong size.
