@@ -55,6 +55,26 @@ class CNN(nn.Module):
         return self.h(self.c(x))
 
 
+def heldout_errors(out, target, section, names):
+    """The probes' held-out figures, for each section (row k of `section` belongs to names[k]):
+    position error median and mean, the median where the goal is within 1 m, and how often a
+    goal close beside the robot (0.3-1 m away, more to the side than ahead) is put on the right
+    side. `out` holds (x, y, ...) readings and `target` the true (x, y, yaw)."""
+    pe = np.linalg.norm(out[:, :2] - target[:, :2], axis=1)
+    dist = np.linalg.norm(target[:, :2], axis=1)
+    beside = (np.abs(target[:, 1]) > np.abs(target[:, 0])) & (dist >= 0.3) & (dist <= 1.0)
+    side = np.sign(out[:, 1]) == np.sign(target[:, 1])
+    res = {}
+    for k, name in enumerate(names):
+        sel = section == k
+        res[name] = {"position_error_median_m": round(float(np.median(pe[sel])), 3),
+                     "position_error_mean_m": round(float(pe[sel].mean()), 3),
+                     "within_1m_median_m": round(float(np.median(pe[sel & (dist < 1.0)])), 3),
+                     "beside_side_correct": round(float(side[sel & beside].mean()), 3),
+                     "beside_n": int((sel & beside).sum())}
+    return res
+
+
 def chw(x):
     """(K, H, W, 3) uint8 -> (K, 3, H, W) uint8 tensor."""
     return torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
@@ -88,18 +108,7 @@ def main():
     m.eval()
     with torch.no_grad():
         out = torch.cat([m(h_now[i:i + 1024], h_goal[i:i + 1024]) for i in range(0, len(h_now), 1024)]).numpy()
-    pe = np.linalg.norm(out[:, :2] - h_target[:, :2], axis=1)
-    dist = np.linalg.norm(h_target[:, :2], axis=1)
-    beside = (np.abs(h_target[:, 1]) > np.abs(h_target[:, 0])) & (dist >= 0.3) & (dist <= 1.0)
-    side = np.sign(out[:, 1]) == np.sign(h_target[:, 1])
-    res = {}
-    for name, k in (("goal_views", 0), ("near_views", 1)):
-        sel = h_section == k
-        res[name] = {"position_error_median_m": round(float(np.median(pe[sel])), 3),
-                     "position_error_mean_m": round(float(pe[sel].mean()), 3),
-                     "within_1m_median_m": round(float(np.median(pe[sel & (dist < 1.0)])), 3),
-                     "beside_side_correct": round(float(side[sel & beside].mean()), 3),
-                     "beside_n": int((sel & beside).sum())}
+    res = heldout_errors(out, h_target, h_section, ("goal_views", "near_views"))
     print(f"{args.train}: {json.dumps(res)} ({time.time() - t0:.0f} s)", flush=True)
 
 

@@ -34,6 +34,8 @@ from plan8_models.pipeline import run_encoder
 from plan8_models.schedule import cosine_lr
 from plan8_models.train_tokenizer import latents_to_ids
 
+import fov_probe  # this folder (a script's own folder is on sys.path)
+
 MAX_STEPS = 16
 
 
@@ -111,20 +113,8 @@ def train(r, two_frame, steps=4000, batch=512, lr=2e-3, seed=0):
 
 @torch.no_grad()
 def errors(m, r):
-    out = m(m.features(r)).numpy()
-    t = r["target"]
-    pe = np.linalg.norm(out[:, :2] - t[:, :2], axis=1)
-    dist = np.linalg.norm(t[:, :2], axis=1)
-    beside = (np.abs(t[:, 1]) > np.abs(t[:, 0])) & (dist >= 0.3) & (dist <= 1.0)
-    side = np.sign(out[:, 1]) == np.sign(t[:, 1])
-    res = {}
-    for name, k in (("goal_views", 0), ("pairs", 1)):
-        sel = r["section"] == k
-        res[name] = {"position_error_median_m": round(float(np.median(pe[sel])), 3),
-                     "within_1m_median_m": round(float(np.median(pe[sel & (dist < 1.0)])), 3),
-                     "beside_side_correct": round(float(side[sel & beside].mean()), 3),
-                     "beside_n": int((sel & beside).sum())}
-    return res
+    return fov_probe.heldout_errors(m(m.features(r)).numpy(), r["target"], r["section"],
+                                    ("goal_views", "pairs"))
 
 
 def main():

@@ -27,7 +27,7 @@ from plan8_models import data as simdata
 from plan8_models.goal_locator import loss_fn, relative_pose
 from plan8_models.schedule import cosine_lr
 
-import fov_probe  # noqa: E402  (this folder)
+import fov_probe  # this folder (a script's own folder is on sys.path)
 
 MAX_STEPS = 16
 
@@ -101,18 +101,7 @@ def main():
     with torch.no_grad():
         out = torch.cat([m(*himgs.batch(he[0][i:i + 1024], he[1][i:i + 1024], he[2][i:i + 1024]))
                          for i in range(0, len(he[0]), 1024)]).numpy()
-    t, sec = he[3], he[4]
-    pe = np.linalg.norm(out[:, :2] - t[:, :2], axis=1)
-    dist = np.linalg.norm(t[:, :2], axis=1)
-    beside = (np.abs(t[:, 1]) > np.abs(t[:, 0])) & (dist >= 0.3) & (dist <= 1.0)
-    side = np.sign(out[:, 1]) == np.sign(t[:, 1])
-    res = {}
-    for name, k in (("goal_views", 0), ("pairs", 1)):
-        sel = sec == k
-        res[name] = {"position_error_median_m": round(float(np.median(pe[sel])), 3),
-                     "position_error_mean_m": round(float(pe[sel].mean()), 3),
-                     "beside_side_correct": round(float(side[sel & beside].mean()), 3),
-                     "beside_n": int((sel & beside).sum())}
+    res = fov_probe.heldout_errors(out, he[3], he[4], ("goal_views", "pairs"))
     print(f"held-out: {json.dumps(res)} ({time.time() - t0:.0f} s)", flush=True)
     x = torch.zeros(2, 64, 64, 3, dtype=torch.uint8)
     torch.onnx.export(Exported(m), (x, x), args.out, input_names=["now", "goal"], output_names=["pose"],
